@@ -1,0 +1,44 @@
+"""powerbalance: where the energy goes when a row of buildings pounds together.
+
+A collision-averaged power balance (one oscillator per building; the oscillator energies and the
+difference phases of neighbouring pairs as the only dynamic variables), after "Energy dissipation
+prediction in a line of colliding oscillators". Equations: ``docs/model.md``.
+"""
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+from . import _collision as collision  # noqa: E402
+from . import _energy as energy  # noqa: E402
+from . import _oscillator as oscillator  # noqa: E402
+from . import _pair as pair  # noqa: E402
+from ._balance import PairTerms as PairTerms, PowerBalance as PowerBalance, State as State  # noqa: E402
+from ._io import load_scene as load_scene, parse_scene as parse_scene, preset as preset  # noqa: E402
+from ._io import preset_names as preset_names  # noqa: E402
+from ._result import Result as Result  # noqa: E402
+from ._scene import Scene as Scene, ValidityWarning as ValidityWarning  # noqa: E402
+from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, simulate as simulate  # noqa: E402
+from ._smooth import Regularisation as Regularisation  # noqa: E402
+from solvers import SolveError as SolveError  # noqa: E402
+
+__all__ = [
+    "DEFAULT_SOLVER",
+    "PairTerms",
+    "PowerBalance",
+    "Regularisation",
+    "Result",
+    "Scene",
+    "SolveError",
+    "State",
+    "ValidityWarning",
+    "collision",
+    "energy",
+    "load_scene",
+    "oscillator",
+    "pair",
+    "parse_scene",
+    "preset",
+    "preset_names",
+    "simulate",
+]

@@ -1,0 +1,228 @@
+"""The collision-averaged power balance, eq. (1), as a smooth right-hand side in (Eᵣ, θ̂ᵣ).
+
+The state holds the n oscillator energies, the n−1 difference phases and the work accumulators
+(work in each contact, inside each oscillator, and put in by the base). Every joule that leaves an
+oscillator is booked in exactly one accumulator, so input work = change of stored energy +
+internal work + collision work holds as a linear invariant of the right-hand side; Runge–Kutta
+steps keep it to round-off.
+
+Which equation each line implements, and each choice where the paper leaves the model open, is
+written out in ``docs/model.md``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from . import _collision as col
+from . import _energy as en
+from . import _oscillator as osc
+from . import _pair as pair
+from ._scene import Scene
+from ._smooth import Regularisation, smooth_positive_part
+
+__all__ = ["State", "PowerBalance", "PairTerms", "Rates"]
+
+RateConvention = Literal["model", "printed"]
+
+
+class State(eqx.Module):
+    """The state of the power balance: the dynamic variables and the work accumulators."""
+
+    energy: Float[Array, "... n"]  # Eᵣ (J), cycle-averaged oscillator energies
+    phase: Float[Array, "... n-1"]  # θ̂ᵣ (rad), difference phases of the pairs
+    collision_work: Float[Array, "... n-1"]  # work booked in contact r (J)
+    internal_work: Float[Array, "... n"]  # work booked inside oscillator r (J)
+    input_work: Float[Array, "... n"]  # work put into oscillator r by the base (J)
+
+
+class PairTerms(eqx.Module):
+    """Per-pair quantities at one state (each of shape ``(n-1,)``)."""
+
+    difference_energy: Float[Array, " p"]  # Ê (J), eq. (31b)/(63)
+    collision_energy: Float[Array, " p"]  # T̂ = smooth max(Ê − Ŝ₀, 0) (J), eq. (36)
+    impact_ratio_squared: Float[Array, " p"]  # β², eq. (35)
+    contact_time: Float[Array, " p"]  # t_c (s), eq. (39)
+    half_cycle_time: Float[Array, " p"]  # tᵣ (s), eq. (41)
+    restitution: Float[Array, " p"]  # ε, eq. (43)
+    loss: Float[Array, " p"]  # D̂ (J per collision), eq. (49)
+    transfer: Float[Array, " p"]  # X (J per collision, r → r+1), eq. (59)
+
+
+class Rates(eqx.Module):
+    """What the printed scheme of §4 needs at one state; the adaptive solve uses only ``state``."""
+
+    state: State  # d/dt of every state component (phase: the model's smooth θ̂ equation)
+    difference_energy_loss: Float[Array, " p"]  # −dÊ/dt from collisions alone (W), eq. (65)
+    half_cycle_time: Float[Array, " p"]  # tᵣ (s), eq. (41)
+    difference_energy: Float[Array, " p"]  # Ê (J)
+
+
+class PowerBalance(eqx.Module):
+    """Eq. (1) for every oscillator of ``scene``, with the regularisation widths of
+    ``regularisation``.
+
+    ``phase_drift`` multiplies ω̂ in the drift of the difference phase: 1 is eq. (33), which the
+    model uses; 2 is the printed eq. (64)–(65) (notes, table).
+    """
+
+    scene: Scene
+    regularisation: Regularisation = Regularisation()
+    phase_drift: float = eqx.field(static=True, default=1.0)
+
+    # -- constants ---------------------------------------------------------------------------
+    @property
+    def omega(self) -> Float[Array, " n"]:
+        return osc.natural_frequency(self.scene.mass, self.scene.stiffness)
+
+    @property
+    def threshold(self) -> Float[Array, " n-1"]:
+        """Ŝ₀ᵣ (J), eq. (34)."""
+        return col.threshold_energy(pair.interaction_stiffness(self.scene.stiffness), self.scene.gap)
+
+    def input_power(self) -> Float[Array, " n"]:
+        s = self.scene
+        return osc.input_power(s.mass, self.omega, s.psd, s.band)
+
+    def initial_state(
+        self,
+        energy: Float[ArrayLike, " n"] | None = None,
+        phase: Float[ArrayLike, " n-1"] | None = None,
+    ) -> State:
+        """At rest (E = 0) with the travelling-wave phases of eq. (66), unless given."""
+        s = self.scene
+        n = s.n
+        e0 = jnp.zeros(n) if energy is None else jnp.broadcast_to(jnp.asarray(energy, float), (n,))
+        th0 = (
+            pair.initial_phase(self.omega, s.gap, s.wave_speed)
+            if phase is None
+            else jnp.broadcast_to(jnp.asarray(phase, float), (n - 1,))
+        )
+        z = jnp.zeros(n)
+        return State(e0, th0, jnp.zeros(n - 1), z, z)
+
+    def difference_energy(self, energy: Float[Array, "... n"], phase: Float[Array, "... n-1"]) -> Float[Array, "... n-1"]:
+        """Ê of every pair (J), eq. (31b)/(63); broadcasts over leading axes."""
+        floor = self.regularisation.energy_floor * self.threshold
+        return en.difference_energy(energy[..., :-1], energy[..., 1:], phase, floor)
+
+    # -- the collision of each pair ------------------------------------------------------------
+    def pair_terms(self, energy: Float[Array, " n"], phase: Float[Array, " n-1"]) -> PairTerms:
+        s, reg = self.scene, self.regularisation
+        m, k = s.mass, s.stiffness
+        m_i = pair.interaction_mass(m)
+        k_i = pair.interaction_stiffness(k)
+        omega_i = pair.interaction_frequency(m, k)
+        s0 = col.threshold_energy(k_i, s.gap)
+        e_hat = en.difference_energy(energy[:-1], energy[1:], phase, reg.energy_floor * s0)
+        t_hat = smooth_positive_part(e_hat - s0, reg.onset_width * s0)
+        beta2 = col.impact_ratio_squared(t_hat, s0)
+        omega_hat_i = col.contact_frequency(omega_i, s.contact_stiffness, k_i)
+        t_c = col.contact_time(col.max_contact_time(omega_hat_i), col.impact_strength_squared(beta2, s.contact_stiffness, k_i))
+        t_r = col.half_cycle_time(omega_i, omega_hat_i, t_c)
+        eta_i = pair.interaction_loss_factor(k, s.loss_factor)
+        eta = col.combined_loss_factor(eta_i, k_i, s.contact_loss_factor, s.contact_stiffness)
+        eps = col.restitution(eta, omega_hat_i, t_c)
+        loss = col.collision_loss(t_hat, eps)
+        x = col.energy_transfer(energy[:-1], energy[1:], m[:-1], m[1:], m_i, pair.mass_ratio(m), beta2, t_hat, eps)
+        return PairTerms(e_hat, t_hat, beta2, t_c, t_r, eps, loss, x)
+
+    def oscillator_cycle_time(self, half_cycle: Float[Array, " n-1"]) -> Float[Array, " n"]:
+        """tᵣ + tᵣ₋₁ (s): oscillator r's cycle, a half cycle with each neighbour (eq. 1). An end
+        oscillator has one neighbour; its other half cycle is free, π/ωᵣ (notes, item 1)."""
+        free = jnp.pi / self.omega
+        left = jnp.concatenate([free[:1], half_cycle])
+        right = jnp.concatenate([half_cycle, free[-1:]])
+        return left + right
+
+    def collision_rate(self, half_cycle: Float[Array, " n-1"]) -> Float[Array, " n-1"]:
+        """νᵣ (1/s), the one rate of collision r seen by both its oscillators (notes, item 2):
+        the mean of the printed rates 1/(tᵣ₋₁ + tᵣ) and 1/(tᵣ + tᵣ₊₁) of the two oscillators. It
+        equals both whenever they agree."""
+        per_oscillator = 1.0 / self.oscillator_cycle_time(half_cycle)
+        return 0.5 * (per_oscillator[:-1] + per_oscillator[1:])
+
+    # -- the balance -----------------------------------------------------------------------------
+    def rates(self, y: State, convention: RateConvention = "model") -> Rates:
+        """Time derivatives of every state component, and what the printed scheme needs.
+
+        ``convention="model"``: each collision at its one rate νᵣ (exact books). ``"printed"``:
+        eq. (1) as printed, oscillator r sees both its collisions at 1/(tᵣ + tᵣ₋₁); the transfer
+        then leaves one oscillator and enters the other at different rates, and the books do not
+        close (the defect is what the printed form loses).
+        """
+        s, reg = self.scene, self.regularisation
+        e, th = y.energy, y.phase
+        omega = self.omega
+        p = self.input_power()
+        s0 = self.threshold
+        floor = reg.energy_floor * s0
+        pt = self.pair_terms(e, th)
+
+        if convention == "model":
+            nu = self.collision_rate(pt.half_cycle_time)
+            nu_left = nu_right = nu  # rate seen by oscillator r and by r+1
+        elif convention == "printed":
+            per_osc = 1.0 / self.oscillator_cycle_time(pt.half_cycle_time)
+            nu_left, nu_right = per_osc[:-1], per_osc[1:]
+            nu = 0.5 * (nu_left + nu_right)
+        else:
+            raise ValueError(f"convention: expected 'model' or 'printed', got {convention!r}")
+
+        # Collision r: oscillator r gains −X − D̂/2, oscillator r+1 gains X − D̂/2 (eq. 59).
+        gain_left = nu_left * (-pt.transfer - 0.5 * pt.loss)
+        gain_right = nu_right * (pt.transfer - 0.5 * pt.loss)
+        zero = jnp.zeros(1)
+        collision_gain = jnp.concatenate([gain_left, zero]) + jnp.concatenate([zero, gain_right])
+
+        # Internal dissipation, eq. (61) in the form that meets eq. (3a) at onset (notes, item 4):
+        # the part T̂ of each difference energy above the threshold stops dissipating in the
+        # oscillators' hysteresis; oscillator r carries the share Eᵣ/(2(Eᵣ + E_other)) of it,
+        # 1/4 for equal energies as in eq. (60), and never more than it holds.
+        share_left = e[:-1] / (2 * (e[:-1] + e[1:] + floor))
+        share_right = e[1:] / (2 * (e[:-1] + e[1:] + floor))
+        relief = jnp.concatenate([share_left * pt.collision_energy, zero]) + jnp.concatenate(
+            [zero, share_right * pt.collision_energy]
+        )
+        hysteresis = s.loss_factor * omega * (e - relief)
+
+        d_energy = p - hysteresis + collision_gain
+
+        # Booking (notes, item 3): D̂ leaves the oscillators once, through the gains above; the
+        # share of Appendix A decides whether it is booked in the contact or inside them.
+        k_i = pair.interaction_stiffness(s.stiffness)
+        eta_i = pair.interaction_loss_factor(s.stiffness, s.loss_factor)
+        c_share = col.contact_share(eta_i, k_i, s.contact_loss_factor, s.contact_stiffness)
+        lost_left = 0.5 * nu_left * pt.loss
+        lost_right = 0.5 * nu_right * pt.loss
+        d_collision = c_share * (lost_left + lost_right)
+        d_internal = hysteresis + (
+            jnp.concatenate([(1 - c_share) * lost_left, zero]) + jnp.concatenate([zero, (1 - c_share) * lost_right])
+        )
+
+        # Difference phase (docs/model.md, "The phase equation"): Ê changes only by the drift of
+        # θ̂ (eq. 33) and by the collision loss (eq. 65, dÊ = −D̂ per collision); the energies
+        # changing at fixed Ê turn θ̂ through eq. (63). The 1/(s sin θ̂) of that turn is
+        # regularised (notes, item 5).
+        e_l, e_r = e[:-1], e[1:]
+        root = jnp.sqrt(e_l * e_r + floor * floor)
+        geo = root - floor
+        ds_dl = 0.5 * e_r / root
+        ds_dr = 0.5 * e_l / root
+        cos_th, sin_th = jnp.cos(th), jnp.sin(th)
+        e_hat_loss = nu * pt.loss
+        forcing = -e_hat_loss - (0.5 - cos_th * ds_dl) * d_energy[:-1] - (0.5 - cos_th * ds_dr) * d_energy[1:]
+        lever = geo * sin_th
+        width = reg.phase_width * s0
+        d_phase = self.phase_drift * pair.difference_frequency(omega) + forcing * lever / (lever * lever + width * width)
+
+        dy = State(d_energy, d_phase, d_collision, d_internal, p)
+        return Rates(dy, e_hat_loss, pt.half_cycle_time, pt.difference_energy)
+
+    def vector_field(self, t: float, y: State, args: object = None) -> State:
+        """dy/dt of the state, the smooth right-hand side integrated by the adaptive solvers."""
+        return self.rates(y, "model").state

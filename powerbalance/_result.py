@@ -1,0 +1,97 @@
+"""The result of a simulation: saved histories, derived quantities as functions of them."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._balance import PowerBalance, State
+
+__all__ = ["Result"]
+
+
+class Result(eqx.Module):
+    """Histories at the saved times ``ts`` (leading axis), and how the solve went.
+
+    ``energy`` (T, n) J; ``phase`` (T, n−1) rad; ``collision_work`` (T, n−1) J per contact;
+    ``internal_work`` (T, n) J per oscillator; ``input_work`` (T, n) J per oscillator;
+    ``steps``, ``rejected_steps``, ``rhs_evaluations``; ``status`` (0: reached t1) and
+    ``message``; ``solver`` (name and settings); ``wall_time`` (s, including any compile).
+    """
+
+    ts: Float[Array, " T"]
+    state: State
+    model: PowerBalance
+    steps: int = eqx.field(static=True)
+    rejected_steps: int = eqx.field(static=True)
+    rhs_evaluations: int = eqx.field(static=True)
+    status: int = eqx.field(static=True)
+    message: str = eqx.field(static=True)
+    solver: str = eqx.field(static=True)
+    wall_time: float = eqx.field(static=True, default=float("nan"))
+
+    @property
+    def scene(self):
+        return self.model.scene
+
+    @property
+    def energy(self) -> Float[Array, "T n"]:
+        return self.state.energy
+
+    @property
+    def phase(self) -> Float[Array, "T n-1"]:
+        return self.state.phase
+
+    @property
+    def collision_work(self) -> Float[Array, "T n-1"]:
+        return self.state.collision_work
+
+    @property
+    def internal_work(self) -> Float[Array, "T n"]:
+        return self.state.internal_work
+
+    @property
+    def input_work(self) -> Float[Array, "T n"]:
+        return self.state.input_work
+
+    @property
+    def difference_energy(self) -> Float[Array, "T n-1"]:
+        """Ê of each pair at each saved time (J), eq. (31b)/(63)."""
+        return self.model.difference_energy(self.energy, self.phase)
+
+    @property
+    def total_collision_work(self) -> Float[Array, " T"]:
+        return jnp.sum(self.collision_work, axis=-1)
+
+    @property
+    def balance_error(self) -> Float[Array, " T"]:
+        """Input work − (stored energy change + internal work + collision work) (J)."""
+        stored = jnp.sum(self.energy - self.energy[0], axis=-1)
+        return (
+            jnp.sum(self.input_work, axis=-1)
+            - stored
+            - jnp.sum(self.internal_work, axis=-1)
+            - jnp.sum(self.collision_work, axis=-1)
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The final values as plain Python numbers (the CLI's ``--json`` payload)."""
+        return {
+            "scene": self.scene.name,
+            "solver": self.solver,
+            "t1": float(self.ts[-1]),
+            "n": self.scene.n,
+            "input_work": float(jnp.sum(self.input_work[-1])),
+            "internal_work": np.asarray(self.internal_work[-1]).tolist(),
+            "collision_work": np.asarray(self.collision_work[-1]).tolist(),
+            "final_energy": np.asarray(self.energy[-1]).tolist(),
+            "balance_error": float(self.balance_error[-1]),
+            "steps": self.steps,
+            "rejected_steps": self.rejected_steps,
+            "status": self.status,
+            "wall_time_s": self.wall_time,
+        }

@@ -1,0 +1,103 @@
+"""`simulate`: one scene, one solver, a Result."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import ArrayLike, Float
+
+from solvers import SOLVERS, solve_adaptive, solve_paper
+
+from ._balance import PowerBalance
+from ._result import Result
+from ._scene import Scene
+from ._smooth import Regularisation
+
+__all__ = ["simulate", "DEFAULT_SOLVER"]
+
+DEFAULT_SOLVER = "tsit5"
+
+
+def simulate(
+    scene: Scene,
+    t1: float = 12.0,
+    *,
+    solver: str = DEFAULT_SOLVER,
+    rtol: float = 1e-8,
+    atol: float = 1e-12,
+    max_steps: int = 100_000,
+    ts: Float[ArrayLike, " T"] | None = None,
+    n_save: int = 241,
+    energy0: Float[ArrayLike, " n"] | None = None,
+    phase0: Float[ArrayLike, " n-1"] | None = None,
+    regularisation: Regularisation = Regularisation(),
+    refinement: int = 1,
+    rates: str = "printed",
+    phase_drift: float | None = None,
+    phase_update: str = "cosine",
+    **solver_options: Any,
+) -> Result:
+    """Integrate the power balance of ``scene`` from t = 0 to ``t1`` (s).
+
+    ``solver``: a diffrax solver by name (``tsit5`` — the default —, ``dopri5``, ``dopri8``,
+    ``bosh3``, ``kvaerno5``, …; adaptive, with ``rtol``, ``atol``, ``max_steps``) or ``"paper"``,
+    the fixed-step scheme of §4 (``refinement`` K, ``rates`` ``"printed"`` or ``"model"``,
+    ``phase_drift`` 2 as printed or 1 as eq. 33, ``phase_update`` ``"cosine"`` as printed or
+    ``"phase"``; its defaults are the scheme as printed).
+    ``ts``: saved times (default ``n_save`` evenly spaced in [0, t1]). ``energy0``, ``phase0``:
+    the initial state (default at rest, with the phases of eq. 66).
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
+    if not (np.isfinite(t1) and t1 > 0):
+        raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
+    if ts is None:
+        if not (isinstance(n_save, (int, np.integer)) and n_save >= 2):
+            raise ValueError(f"n_save: must be an integer >= 2, got {n_save!r}")
+        ts = np.linspace(0.0, float(t1), int(n_save))
+    else:
+        ts = np.asarray(ts, dtype=float)
+        if ts.ndim != 1 or ts.size < 1 or ts[0] < 0 or np.any(np.diff(ts) < 0) or not np.all(np.isfinite(ts)):
+            raise ValueError(f"ts: expected increasing finite times >= 0, got {ts.tolist()!r}")
+        if ts[0] != 0.0:
+            ts = np.concatenate([[0.0], ts])
+        if not np.isclose(ts[-1], t1):
+            raise ValueError(f"ts: the last saved time {ts[-1]!r} must equal t1 = {t1!r}")
+    if energy0 is not None:
+        e = np.broadcast_to(np.asarray(energy0, dtype=float), (scene.n,))
+        if not np.all(np.isfinite(e)) or np.any(e < 0):
+            raise ValueError(f"energy0: must be finite and >= 0, got {e.tolist()!r}")
+    if phase0 is not None:
+        p = np.broadcast_to(np.asarray(phase0, dtype=float), (scene.n - 1,))
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"phase0: must be finite, got {p.tolist()!r}")
+
+    model = PowerBalance(scene, regularisation)
+    y0 = model.initial_state(energy0, phase0)
+    ts = jnp.asarray(ts)
+    start = time.perf_counter()
+    if solver == "paper":
+        drift = 2.0 if phase_drift is None else phase_drift
+        sol = solve_paper(model, y0, ts, refinement=refinement, rates=rates, phase_drift=drift, phase_update=phase_update, **solver_options)
+    elif solver in SOLVERS:
+        if phase_drift not in (None, 1.0):
+            model = PowerBalance(scene, regularisation, phase_drift=float(phase_drift))
+        sol = solve_adaptive(model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=max_steps, **solver_options)
+    else:
+        raise ValueError(f"solver: unknown {solver!r}; choose 'paper' or one of {', '.join(SOLVERS)}")
+    wall = time.perf_counter() - start
+    return Result(
+        ts=sol.ts,
+        state=sol.ys,
+        model=model,
+        steps=sol.steps,
+        rejected_steps=sol.rejected,
+        rhs_evaluations=sol.nfev,
+        status=sol.status,
+        message=sol.message,
+        solver=sol.method,
+        wall_time=wall,
+    )

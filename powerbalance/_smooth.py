@@ -1,0 +1,54 @@
+"""Smooth stand-ins for the kinks and singularities of the paper's relations.
+
+Each has a named width; ``docs/model.md`` shows the solution converging as the widths shrink.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+__all__ = ["Regularisation", "smooth_positive_part", "floored_sqrt"]
+
+
+class Regularisation(eqx.Module):
+    """Widths of the smooth regularisations, each relative to the pair's threshold energy Ŝ₀.
+
+    - ``onset_width``: the collision onset max(Ê − Ŝ₀, 0) is replaced by the hyperbolic
+      smooth maximum of width ``onset_width·Ŝ₀`` (notes, item 4).
+    - ``phase_width``: the phase equation's 1/(s·sin θ̂) is replaced by
+      s·sin θ̂ / ((s·sin θ̂)² + w²) with w = ``phase_width·Ŝ₀`` (notes, item 5).
+    - ``energy_floor``: √(EᵣEᵣ₊₁) is replaced by √(EᵣEᵣ₊₁ + e²) − e with
+      e = ``energy_floor·Ŝ₀``, so that it and its gradient are finite at rest (notes, item 6).
+
+    All three vanish in the limit of zero width; none is a tolerance of the integrator.
+    """
+
+    onset_width: float = 1e-3
+    phase_width: float = 1e-3
+    energy_floor: float = 1e-6
+
+    def __check_init__(self):
+        for name in ("onset_width", "phase_width", "energy_floor"):
+            value = getattr(self, name)
+            try:
+                ok = float(value) > 0 and jnp.isfinite(value)
+            except TypeError:  # traced
+                ok = True
+            if not ok:
+                raise ValueError(f"Regularisation.{name}: must be > 0 and finite, got {value!r}")
+
+
+def smooth_positive_part(x: Float[ArrayLike, "..."], width: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
+    """(x + √(x² + w²))/2: a smooth max(x, 0), above it everywhere, within w/2 of it at 0.
+
+    Its tail for x → −∞ is w²/(4|x|), algebraic, so it never underflows to zero and its square
+    root has a finite gradient everywhere.
+    """
+    return 0.5 * (x + jnp.sqrt(x * x + width * width))
+
+
+def floored_sqrt(x: Float[ArrayLike, "..."], floor: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
+    """√(x + e²) − e for x ≥ 0: zero at zero, with slope at most 1/(2e), and ≤ √x."""
+    return jnp.sqrt(x + floor * floor) - floor

@@ -1,0 +1,119 @@
+"""Adaptive integration of any smooth right-hand side with diffrax."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, PyTree
+
+from ._solution import Solution, SolveError
+
+__all__ = ["SOLVERS", "solve_adaptive"]
+
+SOLVERS: dict[str, Callable[[], diffrax.AbstractSolver]] = {
+    "tsit5": diffrax.Tsit5,
+    "dopri5": diffrax.Dopri5,
+    "dopri8": diffrax.Dopri8,
+    "bosh3": diffrax.Bosh3,
+    "heun": diffrax.Heun,
+    "ralston": diffrax.Ralston,
+    "midpoint": diffrax.Midpoint,
+    "kvaerno3": diffrax.Kvaerno3,
+    "kvaerno4": diffrax.Kvaerno4,
+    "kvaerno5": diffrax.Kvaerno5,
+    "kencarp3": diffrax.KenCarp3,
+    "kencarp4": diffrax.KenCarp4,
+    "kencarp5": diffrax.KenCarp5,
+}
+
+
+@eqx.filter_jit
+def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
+    term = diffrax.ODETerm(vector_field)
+    return diffrax.diffeqsolve(
+        term,
+        solver,
+        t0=0.0,
+        t1=ts[-1],
+        dt0=dt0,
+        y0=y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        throw=False,
+    )
+
+
+def solve_adaptive(
+    vector_field: Callable[[Any, PyTree, Any], PyTree],
+    y0: PyTree[Float[Array, "..."]],
+    ts: Float[Array, " T"],
+    method: str = "tsit5",
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    max_steps: int = 100_000,
+    dt0: float | None = None,
+    pcoeff: float = 0.0,
+    icoeff: float = 1.0,
+    dcoeff: float = 0.0,
+) -> Solution:
+    """Integrate dy/dt = ``vector_field(t, y, None)`` from ``ts[0] = 0`` to ``ts[-1]``, saving at
+    ``ts``, with the diffrax solver ``method`` (a key of :data:`SOLVERS`) and a PID step-size
+    controller (``pcoeff``, ``icoeff``, ``dcoeff``; the defaults are diffrax's integral
+    controller). ``vector_field`` is any ``equinox.Module`` or function; it is traced, not
+    specialised, so one compile serves every scene of the same shape.
+
+    Raises :class:`SolveError` if the solve stops early (step budget spent, step size
+    collapsed, non-finite state), naming the reason and the time reached.
+    """
+    if method not in SOLVERS:
+        raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: must be > 0 and finite, got {value!r}")
+    if not (isinstance(max_steps, (int, np.integer)) and max_steps > 0):
+        raise ValueError(f"max_steps: must be a positive integer, got {max_steps!r}")
+    ts = jnp.asarray(ts, dtype=float)
+    solver = SOLVERS[method]()
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=pcoeff, icoeff=icoeff, dcoeff=dcoeff)
+    sol = _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, int(max_steps))
+    ok = sol.result == diffrax.RESULTS.successful
+    stats = {k: int(v) for k, v in sol.stats.items() if jnp.ndim(v) == 0}
+    if not bool(ok):
+        reached = np.asarray(sol.ts)
+        finite = reached[np.isfinite(reached)]
+        where = f"last saved time {finite[-1]:.6g} s" if finite.size else "before the first saved time"
+        raise SolveError(
+            f"{method} stopped before t1 = {float(ts[-1]):.6g} s: {sol.result} "
+            f"({where}; {stats.get('num_accepted_steps', '?')} accepted, "
+            f"{stats.get('num_rejected_steps', '?')} rejected steps, max_steps = {max_steps})"
+        )
+    leaves = jax.tree_util.tree_leaves(sol.ys)
+    if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
+        raise SolveError(f"{method}: the solution holds NaN or infinity although the solver reported success")
+    return Solution(
+        ts=sol.ts,
+        ys=sol.ys,
+        steps=stats["num_accepted_steps"],
+        rejected=stats["num_rejected_steps"],
+        nfev=stats["num_steps"] * _stages(solver) + 1,
+        status=0,
+        message="reached t1",
+        method=method,
+        stats=stats,
+    )
+
+
+def _stages(solver: diffrax.AbstractSolver) -> int:
+    """Right-hand-side evaluations per attempted step of an explicit Runge–Kutta solver (FSAL
+    counted once); implicit solvers report their own counts in ``stats``."""
+    tableau = getattr(solver, "tableau", None)
+    if tableau is None:
+        return 1
+    stages = len(tableau.c) + 1
+    return stages - 1 if getattr(tableau, "fsal", False) else stages

@@ -1,0 +1,164 @@
+"""The fixed-step scheme of the paper's §4, reimplemented as printed.
+
+Each step has length dt = (mean over the pairs of the half-cycle time tᵣ, eq. 41)/K, recomputed
+from the current state; K = 1 is the paper's own step, a larger K refines it. Energies and work
+accumulators advance by explicit (Euler) increments, eq. (62). The difference phase advances
+through its cosine, eq. (65), with the drift term cos(θ̂ + f ω̂ dt) − cos θ̂ (f = 2 as printed,
+f = 1 as eq. 33), the cosine clipped to [−1, 1], and the angle recovered on the branch the phase
+is drifting along (notes, item 5: ``arccos`` alone folds the phase into [0, π]).
+
+The scheme asks the model only for rates (:meth:`powerbalance.PowerBalance.rates`): it knows
+nothing of collisions.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._solution import Solution, SolveError
+
+__all__ = ["solve_paper"]
+
+
+def _branch_angle(cos_new: Float[Array, " p"], predicted: Float[Array, " p"]) -> Float[Array, " p"]:
+    """The angle with cosine ``cos_new`` nearest to ``predicted``: ±arccos(c) + 2πk."""
+    base = jnp.arccos(cos_new)
+    turns = jnp.round(predicted / (2 * jnp.pi)) * 2 * jnp.pi
+    candidates = jnp.stack(
+        [turns + base, turns - base, turns + 2 * jnp.pi - base, turns - 2 * jnp.pi + base]
+    )
+    best = jnp.argmin(jnp.abs(candidates - predicted), axis=0)
+    return jnp.take_along_axis(candidates, best[None], axis=0)[0]
+
+
+@eqx.filter_jit
+def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
+    from powerbalance._energy import cos_phase_partials  # eq. (65)'s partial derivatives
+
+    t1 = ts[-1]
+    omega_hat = model.omega[:-1] - model.omega[1:]
+    floor = model.regularisation.energy_floor * model.threshold
+    free_half = jnp.pi / model.omega
+
+    def step_length(rates):
+        t_r = rates.half_cycle_time
+        mean = jnp.mean(t_r) if t_r.shape[0] else jnp.mean(free_half)
+        return mean / refinement
+
+    def advance(t, y):
+        r = model.rates(y, convention)
+        dt = jnp.minimum(step_length(r), t1 - t)
+        dy = r.state
+        energy = y.energy + dt * dy.energy
+        # eq. (65): d cos θ̂ from dEᵣ, dEᵣ₊₁, dÊ = −D̂ (per collision, at the collision rate),
+        # and the drift term.
+        d_l, d_r, d_hat = cos_phase_partials(y.energy[:-1], y.energy[1:], r.difference_energy, floor)
+        cos_old = jnp.cos(y.phase)
+        d_cos = (
+            d_l * dt * dy.energy[:-1]
+            + d_r * dt * dy.energy[1:]
+            - d_hat * dt * r.difference_energy_loss
+            + jnp.cos(y.phase + drift * omega_hat * dt)
+            - cos_old
+        )
+        if phase_update == "cosine":
+            cos_new = jnp.clip(cos_old + d_cos, -1.0, 1.0)
+            phase = _branch_angle(cos_new, y.phase + drift * omega_hat * dt)
+        else:  # the model's smooth θ̂ equation, stepped like the energies
+            phase = y.phase + dt * (dy.phase + (drift - model.phase_drift) * omega_hat)
+        new = type(y)(
+            energy,
+            phase,
+            y.collision_work + dt * dy.collision_work,
+            y.internal_work + dt * dy.internal_work,
+            y.input_work + dt * dy.input_work,
+        )
+        return t + dt, new
+
+    def interpolate(t_a, y_a, t_b, y_b, t):
+        w = jnp.where(t_b > t_a, (t - t_a) / jnp.where(t_b > t_a, t_b - t_a, 1.0), 1.0)
+        return jax.tree_util.tree_map(lambda a, b: a + w * (b - a), y_a, y_b)
+
+    out = jax.tree_util.tree_map(lambda x: jnp.zeros((ts.shape[0],) + x.shape, x.dtype), y0)
+    out = jax.tree_util.tree_map(lambda o, x: o.at[0].set(x), out, y0)
+
+    def cond(carry):
+        t, _, _, steps, _ = carry
+        return (t < t1) & (steps < max_steps)
+
+    def body(carry):
+        t, y, j, steps, out = carry
+        t_new, y_new = advance(t, y)
+
+        def save_cond(c):
+            jj, _ = c
+            return (jj < ts.shape[0]) & (ts[jj] <= t_new)
+
+        def save_body(c):
+            jj, o = c
+            yi = interpolate(t, y, t_new, y_new, ts[jj])
+            o = jax.tree_util.tree_map(lambda oo, x: oo.at[jj].set(x), o, yi)
+            return jj + 1, o
+
+        j, out = jax.lax.while_loop(save_cond, save_body, (j, out))
+        return t_new, y_new, j, steps + 1, out
+
+    t, y, j, steps, out = jax.lax.while_loop(cond, body, (ts[0], y0, jnp.asarray(1), jnp.asarray(0), out))
+    return t, y, j, steps, out
+
+
+def solve_paper(
+    model: Any,
+    y0: Any,
+    ts: Float[Array, " T"],
+    refinement: int = 1,
+    rates: Literal["printed", "model"] = "printed",
+    phase_drift: float = 2.0,
+    phase_update: Literal["cosine", "phase"] = "cosine",
+    max_steps: int = 1_000_000,
+) -> Solution:
+    """Step ``model`` (a :class:`powerbalance.PowerBalance`) from ``y0`` at ``ts[0] = 0`` to
+    ``ts[-1]`` with the scheme of §4, saving (by linear interpolation between steps) at ``ts``.
+
+    ``refinement``: K, steps of dt/K. ``rates``: ``"printed"`` (eq. 1 as printed: each
+    oscillator sees its collisions at its own rate; the books then do not close) or ``"model"``
+    (one rate per collision, as the adaptive solve). ``phase_drift``: the factor f of ω̂ in the
+    drift term, 2 as printed in eqs. (64)–(65), 1 as eq. (33). ``phase_update``: ``"cosine"``
+    (eq. 65, clipped, as printed) or ``"phase"`` (an explicit step of the model's regularised θ̂
+    equation, so that the scheme and the adaptive solve differ only as integrators).
+    """
+    if isinstance(refinement, bool) or not isinstance(refinement, (int, np.integer)) or refinement < 1:
+        raise ValueError(f"refinement: must be an integer >= 1, got {refinement!r}")
+    if rates not in ("printed", "model"):
+        raise ValueError(f"rates: expected 'printed' or 'model', got {rates!r}")
+    if not (np.isfinite(phase_drift) and phase_drift > 0):
+        raise ValueError(f"phase_drift: must be > 0, got {phase_drift!r}")
+    if phase_update not in ("cosine", "phase"):
+        raise ValueError(f"phase_update: expected 'cosine' or 'phase', got {phase_update!r}")
+    ts = jnp.asarray(ts, dtype=float)
+    t, y, j, steps, out = _run(model, y0, ts, float(refinement), rates, float(phase_drift), phase_update, int(max_steps))
+    steps = int(steps)
+    if float(t) < float(ts[-1]) or int(j) < ts.shape[0]:
+        raise SolveError(
+            f"paper scheme stopped at t = {float(t):.6g} s before t1 = {float(ts[-1]):.6g} s: "
+            f"max_steps = {max_steps} spent"
+        )
+    if not all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(out)):
+        raise SolveError("paper scheme: the solution holds NaN or infinity")
+    return Solution(
+        ts=ts,
+        ys=out,
+        steps=steps,
+        rejected=0,
+        nfev=steps,
+        status=0,
+        message="reached t1",
+        method=f"paper(K={refinement}, rates={rates}, drift={phase_drift:g}, phase={phase_update})",
+        stats={"refinement": refinement, "rates": rates, "phase_drift": phase_drift, "phase_update": phase_update},
+    )

@@ -60,10 +60,14 @@ def contact_time(t_c_max: Float[Array, " p"], beta_hat2: Float[Array, " p"]) -> 
     """Eq. (39): t_cᵣ = t̂_cᵣ √(1 − 1/√(1 + β̂ᵣ²)) (s).
 
     Written as √(x/(√(1+x)(1+√(1+x)))) with x = β̂², which is the same number without the
-    cancellation of 1 − 1/√(1+x) at small x.
+    cancellation of 1 − 1/√(1+x) at small x. Below the onset the collision energy, and so x,
+    decays exponentially (``smooth_positive_part``) and √x with it; where x has underflowed to
+    exactly 0 the `where` only keeps the gradient finite (its limit there is 0).
     """
-    root = jnp.sqrt(1 + beta_hat2)
-    return t_c_max * jnp.sqrt(beta_hat2 / (root * (1 + root)))
+    positive = beta_hat2 > 0
+    x = jnp.where(positive, beta_hat2, 1.0)
+    root = jnp.sqrt(1 + x)
+    return jnp.where(positive, t_c_max * jnp.sqrt(x / (root * (1 + root))), 0.0)
 
 
 def half_cycle_time(

@@ -56,7 +56,7 @@ def _check_values(name: str, arr: np.ndarray, positive: bool) -> None:
     if bad.any():
         rule = "> 0" if positive else ">= 0"
         i = int(np.argmax(bad))
-        raise ValueError(f"{name}[{i}]: must be {rule}, got {arr[i]!r}")
+        raise ValueError(f"{name}[{i}]: must be {rule}, got {float(arr[i])!r}")
 
 
 class Scene(eqx.Module):

@@ -6,6 +6,7 @@ Each has a named width; ``docs/model.md`` shows the solution converging as the w
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -15,7 +16,7 @@ __all__ = ["Regularisation", "smooth_positive_part", "floored_sqrt"]
 class Regularisation(eqx.Module):
     """Widths of the smooth regularisations, each relative to the pair's threshold energy Ŝ₀.
 
-    - ``onset_width``: the collision onset max(Ê − Ŝ₀, 0) is replaced by the hyperbolic
+    - ``onset_width``: the collision onset max(Ê − Ŝ₀, 0) is replaced by the softplus
       smooth maximum of width ``onset_width·Ŝ₀`` (notes, item 4).
     - ``phase_width``: the phase equation's 1/(s·sin θ̂) is replaced by
       s·sin θ̂ / ((s·sin θ̂)² + w²) with w = ``phase_width·Ŝ₀`` (notes, item 5).
@@ -41,12 +42,16 @@ class Regularisation(eqx.Module):
 
 
 def smooth_positive_part(x: Float[ArrayLike, "..."], width: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
-    """(x + √(x² + w²))/2: a smooth max(x, 0), above it everywhere, within w/2 of it at 0.
+    """w·softplus(x/w) = w·log(1 + eˣᐟʷ): a smooth max(x, 0), above it everywhere, w·log 2 at 0.
 
-    Its tail for x → −∞ is w²/(4|x|), algebraic, so it never underflows to zero and its square
-    root has a finite gradient everywhere.
+    Its tail for x → −∞ is w·e^{−|x|/w}: below the threshold by more than a few widths there is
+    no collision at all, whatever the threshold's size. (An algebraic tail such as
+    (x + √(x² + w²))/2 leaves w²/4|x|, which for a gap that never closes is a spurious collision
+    energy growing with the threshold.) The square root of the result, used by the contact time,
+    behaves as e^{x/2w} and is smooth; where the tail underflows to 0 its gradient is guarded in
+    :func:`powerbalance.collision.contact_time`.
     """
-    return 0.5 * (x + jnp.sqrt(x * x + width * width))
+    return width * jax.nn.softplus(x / width)
 
 
 def floored_sqrt(x: Float[ArrayLike, "..."], floor: Float[ArrayLike, "..."]) -> Float[Array, "..."]:

@@ -1,0 +1,112 @@
+"""Command line: ``powerbalance run`` and ``powerbalance presets``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="powerbalance", description="Power balance of a row of colliding oscillators.")
+    sub = p.add_subparsers(dest="command")
+    run = sub.add_parser("run", help="simulate a scene (default: the reference scene for 12 s)")
+    run.add_argument("scene", nargs="?", help="scene TOML file")
+    run.add_argument("--preset", help="a built-in scene (see `powerbalance presets`)")
+    run.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
+    run.add_argument("--solver", default=None, help="tsit5 (default), dopri5, dopri8, bosh3, kvaerno5, ..., or paper")
+    run.add_argument("--rtol", type=float, default=None, help="relative tolerance of an adaptive solver")
+    run.add_argument("--atol", type=float, default=None, help="absolute tolerance of an adaptive solver")
+    run.add_argument("--refinement", type=int, default=1, help="paper scheme: K, steps of dt/K")
+    run.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    run.add_argument("--plot", metavar="FILE.png", help="write the paper's Figs. 7-9 as one PNG")
+    sub.add_parser("presets", help="list the built-in scenes")
+    return p
+
+
+def _table(summary: dict) -> str:
+    n = summary["n"]
+    lines = [
+        f"scene {summary['scene']}  n = {n}  t1 = {summary['t1']:g} s  solver {summary['solver']}",
+        "",
+        f"{'oscillator':>10} {'final energy (J)':>17} {'internal work (J)':>18}",
+    ]
+    for r in range(n):
+        lines.append(f"{r + 1:>10} {summary['final_energy'][r]:>17.6g} {summary['internal_work'][r]:>18.6g}")
+    if n > 1:
+        lines += ["", f"{'pair':>10} {'collision work (J)':>19}"]
+        for r in range(n - 1):
+            lines.append(f"{f'{r + 1}-{r + 2}':>10} {summary['collision_work'][r]:>19.6g}")
+    lines += [
+        "",
+        f"input work          {summary['input_work']:.6g} J",
+        f"internal work       {sum(summary['internal_work']):.6g} J",
+        f"collision work      {sum(summary['collision_work']):.6g} J",
+        f"books closing error {summary['balance_error']:.3g} J (input - stored - dissipated)",
+        f"steps               {summary['steps']} ({summary['rejected_steps']} rejected)",
+        f"wall time           {summary['wall_time_s']:.3g} s (including compilation)",
+    ]
+    return "\n".join(lines)
+
+
+def _run(args) -> int:
+    from ._io import load_scene, preset
+    from ._simulate import DEFAULT_SOLVER, simulate
+
+    if args.scene and args.preset:
+        raise ValueError("give a scene file or --preset, not both")
+    scene = load_scene(args.scene) if args.scene else preset(args.preset or "reference")
+    options = {}
+    if args.rtol is not None:
+        options["rtol"] = args.rtol
+    if args.atol is not None:
+        options["atol"] = args.atol
+    solver = args.solver or DEFAULT_SOLVER
+    if solver == "paper":
+        if options:
+            raise ValueError("--rtol/--atol apply to adaptive solvers, not to the paper scheme")
+        options["refinement"] = args.refinement
+    result = simulate(scene, args.t1, solver=solver, **options)
+    summary = result.summary()
+    print(json.dumps(summary) if args.json else _table(summary))
+    if args.plot:
+        from ._plot import plot_result
+
+        plot_result(result, args.plot)
+        if not args.json:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    command = args.command or "run"
+    if command == "run" and args.command is None:
+        args = _parser().parse_args(["run"])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            if command == "presets":
+                from ._io import preset, preset_names
+
+                for name in preset_names():
+                    s = preset(name)
+                    print(
+                        f"{name:<22} n = {s.n}  gap = {float(s.gap[0]):g} m  "
+                        f"k_c = {float(s.contact_stiffness[0]):g} N/m  eta_c = {float(s.contact_loss_factor[0]):g}"
+                    )
+                return 0
+            return _run(args)
+    except Exception as e:  # one clear line, non-zero exit
+        from solvers import SolveError
+
+        kind = "solve failed" if isinstance(e, SolveError) else "error"
+        print(f"powerbalance: {kind}: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

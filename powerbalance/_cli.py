@@ -20,6 +20,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--solver", default=None, help="tsit5 (default), dopri5, dopri8, bosh3, kvaerno5, ..., or paper")
     run.add_argument("--rtol", type=float, default=None, help="relative tolerance of an adaptive solver")
     run.add_argument("--atol", type=float, default=None, help="absolute tolerance of an adaptive solver")
+    run.add_argument("--max-steps", type=int, default=None, help="step budget (adaptive default 100000)")
     run.add_argument("--refinement", type=int, default=1, help="paper scheme: K, steps of dt/K")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     run.add_argument("--plot", metavar="FILE.png", help="write the paper's Figs. 7-9 as one PNG")
@@ -64,9 +65,11 @@ def _run(args) -> int:
         options["rtol"] = args.rtol
     if args.atol is not None:
         options["atol"] = args.atol
+    if args.max_steps is not None:
+        options["max_steps"] = args.max_steps
     solver = args.solver or DEFAULT_SOLVER
     if solver == "paper":
-        if options:
+        if "rtol" in options or "atol" in options:
             raise ValueError("--rtol/--atol apply to adaptive solvers, not to the paper scheme")
         options["refinement"] = args.refinement
     result = simulate(scene, args.t1, solver=solver, **options)

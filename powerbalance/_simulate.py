@@ -28,7 +28,7 @@ def simulate(
     solver: str = DEFAULT_SOLVER,
     rtol: float = 1e-8,
     atol: float = 1e-12,
-    max_steps: int = 100_000,
+    max_steps: int | None = None,
     ts: Float[ArrayLike, " T"] | None = None,
     n_save: int = 241,
     energy0: Float[ArrayLike, " n"] | None = None,
@@ -43,7 +43,8 @@ def simulate(
     """Integrate the power balance of ``scene`` from t = 0 to ``t1`` (s).
 
     ``solver``: a diffrax solver by name (``tsit5`` — the default —, ``dopri5``, ``dopri8``,
-    ``bosh3``, ``kvaerno5``, …; adaptive, with ``rtol``, ``atol``, ``max_steps``) or ``"paper"``,
+    ``bosh3``, ``kvaerno5``, …; adaptive, with ``rtol``, ``atol``, ``max_steps``, default
+    100 000) or ``"paper"``,
     the fixed-step scheme of §4 (``refinement`` K, ``rates`` ``"printed"`` or ``"model"``,
     ``phase_drift`` 2 as printed or 1 as eq. 33, ``phase_update`` ``"cosine"`` as printed or
     ``"phase"``; its defaults are the scheme as printed).
@@ -81,11 +82,12 @@ def simulate(
     start = time.perf_counter()
     if solver == "paper":
         drift = 2.0 if phase_drift is None else phase_drift
-        sol = solve_paper(model, y0, ts, refinement=refinement, rates=rates, phase_drift=drift, phase_update=phase_update, **solver_options)
+        steps = {} if max_steps is None else {"max_steps": max_steps}
+        sol = solve_paper(model, y0, ts, refinement=refinement, rates=rates, phase_drift=drift, phase_update=phase_update, **steps, **solver_options)
     elif solver in SOLVERS:
         if phase_drift not in (None, 1.0):
             model = PowerBalance(scene, regularisation, phase_drift=float(phase_drift))
-        sol = solve_adaptive(model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=max_steps, **solver_options)
+        sol = solve_adaptive(model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=100_000 if max_steps is None else max_steps, **solver_options)
     else:
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper' or one of {', '.join(SOLVERS)}")
     wall = time.perf_counter() - start

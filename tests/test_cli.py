@@ -1,0 +1,83 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from powerbalance._cli import main
+
+
+def test_run_json_has_the_documented_keys(capsys):
+    assert main(["run", "--preset", "reference", "--json", "--t1", "12"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("scene", "solver", "t1", "n", "input_work", "internal_work", "collision_work", "final_energy",
+                "balance_error", "steps", "wall_time_s"):
+        assert key in out
+    assert out["scene"] == "reference" and out["n"] == 5 and out["t1"] == 12.0
+    assert len(out["internal_work"]) == 5 and len(out["collision_work"]) == 4
+    assert out["input_work"] == pytest.approx(1.5, rel=1e-12)
+    closing = out["input_work"] - sum(out["final_energy"]) - sum(out["internal_work"]) - sum(out["collision_work"])
+    assert abs(closing) < 1e-12 and abs(out["balance_error"]) < 1e-12
+
+
+def test_default_run_prints_a_table(capsys):
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    assert "scene reference" in out and "collision work" in out and "books closing error" in out
+    assert out.count("\n") > 15
+
+
+def test_paper_solver_and_plot(tmp_path, capsys):
+    png = tmp_path / "figs.png"
+    assert main(["run", "--preset", "narrow_gap", "--solver", "paper", "--json", "--plot", str(png)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["solver"].startswith("paper(K=1")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_scene_file(tmp_path, capsys):
+    f = tmp_path / "two.toml"
+    f.write_text("""name = "two"
+[oscillators]
+mass = 1.0
+stiffness = [10.0, 14.0]
+loss_factor = 0.1
+[contacts]
+gap = 0.05
+stiffness = 100.0
+loss_factor = 1.0
+[excitation]
+psd = 0.1
+band = [0.0, 5.0]
+wave_speed = 1.0
+""")
+    assert main(["run", str(f), "--json", "--t1", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scene"] == "two" and out["n"] == 2 and len(out["collision_work"]) == 1
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["run", "missing.toml"], "No such file"),
+        (["run", "--preset", "nope"], "unknown name 'nope'"),
+        (["run", "--t1", "-1"], "t1"),
+        (["run", "--solver", "rk4"], "solver: unknown"),
+        (["run", "--max-steps", "5"], "solve failed: tsit5 stopped before t1 = 12 s"),
+    ],
+)
+def test_errors_print_one_line_and_exit_nonzero(argv, message, capsys):
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip()
+    assert message in err and err.count("\n") == 0 and err.startswith("powerbalance:")
+
+
+def test_presets_command(capsys):
+    assert main(["presets"]) == 0
+    out = capsys.readouterr().out
+    assert [line.split()[0] for line in out.splitlines()] == ["reference", "narrow_gap", "soft_contact", "low_contact_damping"]
+
+
+def test_console_script_entry_point():
+    proc = subprocess.run([sys.executable, "-m", "powerbalance", "presets"], capture_output=True, text=True)
+    assert proc.returncode == 0 and "reference" in proc.stdout

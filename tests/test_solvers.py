@@ -1,0 +1,100 @@
+"""The two integrators: the adaptive diffrax solve and the paper's fixed-step scheme."""
+
+import numpy as np
+import pytest
+
+import powerbalance as pb
+from helpers import paper, reference_solution
+
+REF = pb.preset("reference")
+KS = (1, 2, 4, 8, 16, 32, 64, 128, 256)
+
+
+def _total(r):
+    return float(r.total_collision_work[-1])
+
+
+def test_paper_scheme_converges_at_first_order():
+    """With the model's options (one rate per collision, drift ω̂, the θ̂ equation), the §4
+    scheme and the adaptive solve differ only as integrators: the error in total collision work
+    at t₁ = 12 s falls as 1/K."""
+    exact = _total(reference_solution("reference"))
+    errors = np.array([abs(_total(paper("reference", K, "model", 1.0, "phase")) - exact) / exact for K in KS])
+    order = -np.polyfit(np.log(KS), np.log(errors), 1)[0]
+    assert 0.9 < order < 1.15, (order, errors)
+    assert errors[-1] < 2e-4
+    local = np.log2(errors[:-1] / errors[1:])
+    assert np.all(local > 0.8), local
+
+
+def test_paper_scheme_steps_at_the_mean_half_cycle():
+    r = paper("reference", 1)
+    # no contact: mean of π/ω_i over the pairs ≈ 0.91 s; in contact tᵣ ≥ π/ω̂_i ≈ 0.22 s
+    assert 12.0 / 0.92 < r.steps < 12.0 / 0.2
+    assert paper("reference", 4).steps >= 4 * r.steps - 8
+
+
+def test_paper_scheme_as_printed_reports_its_books_defect():
+    """Printed rates: collision r leaves oscillator r and enters r+1 at different rates, so
+    the books do not close; the one-rate model closes them to round-off."""
+    printed = paper("reference", 1)
+    defect = float(printed.balance_error[-1]) / float(printed.input_work[-1].sum())
+    assert abs(defect) > 1e-3
+    model = paper("reference", 1, "model", 2.0)
+    assert abs(float(model.balance_error[-1])) < 1e-12
+
+
+def test_paper_scheme_cosine_update_clips_and_keeps_the_branch():
+    """Pairs 1 and 4 drift downward (ω̂ < 0): the phase continues below 0 instead of
+    folding back into [0, π]."""
+    r = pb.simulate(REF, 12.0, solver="paper", n_save=25)
+    phase = np.asarray(r.phase)
+    assert phase[-1, 0] < -0.5 and phase[-1, 3] < -0.5
+    assert phase[-1, 1] > 0.5 and phase[-1, 2] > 0.5
+    e_hat = np.asarray(r.difference_energy)
+    assert np.all(e_hat >= 0)
+
+
+@pytest.mark.parametrize("method", ["dopri5", "bosh3", "kvaerno5"])
+def test_adaptive_solvers_by_name_agree(method):
+    exact = _total(reference_solution("reference"))
+    r = pb.simulate(REF, 12.0, solver=method, rtol=1e-8, atol=1e-11, n_save=2)
+    assert abs(_total(r) - exact) / exact < 1e-5
+    assert r.steps > 0 and r.status == 0
+
+
+def test_default_solver_accuracy():
+    exact = _total(reference_solution("reference"))
+    r = pb.simulate(REF, 12.0, n_save=2)
+    assert r.solver == "tsit5" == pb.DEFAULT_SOLVER
+    assert abs(_total(r) - exact) / exact < 1e-6
+
+
+def test_failed_solve_raises_with_reason_and_place():
+    with pytest.raises(pb.SolveError, match=r"max_steps = 5.*|max_steps"):
+        pb.simulate(REF, 12.0, max_steps=5, n_save=2)
+    with pytest.raises(pb.SolveError, match="max_steps = 3"):
+        pb.simulate(REF, 12.0, solver="paper", max_steps=3, n_save=2)
+
+
+def test_bad_solver_arguments():
+    with pytest.raises(ValueError, match="solver: unknown 'rk4'"):
+        pb.simulate(REF, 1.0, solver="rk4")
+    with pytest.raises(ValueError, match="rtol"):
+        pb.simulate(REF, 1.0, rtol=-1.0)
+    with pytest.raises(ValueError, match="refinement"):
+        pb.simulate(REF, 1.0, solver="paper", refinement=0)
+    with pytest.raises(ValueError, match="t1"):
+        pb.simulate(REF, float("nan"))
+    with pytest.raises(ValueError, match="energy0"):
+        pb.simulate(REF, 1.0, energy0=-1.0)
+
+
+def test_both_return_the_same_result_type():
+    a = pb.simulate(REF, 2.0, n_save=5)
+    b = pb.simulate(REF, 2.0, solver="paper", n_save=5)
+    assert type(a) is type(b) is pb.Result
+    for field in ("ts", "energy", "phase", "difference_energy", "collision_work", "internal_work", "input_work"):
+        assert np.shape(getattr(a, field)) == np.shape(getattr(b, field))
+    np.testing.assert_array_equal(a.ts, b.ts)
+    assert isinstance(b.steps, int) and b.status == 0

@@ -39,7 +39,11 @@ def sum_energy(
 def cos_phase(
     e_left: Float[Array, " p"], e_right: Float[Array, " p"], e_hat: Float[Array, " p"], floor: Float[Array, " p"]
 ) -> Float[Array, " p"]:
-    """Eq. (63): cos θ̂ = (Eᵣ + Eᵣ₊₁ − 2Ê)/(2√(EᵣEᵣ₊₁)); unbounded, not clipped."""
+    """Eq. (63): cos θ̂ = (Eᵣ + Eᵣ₊₁ − 2Ê)/(2√(EᵣEᵣ₊₁)); unbounded, not clipped.
+
+    The denominator is √(EᵣEᵣ₊₁ + e²) so that it never vanishes; this is the inverse of
+    :func:`difference_energy` up to terms of order e/√(EᵣEᵣ₊₁).
+    """
     s = geometric_mean_energy(e_left, e_right, floor) + floor
     return (e_left + e_right - 2 * e_hat) / (2 * s)
 

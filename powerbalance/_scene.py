@@ -37,7 +37,10 @@ def _as_array(name: str, value: Any, size: int, what: str) -> Float[Array, " siz
     if not _is_concrete(value):
         arr = jnp.asarray(value, dtype=float)
         return jnp.broadcast_to(arr, (size,)) if arr.ndim == 0 else arr
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number or a list of numbers, got {value!r}") from None
     if arr.ndim == 0:
         arr = np.full((size,), float(arr))
     elif arr.ndim != 1 or arr.shape[0] != size:
@@ -107,8 +110,11 @@ class Scene(eqx.Module):
                     "must be given (n = ...)"
                 )
             n = n_from_lists[0]
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"n: the number of oscillators must be an integer >= 1, got {n!r}")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or (
+            n_from_lists and n != n_from_lists[0]
+        ):
+            lists = f" matching the per-oscillator lists ({n_from_lists[0]})" if n_from_lists else ""
+            raise ValueError(f"n: the number of oscillators must be an integer >= 1{lists}, got {n!r}")
         n = int(n)
         self.name = str(name)
         for field, _ in _OSCILLATOR_FIELDS:
@@ -216,7 +222,10 @@ class Scene(eqx.Module):
 
 
 def _scalar(name: str, value: Any) -> float:
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number, got {value!r}") from None
     if arr.ndim != 0:
         raise ValueError(f"{name}: expected a single number, got {np.asarray(value).tolist()!r}")
     x = float(arr)

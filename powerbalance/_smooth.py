@@ -5,6 +5,8 @@ Each has a named width; ``docs/model.md`` shows the solution converging as the w
 
 from __future__ import annotations
 
+import math
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -39,6 +41,18 @@ class Regularisation(eqx.Module):
                 ok = True
             if not ok:
                 raise ValueError(f"Regularisation.{name}: must be > 0 and finite, got {value!r}")
+        try:
+            w, e = float(self.onset_width), float(self.energy_floor)
+        except TypeError:  # traced
+            return
+        # At rest the smooth collision energy is w·Ŝ₀·log(1 + e^{-1/w}); the internal-dissipation
+        # share stays below what an oscillator holds only while that is below the energy floor.
+        if w * math.log1p(math.exp(-1.0 / w)) > e:
+            raise ValueError(
+                f"Regularisation.onset_width: {w!r} is too wide for energy_floor = {e!r}: the smooth "
+                "collision energy at rest, onset_width·log(1 + exp(-1/onset_width))·Ŝ₀, must not exceed "
+                "energy_floor·Ŝ₀ (keep onset_width below about 0.05)"
+            )
 
 
 def smooth_positive_part(x: Float[ArrayLike, "..."], width: Float[ArrayLike, "..."]) -> Float[Array, "..."]:

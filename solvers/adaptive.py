@@ -26,9 +26,6 @@ SOLVERS: dict[str, Callable[[], diffrax.AbstractSolver]] = {
     "kvaerno3": diffrax.Kvaerno3,
     "kvaerno4": diffrax.Kvaerno4,
     "kvaerno5": diffrax.Kvaerno5,
-    "kencarp3": diffrax.KenCarp3,
-    "kencarp4": diffrax.KenCarp4,
-    "kencarp5": diffrax.KenCarp5,
 }
 
 
@@ -80,7 +77,11 @@ def solve_adaptive(
         raise ValueError(f"max_steps: must be a positive integer, got {max_steps!r}")
     ts = jnp.asarray(ts, dtype=float)
     solver = SOLVERS[method]()
-    controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=pcoeff, icoeff=icoeff, dcoeff=dcoeff)
+    # Tolerances and coefficients as arrays: traced, so that one compile serves every value.
+    controller = diffrax.PIDController(
+        rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float), pcoeff=jnp.asarray(pcoeff, float),
+        icoeff=jnp.asarray(icoeff, float), dcoeff=jnp.asarray(dcoeff, float),
+    )
     sol = _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, int(max_steps))
     ok = sol.result == diffrax.RESULTS.successful
     stats = {k: int(v) for k, v in sol.stats.items() if jnp.ndim(v) == 0}

@@ -165,3 +165,21 @@ def test_scene_is_a_pytree_for_jit_grad_vmap():
     gaps = jnp.array([0.05, 0.1, 0.2])
     batched = jax.vmap(lambda d: threshold_sum(s.replace(gap=d)))(gaps)
     np.testing.assert_allclose(batched, [threshold_sum(s.replace(gap=float(d))) for d in gaps], rtol=1e-13)
+
+
+def test_non_numbers_and_bad_n_are_named():
+    with pytest.raises(ValueError, match="stiffness: expected a number or a list of numbers"):
+        pb.Scene(**kwargs(stiffness=["a", "b"]))
+    with pytest.raises(ValueError, match="psd: expected a number"):
+        pb.Scene(**kwargs(psd="x"))
+    with pytest.raises(ValueError, match=r"n: .*matching the per-oscillator lists \(3\), got 4"):
+        pb.Scene(**kwargs(), n=4)
+    with pytest.raises(ValueError, match="n: .*got 'three'"):
+        pb.Scene(**kwargs(stiffness=10.0), n="three")
+
+
+def test_regularisation_widths_are_checked():
+    with pytest.raises(ValueError, match="phase_width"):
+        pb.Regularisation(phase_width=0.0)
+    with pytest.raises(ValueError, match="onset_width: 0.2 is too wide"):
+        pb.Regularisation(onset_width=0.2)

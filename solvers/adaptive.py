@@ -58,11 +58,13 @@ def solve_adaptive(
     pcoeff: float = 0.0,
     icoeff: float = 1.0,
     dcoeff: float = 0.0,
+    dtmin: float | None = None,
 ) -> Solution:
     """Integrate dy/dt = ``vector_field(t, y, None)`` from ``ts[0] = 0`` to ``ts[-1]``, saving at
     ``ts``, with the diffrax solver ``method`` (a key of :data:`SOLVERS`) and a PID step-size
     controller (``pcoeff``, ``icoeff``, ``dcoeff``; the defaults are diffrax's integral
-    controller). ``vector_field`` is any ``equinox.Module`` or function; it is traced, not
+    controller). ``dtmin``: a step-size floor; a step that would fall below it ends the solve
+    with an error (step-size collapse) instead of spending the step budget. ``vector_field`` is any ``equinox.Module`` or function; it is traced, not
     specialised, so one compile serves every scene of the same shape.
 
     Raises :class:`SolveError` if the solve stops early (step budget spent, step size
@@ -81,14 +83,22 @@ def solve_adaptive(
     controller = diffrax.PIDController(
         rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float), pcoeff=jnp.asarray(pcoeff, float),
         icoeff=jnp.asarray(icoeff, float), dcoeff=jnp.asarray(dcoeff, float),
+        dtmin=None if dtmin is None else jnp.asarray(dtmin, float),
+        force_dtmin=False,
     )
     sol = _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, int(max_steps))
     ok = sol.result == diffrax.RESULTS.successful
     stats = {k: int(v) for k, v in sol.stats.items() if jnp.ndim(v) == 0}
     if not bool(ok):
-        reached = np.asarray(sol.ts)
-        finite = reached[np.isfinite(reached)]
-        where = f"last saved time {finite[-1]:.6g} s" if finite.size else "before the first saved time"
+        reached = np.isfinite(np.asarray(sol.ts))
+        wanted = np.asarray(ts)
+        k = int(reached.sum())
+        if k == 0:
+            where = f"before {wanted[min(1, wanted.size - 1)]:.6g} s, nothing saved"
+        elif k < wanted.size:
+            where = f"between the saved times {wanted[k - 1]:.6g} s and {wanted[k]:.6g} s"
+        else:
+            where = "at t1"
         raise SolveError(
             f"{method} stopped before t1 = {float(ts[-1]):.6g} s: {sol.result} "
             f"({where}; {stats.get('num_accepted_steps', '?')} accepted, "

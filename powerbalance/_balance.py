@@ -58,6 +58,7 @@ class Rates(eqx.Module):
 
     state: State  # d/dt of every state component (phase: the model's smooth θ̂ equation)
     difference_energy_loss: Float[Array, " p"]  # −dÊ/dt from collisions alone (W), eq. (65)
+    collision_energy_rate: Float[Array, " n"]  # the collisions' part of dEᵣ/dt (W), eq. (59)
     half_cycle_time: Float[Array, " p"]  # tᵣ (s), eq. (41)
     difference_energy: Float[Array, " p"]  # Ê (J)
 
@@ -68,11 +69,22 @@ class PowerBalance(eqx.Module):
 
     ``phase_drift`` multiplies ω̂ in the drift of the difference phase: 1 is eq. (33), which the
     model uses; 2 is the printed eq. (64)–(65) (notes, table).
+
+    ``phase_turning`` says which energy changes turn the phase at fixed Ê through eq. (63):
+    ``"all"`` (default) every term of eq. (62), as eq. (64) is printed; ``"collisions"`` the
+    collisions' transfer and loss only, the reading under which the phase follows eq. (33) until
+    the first collision, as §5.1 says it does. ``docs/model.md`` ("The zero-width limit") gives
+    what each does to the answer.
     """
 
     scene: Scene
     regularisation: Regularisation = Regularisation()
     phase_drift: float = eqx.field(static=True, default=1.0)
+    phase_turning: str = eqx.field(static=True, default="all")
+
+    def __check_init__(self):
+        if self.phase_turning not in ("collisions", "all"):
+            raise ValueError(f"phase_turning: expected 'collisions' or 'all', got {self.phase_turning!r}")
 
     # -- constants ---------------------------------------------------------------------------
     @property
@@ -83,6 +95,21 @@ class PowerBalance(eqx.Module):
     def threshold(self) -> Float[Array, " n-1"]:
         """Ŝ₀ᵣ (J), eq. (34)."""
         return col.threshold_energy(pair.interaction_stiffness(self.scene.stiffness), self.scene.gap)
+
+    @property
+    def energy_scale(self) -> Float[Array, " n-1"]:
+        """A typical energy of each pair (J), the scale of the phase width and the energy floor:
+        the mean over the pair of the free steady energies Pᵣ/(ηᵣωᵣ) (no collisions), or the
+        threshold Ŝ₀ where that is zero or infinite (no excitation, no damping). It depends on
+        the parameters only, never on the state."""
+        s = self.scene
+        p = self.input_power()
+        lam = s.loss_factor * self.omega
+        damped = lam > 0
+        free = jnp.where(damped, p / jnp.where(damped, lam, 1.0), jnp.inf)
+        pair_free = 0.5 * (free[:-1] + free[1:])
+        valid = jnp.isfinite(pair_free) & (pair_free > 0)
+        return jnp.where(valid, jnp.where(valid, pair_free, 1.0), self.threshold)
 
     def input_power(self) -> Float[Array, " n"]:
         s = self.scene
@@ -107,7 +134,7 @@ class PowerBalance(eqx.Module):
 
     def difference_energy(self, energy: Float[Array, "... n"], phase: Float[Array, "... n-1"]) -> Float[Array, "... n-1"]:
         """Ê of every pair (J), eq. (31b)/(63); broadcasts over leading axes."""
-        floor = self.regularisation.energy_floor * self.threshold
+        floor = self.regularisation.energy_floor * self.energy_scale
         return en.difference_energy(energy[..., :-1], energy[..., 1:], phase, floor)
 
     # -- the collision of each pair ------------------------------------------------------------
@@ -118,7 +145,7 @@ class PowerBalance(eqx.Module):
         k_i = pair.interaction_stiffness(k)
         omega_i = pair.interaction_frequency(m, k)
         s0 = col.threshold_energy(k_i, s.gap)
-        e_hat = en.difference_energy(energy[:-1], energy[1:], phase, reg.energy_floor * s0)
+        e_hat = en.difference_energy(energy[:-1], energy[1:], phase, reg.energy_floor * self.energy_scale)
         t_hat = smooth_positive_part(e_hat - s0, reg.onset_width * s0)
         beta2 = col.impact_ratio_squared(t_hat, s0)
         omega_hat_i = col.contact_frequency(omega_i, s.contact_stiffness, k_i)
@@ -159,8 +186,8 @@ class PowerBalance(eqx.Module):
         e, th = y.energy, y.phase
         omega = self.omega
         p = self.input_power()
-        s0 = self.threshold
-        floor = reg.energy_floor * s0
+        scale = self.energy_scale
+        floor = reg.energy_floor * scale
         pt = self.pair_terms(e, th)
 
         if convention == "model":
@@ -209,19 +236,20 @@ class PowerBalance(eqx.Module):
         # changing at fixed Ê turn θ̂ through eq. (63). The 1/(s sin θ̂) of that turn is
         # regularised (notes, item 5).
         e_l, e_r = e[:-1], e[1:]
-        root = jnp.sqrt(e_l * e_r + floor * floor)
+        root = jnp.sqrt(en.admissible_product(e_l, e_r, floor) + floor * floor)
         geo = root - floor
         ds_dl = 0.5 * e_r / root
         ds_dr = 0.5 * e_l / root
         cos_th, sin_th = jnp.cos(th), jnp.sin(th)
         e_hat_loss = nu * pt.loss
-        forcing = -e_hat_loss - (0.5 - cos_th * ds_dl) * d_energy[:-1] - (0.5 - cos_th * ds_dr) * d_energy[1:]
+        turning = collision_gain if self.phase_turning == "collisions" else d_energy
+        forcing = -e_hat_loss - (0.5 - cos_th * ds_dl) * turning[:-1] - (0.5 - cos_th * ds_dr) * turning[1:]
         lever = geo * sin_th
-        width = reg.phase_width * s0
+        width = reg.phase_width * scale
         d_phase = self.phase_drift * pair.difference_frequency(omega) + forcing * lever / (lever * lever + width * width)
 
         dy = State(d_energy, d_phase, d_collision, d_internal, p)
-        return Rates(dy, e_hat_loss, pt.half_cycle_time, pt.difference_energy)
+        return Rates(dy, e_hat_loss, collision_gain, pt.half_cycle_time, pt.difference_energy)
 
     def vector_field(self, t: float, y: State, args: object = None) -> State:
         """dy/dt of the state, the smooth right-hand side integrated by the adaptive solvers."""

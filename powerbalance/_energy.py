@@ -7,14 +7,24 @@ from jaxtyping import Array, Float
 
 from ._smooth import floored_sqrt
 
-__all__ = ["geometric_mean_energy", "difference_energy", "sum_energy", "cos_phase", "cos_phase_partials"]
+__all__ = ["admissible_product", "geometric_mean_energy", "difference_energy", "sum_energy", "cos_phase", "cos_phase_partials"]
+
+
+def admissible_product(
+    e_left: Float[Array, " p"], e_right: Float[Array, " p"], floor: Float[Array, " p"]
+) -> Float[Array, " p"]:
+    """EᵣEᵣ₊₁, kept above −e²/2 so that a round-off-negative energy (−1e-20 J from a solver's
+    step) cannot take the square root of a negative number. For admissible states (E ≥ 0) the
+    `where` takes its first branch, the identity, with its gradient."""
+    x = e_left * e_right
+    return jnp.where(x > -0.5 * floor * floor, x, -0.5 * floor * floor)
 
 
 def geometric_mean_energy(
     e_left: Float[Array, " p"], e_right: Float[Array, " p"], floor: Float[Array, " p"]
 ) -> Float[Array, " p"]:
     """s = √(EᵣEᵣ₊₁) (J), floored at rest (``Regularisation.energy_floor``)."""
-    return floored_sqrt(e_left * e_right, floor)
+    return floored_sqrt(admissible_product(e_left, e_right, floor), floor)
 
 
 def difference_energy(

@@ -16,14 +16,19 @@ __all__ = ["Regularisation", "smooth_positive_part", "floored_sqrt"]
 
 
 class Regularisation(eqx.Module):
-    """Widths of the smooth regularisations, each relative to the pair's threshold energy Ŝ₀.
+    """Widths of the smooth regularisations, dimensionless: the onset width relative to the
+    pair's threshold energy Ŝ₀, the other two relative to its energy scale
+    (:attr:`powerbalance.PowerBalance.energy_scale`, the free steady energy), so that neither a
+    wide gap (large Ŝ₀) nor a narrow one (small Ŝ₀) makes them large or small against the
+    energies the pair actually holds.
 
     - ``onset_width``: the collision onset max(Ê − Ŝ₀, 0) is replaced by the softplus
       smooth maximum of width ``onset_width·Ŝ₀`` (notes, item 4).
     - ``phase_width``: the phase equation's 1/(s·sin θ̂) is replaced by
-      s·sin θ̂ / ((s·sin θ̂)² + w²) with w = ``phase_width·Ŝ₀`` (notes, item 5).
+      s·sin θ̂ / ((s·sin θ̂)² + w²) with w = ``phase_width`` × energy scale (notes, item 5).
     - ``energy_floor``: √(EᵣEᵣ₊₁) is replaced by √(EᵣEᵣ₊₁ + e²) − e with
-      e = ``energy_floor·Ŝ₀``, so that it and its gradient are finite at rest (notes, item 6).
+      e = ``energy_floor`` × energy scale, so that it and its gradient are finite at rest
+      (notes, item 6).
 
     All three vanish in the limit of zero width; none is a tolerance of the integrator.
     """

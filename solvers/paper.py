@@ -43,7 +43,7 @@ def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
 
     t1 = ts[-1]
     omega_hat = model.omega[:-1] - model.omega[1:]
-    floor = model.regularisation.energy_floor * model.threshold
+    floor = model.regularisation.energy_floor * model.energy_scale
     free_half = jnp.pi / model.omega
 
     def step_length(rates):
@@ -60,9 +60,10 @@ def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
         # and the drift term.
         d_l, d_r, d_hat = cos_phase_partials(y.energy[:-1], y.energy[1:], r.difference_energy, floor)
         cos_old = jnp.cos(y.phase)
+        turning = dy.energy if model.phase_turning == "all" else r.collision_energy_rate
         d_cos = (
-            d_l * dt * dy.energy[:-1]
-            + d_r * dt * dy.energy[1:]
+            d_l * dt * turning[:-1]
+            + d_r * dt * turning[1:]
             - d_hat * dt * r.difference_energy_loss
             + jnp.cos(y.phase + drift * omega_hat * dt)
             - cos_old
@@ -88,9 +89,13 @@ def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
     out = jax.tree_util.tree_map(lambda x: jnp.zeros((ts.shape[0],) + x.shape, x.dtype), y0)
     out = jax.tree_util.tree_map(lambda o, x: o.at[0].set(x), out, y0)
 
+    def admissible(y):
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(y)]))
+        return finite & jnp.all(y.energy >= 0)
+
     def cond(carry):
-        t, _, _, steps, _ = carry
-        return (t < t1) & (steps < max_steps)
+        t, y, _, steps, _ = carry
+        return (t < t1) & (steps < max_steps) & admissible(y)
 
     def body(carry):
         t, y, j, steps, out = carry
@@ -130,8 +135,8 @@ def solve_paper(
     oscillator sees its collisions at its own rate; the books then do not close) or ``"model"``
     (one rate per collision, as the adaptive solve). ``phase_drift``: the factor f of ω̂ in the
     drift term, 2 as printed in eqs. (64)–(65), 1 as eq. (33). ``phase_update``: ``"cosine"``
-    (eq. 65, clipped, as printed) or ``"phase"`` (an explicit step of the model's regularised θ̂
-    equation, so that the scheme and the adaptive solve differ only as integrators).
+    (eq. 65, clipped, as printed) or ``"phase"`` (an explicit step of the model's regularised θ̂ equation, so that the scheme and
+    the adaptive solve differ only as integrators).
     """
     if isinstance(refinement, bool) or not isinstance(refinement, (int, np.integer)) or refinement < 1:
         raise ValueError(f"refinement: must be an integer >= 1, got {refinement!r}")
@@ -144,6 +149,13 @@ def solve_paper(
     ts = jnp.asarray(ts, dtype=float)
     t, y, j, steps, out = _run(model, y0, ts, float(refinement), rates, float(phase_drift), phase_update, int(max_steps))
     steps = int(steps)
+    energy = np.asarray(y.energy)
+    if not (np.all(np.isfinite(energy)) and np.all(energy >= 0)):
+        bad = int(np.argmax(~np.isfinite(energy) | (energy < 0)))
+        raise SolveError(
+            f"paper scheme: step {steps} (ending at t = {float(t):.6g} s) took E[{bad}] to {energy[bad]!r}: "
+            f"the explicit step is too long for this scene; increase refinement (K = {refinement})"
+        )
     if float(t) < float(ts[-1]) or int(j) < ts.shape[0]:
         raise SolveError(
             f"paper scheme stopped at t = {float(t):.6g} s before t1 = {float(ts[-1]):.6g} s: "

@@ -27,16 +27,29 @@ def total(r: pb.Result) -> float:
     return float(r.total_collision_work[-1])
 
 
+# Below a phase width of about 1e-7 the pinned phases make the problem stiff: explicit solvers
+# spend any step budget, so those rows use the implicit Kvaerno5 at a looser tolerance.
+STIFF = dict(solver="kvaerno5", rtol=1e-7, atol=1e-10, n_save=2)
+
+
 def regularisation_table() -> list[dict]:
     rows = []
     defaults = pb.Regularisation()
-    for field in ("onset_width", "phase_width", "energy_floor"):
-        start = getattr(defaults, field)
-        for w in [start * 10.0**-k for k in range(4)]:
+    sweeps = {
+        "onset_width": [1e-3, 1e-4, 1e-5, 1e-6],
+        "phase_width": [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9],
+        "energy_floor": [1e-6, 1e-7, 1e-8, 1e-9],
+    }
+    for field, values in sweeps.items():
+        for w in values:
             reg = pb.Regularisation(**{field: w})
-            row = {"width": field, "value": w}
+            options = STIFF if field == "phase_width" and w < 1e-7 else TIGHT
+            row = {"width": field, "value": w, "solver": options["solver"]}
             for name in pb.preset_names():
-                row[name] = total(pb.simulate(pb.preset(name), T1, regularisation=reg, max_steps=400_000, **TIGHT))
+                try:
+                    row[name] = total(pb.simulate(pb.preset(name), T1, regularisation=reg, max_steps=300_000, **options))
+                except pb.SolveError:
+                    row[name] = "did not finish"
             rows.append(row)
     return rows
 

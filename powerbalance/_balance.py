@@ -58,7 +58,6 @@ class Rates(eqx.Module):
 
     state: State  # d/dt of every state component (phase: the model's smooth θ̂ equation)
     difference_energy_loss: Float[Array, " p"]  # −dÊ/dt from collisions alone (W), eq. (65)
-    collision_energy_rate: Float[Array, " n"]  # the collisions' part of dEᵣ/dt (W), eq. (59)
     half_cycle_time: Float[Array, " p"]  # tᵣ (s), eq. (41)
     difference_energy: Float[Array, " p"]  # Ê (J)
 
@@ -70,21 +69,12 @@ class PowerBalance(eqx.Module):
     ``phase_drift`` multiplies ω̂ in the drift of the difference phase: 1 is eq. (33), which the
     model uses; 2 is the printed eq. (64)–(65) (notes, table).
 
-    ``phase_turning`` says which energy changes turn the phase at fixed Ê through eq. (63):
-    ``"all"`` (default) every term of eq. (62), as eq. (64) is printed; ``"collisions"`` the
-    collisions' transfer and loss only, the reading under which the phase follows eq. (33) until
-    the first collision, as §5.1 says it does. ``docs/model.md`` ("The zero-width limit") gives
-    what each does to the answer.
     """
 
     scene: Scene
     regularisation: Regularisation = Regularisation()
     phase_drift: float = eqx.field(static=True, default=1.0)
-    phase_turning: str = eqx.field(static=True, default="all")
 
-    def __check_init__(self):
-        if self.phase_turning not in ("collisions", "all"):
-            raise ValueError(f"phase_turning: expected 'collisions' or 'all', got {self.phase_turning!r}")
 
     # -- constants ---------------------------------------------------------------------------
     @property
@@ -201,22 +191,10 @@ class PowerBalance(eqx.Module):
             raise ValueError(f"convention: expected 'model' or 'printed', got {convention!r}")
 
         # Collision r: oscillator r gains −X − D̂/2, oscillator r+1 gains X − D̂/2 (eq. 59).
-        gain_left = nu_left * (-pt.transfer - 0.5 * pt.loss)
-        gain_right = nu_right * (pt.transfer - 0.5 * pt.loss)
-        zero = jnp.zeros(1)
-        collision_gain = jnp.concatenate([gain_left, zero]) + jnp.concatenate([zero, gain_right])
-
-        # Internal dissipation, eq. (61) in the form that meets eq. (3a) at onset (notes, item 4):
-        # the part T̂ of each difference energy above the threshold stops dissipating in the
-        # oscillators' hysteresis; oscillator r carries the share Eᵣ/(2(Eᵣ + E_other)) of it,
-        # 1/4 for equal energies as in eq. (60), and never more than it holds.
-        share_left = e[:-1] / (2 * (e[:-1] + e[1:] + floor))
-        share_right = e[1:] / (2 * (e[:-1] + e[1:] + floor))
-        relief = jnp.concatenate([share_left * pt.collision_energy, zero]) + jnp.concatenate(
-            [zero, share_right * pt.collision_energy]
+        collision_gain = pair.to_oscillators(
+            nu_left * (-pt.transfer - 0.5 * pt.loss), nu_right * (pt.transfer - 0.5 * pt.loss)
         )
-        hysteresis = s.loss_factor * omega * (e - relief)
-
+        hysteresis = osc.internal_dissipation(s.loss_factor, omega, e, pt.collision_energy, floor)
         d_energy = p - hysteresis + collision_gain
 
         # Booking (notes, item 3): D̂ leaves the oscillators once, through the gains above; the
@@ -227,9 +205,7 @@ class PowerBalance(eqx.Module):
         lost_left = 0.5 * nu_left * pt.loss
         lost_right = 0.5 * nu_right * pt.loss
         d_collision = c_share * (lost_left + lost_right)
-        d_internal = hysteresis + (
-            jnp.concatenate([(1 - c_share) * lost_left, zero]) + jnp.concatenate([zero, (1 - c_share) * lost_right])
-        )
+        d_internal = hysteresis + pair.to_oscillators((1 - c_share) * lost_left, (1 - c_share) * lost_right)
 
         # Difference phase (docs/model.md, "The phase equation"): Ê changes only by the drift of
         # θ̂ (eq. 33) and by the collision loss (eq. 65, dÊ = −D̂ per collision); the energies
@@ -242,14 +218,13 @@ class PowerBalance(eqx.Module):
         ds_dr = 0.5 * e_l / root
         cos_th, sin_th = jnp.cos(th), jnp.sin(th)
         e_hat_loss = nu * pt.loss
-        turning = collision_gain if self.phase_turning == "collisions" else d_energy
-        forcing = -e_hat_loss - (0.5 - cos_th * ds_dl) * turning[:-1] - (0.5 - cos_th * ds_dr) * turning[1:]
+        forcing = -e_hat_loss - (0.5 - cos_th * ds_dl) * d_energy[:-1] - (0.5 - cos_th * ds_dr) * d_energy[1:]
         lever = geo * sin_th
         width = reg.phase_width * scale
         d_phase = self.phase_drift * pair.difference_frequency(omega) + forcing * lever / (lever * lever + width * width)
 
         dy = State(d_energy, d_phase, d_collision, d_internal, p)
-        return Rates(dy, e_hat_loss, collision_gain, pt.half_cycle_time, pt.difference_energy)
+        return Rates(dy, e_hat_loss, pt.half_cycle_time, pt.difference_energy)
 
     def vector_field(self, t: float, y: State, args: object = None) -> State:
         """dy/dt of the state, the smooth right-hand side integrated by the adaptive solvers."""

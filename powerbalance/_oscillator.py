@@ -5,7 +5,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-__all__ = ["natural_frequency", "input_power", "free_dissipation"]
+from ._pair import to_oscillators
+
+__all__ = ["natural_frequency", "input_power", "free_dissipation", "internal_dissipation"]
 
 
 def natural_frequency(mass: Float[Array, " n"], stiffness: Float[Array, " n"]) -> Float[Array, " n"]:
@@ -34,3 +36,26 @@ def free_dissipation(
 ) -> Float[Array, " n"]:
     """Eq. (3a): Ḋᵣ = ηᵣ ωᵣ Eᵣ (W), the internal dissipation of an oscillator out of contact."""
     return loss_factor * omega * energy
+
+
+def internal_dissipation(
+    loss_factor: Float[Array, " n"],
+    omega: Float[Array, " n"],
+    energy: Float[Array, " n"],
+    collision_energy: Float[Array, " n-1"],
+    floor: Float[Array, " n-1"],
+) -> Float[Array, " n"]:
+    """Eq. (61) in the form that meets eq. (3a) at the onset (notes, item 4) (W):
+
+    Ḋᵣ = ηᵣωᵣ (Eᵣ − Σ_pairs σᵣ T̂),  σᵣ = Eᵣ / (2(Eᵣ + E_other + e)),
+
+    the sum over the one or two pairs of oscillator r. Out of contact (T̂ = 0) this is eq. (3a).
+    In contact the part T̂ of each difference energy above the threshold no longer dissipates
+    in the hysteresis of the oscillators (it goes to the collision); what remains is eq. (61)'s
+    sum-motion term plus its threshold term πηŜ₀/2 per cycle, at the free cycle rate ω/2π, with
+    eq. (60) taken as an identity. The share σᵣ is 1/4 for equal energies, as eq. (60) has it, and
+    never more than oscillator r holds, so Ḋᵣ ≥ 0.
+    """
+    total = energy[:-1] + energy[1:] + floor
+    relief = to_oscillators(energy[:-1] / (2 * total) * collision_energy, energy[1:] / (2 * total) * collision_energy)
+    return loss_factor * omega * (energy - relief)

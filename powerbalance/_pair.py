@@ -17,6 +17,7 @@ __all__ = [
     "interaction_loss_factor",
     "difference_frequency",
     "initial_phase",
+    "to_oscillators",
 ]
 
 
@@ -81,3 +82,10 @@ def initial_phase(
     """Eq. (66) as read in the notes: θ̂₀ᵣ = ωᵣΔᵣ/c, the wave's travel time across the gap
     times the frequency (the printed ωᵣc/Δᵣ is not a phase dimensionally)."""
     return omega[:-1] * gap / wave_speed
+
+
+def to_oscillators(on_left: Float[Array, " n-1"], on_right: Float[Array, " n-1"]) -> Float[Array, " n"]:
+    """Per-oscillator sums of per-pair terms: oscillator r receives ``on_left[r]`` from pair r (of
+    which it is the left member) and ``on_right[r-1]`` from pair r−1."""
+    zero = jnp.zeros(1, dtype=on_left.dtype)
+    return jnp.concatenate([on_left, zero]) + jnp.concatenate([zero, on_right])

@@ -34,7 +34,6 @@ def simulate(
     energy0: Float[ArrayLike, " n"] | None = None,
     phase0: Float[ArrayLike, " n-1"] | None = None,
     regularisation: Regularisation = Regularisation(),
-    phase_turning: str = "all",
     refinement: int = 1,
     rates: str = "printed",
     phase_drift: float | None = None,
@@ -50,9 +49,8 @@ def simulate(
     ``phase_drift`` 2 as printed or 1 as eq. 33, ``phase_update`` ``"cosine"`` as printed or
     ``"phase"``; its defaults are the scheme as printed).
     ``ts``: saved times (default ``n_save`` evenly spaced in [0, t1]). ``energy0``, ``phase0``:
-    the initial state (default at rest, with the phases of eq. 66). ``regularisation`` and
-    ``phase_turning``: the model's widths and which energy changes turn the phase
-    (:class:`PowerBalance`).
+    the initial state (default at rest, with the phases of eq. 66). ``regularisation``: the model's
+    widths.
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
@@ -79,7 +77,7 @@ def simulate(
         if not np.all(np.isfinite(p)):
             raise ValueError(f"phase0: must be finite, got {p.tolist()!r}")
 
-    model = PowerBalance(scene, regularisation, phase_turning=phase_turning)
+    model = PowerBalance(scene, regularisation)
     y0 = model.initial_state(energy0, phase0)
     ts = jnp.asarray(ts)
     start = time.perf_counter()
@@ -89,7 +87,7 @@ def simulate(
         sol = solve_paper(model, y0, ts, refinement=refinement, rates=rates, phase_drift=drift, phase_update=phase_update, **steps, **solver_options)
     elif solver in SOLVERS:
         if phase_drift not in (None, 1.0):
-            model = PowerBalance(scene, regularisation, phase_drift=float(phase_drift), phase_turning=phase_turning)
+            model = PowerBalance(scene, regularisation, phase_drift=float(phase_drift))
         sol = solve_adaptive(model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=100_000 if max_steps is None else max_steps, **solver_options)
     else:
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper' or one of {', '.join(SOLVERS)}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from typing import Any, Callable
 
 import diffrax
@@ -15,18 +16,27 @@ from ._solution import Solution, SolveError
 
 __all__ = ["SOLVERS", "solve_adaptive"]
 
-SOLVERS: dict[str, Callable[[], diffrax.AbstractSolver]] = {
-    "tsit5": diffrax.Tsit5,
-    "dopri5": diffrax.Dopri5,
-    "dopri8": diffrax.Dopri8,
-    "bosh3": diffrax.Bosh3,
-    "heun": diffrax.Heun,
-    "ralston": diffrax.Ralston,
-    "midpoint": diffrax.Midpoint,
-    "kvaerno3": diffrax.Kvaerno3,
-    "kvaerno4": diffrax.Kvaerno4,
-    "kvaerno5": diffrax.Kvaerno5,
-}
+def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
+    """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
+    lower-case class name (``tsit5``, ``dopri5``, ``dopri8``, ``bosh3``, ``kvaerno5``, …).
+    Split (IMEX) and stochastic solvers, which need a ``MultiTerm``, are left out."""
+    found = {}
+    for name in dir(diffrax):
+        cls = getattr(diffrax, name)
+        if not (inspect.isclass(cls) and issubclass(cls, diffrax.AbstractAdaptiveSolver)):
+            continue
+        if name.startswith("Abstract") or inspect.isabstract(cls):
+            continue
+        try:
+            solver = cls()
+        except TypeError:  # needs arguments (a wrapper such as HalfSolver)
+            continue
+        if solver.term_structure is diffrax.AbstractTerm:
+            found[name.lower()] = cls
+    return found
+
+
+SOLVERS: dict[str, type[diffrax.AbstractSolver]] = _ode_solvers()
 
 
 @eqx.filter_jit

@@ -60,10 +60,9 @@ def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
         # and the drift term.
         d_l, d_r, d_hat = cos_phase_partials(y.energy[:-1], y.energy[1:], r.difference_energy, floor)
         cos_old = jnp.cos(y.phase)
-        turning = dy.energy if model.phase_turning == "all" else r.collision_energy_rate
         d_cos = (
-            d_l * dt * turning[:-1]
-            + d_r * dt * turning[1:]
+            d_l * dt * dy.energy[:-1]
+            + d_r * dt * dy.energy[1:]
             - d_hat * dt * r.difference_energy_loss
             + jnp.cos(y.phase + drift * omega_hat * dt)
             - cos_old

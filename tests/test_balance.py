@@ -29,9 +29,10 @@ SCENES = {
     "stiff contact 1e6": REF.replace(contact_stiffness=1e6),
     "soft contact 0.1": REF.replace(contact_stiffness=0.1),
     "no damping": REF.replace(loss_factor=0.0, contact_loss_factor=0.0),
-    "n = 2": REF.replace(mass=[1.0, 1.0], stiffness=[10.0, 14.0], loss_factor=0.1) if False else pb.Scene(
-        mass=1.0, stiffness=[10.0, 14.0], loss_factor=0.1, gap=0.1, contact_stiffness=100.0,
-        contact_loss_factor=1.0, psd=0.1, band=[0, 5], wave_speed=1.0),
+    "n = 2": pb.Scene(mass=1.0, stiffness=[10.0, 14.0], loss_factor=0.1, gap=0.1, contact_stiffness=100.0,
+                      contact_loss_factor=1.0, psd=0.1, band=[0, 5], wave_speed=1.0),
+    "gap 1e-4": REF.replace(gap=1e-4),
+    "gap 1e3": REF.replace(gap=1e3),
 }
 
 
@@ -66,6 +67,37 @@ def test_rhs_and_jacobian_finite_at_special_states(scene_name):
         f, jac = _rhs_and_jacobian(model, y)
         assert _finite(f), f"{scene_name}: non-finite right-hand side at {label}"
         assert _finite(jac), f"{scene_name}: non-finite Jacobian at {label}"
+
+
+def _random_scene(rng, n):
+    mass = rng.uniform(0.8, 1.2, n)
+    return pb.Scene(
+        mass=mass, stiffness=mass * rng.uniform(8.0, 16.0, n), loss_factor=rng.choice([0.0, 0.05, 0.2], n),
+        gap=rng.choice([1e-4, 0.01, 0.1, 1.0], n - 1), contact_stiffness=10.0 ** rng.uniform(-1, 6, n - 1),
+        contact_loss_factor=rng.choice([0.0, 0.1, 1.0, 10.0], n - 1), psd=rng.choice([0.0, 0.1]),
+        band=rng.choice([[0.0, 5.0], [0.55, 5.0]]), wave_speed=rng.uniform(0.5, 5.0),
+    )
+
+
+def test_rhs_smooth_and_books_exact_at_random_states_and_scenes():
+    """Random admissible scenes (unequal masses, zero loss factors, no excitation, a band that
+    leaves some oscillators out, gaps 1e-4 to 1 m, contacts 0.1 to 1e6 N/m) and states: the
+    right-hand side and its Jacobian are finite, every rate of work is non-negative, an empty
+    oscillator never loses energy, and the books close at each state to round-off."""
+    rng = np.random.default_rng(7)
+    for _ in range(12):
+        n = int(rng.choice([2, 3, 7]))
+        model = pb.PowerBalance(_random_scene(rng, n))
+        for _ in range(6):
+            e = rng.choice([0.0, 1e-12, 0.01, 0.1, 10.0], n) * rng.uniform(0.5, 1.5, n)
+            th = rng.choice([0.0, np.pi, -np.pi, 1e-9, rng.uniform(-4, 4)], n - 1)
+            f, jac = _rhs_and_jacobian(model, model.initial_state(e, th))
+            assert _finite(f) and _finite(jac), (model.scene, e, th)
+            books = f.input_work.sum() - f.energy.sum() - f.internal_work.sum() - f.collision_work.sum()
+            scale = float(jnp.abs(f.energy).sum() + f.input_work.sum() + f.internal_work.sum()) + 1e-30
+            assert abs(float(books)) <= 1e-12 * scale
+            assert np.all(np.asarray(f.collision_work) >= 0) and np.all(np.asarray(f.internal_work) >= 0)
+            assert np.all(np.asarray(f.energy)[e == 0] >= 0)
 
 
 def test_rhs_is_continuously_differentiable_across_onset():
@@ -117,8 +149,31 @@ def test_no_collisions_gives_the_free_oscillator():
     lam = 0.1 * np.sqrt(np.array([10.0, 14.0, 12.0, 10.0, 14.0]))
     exact = 0.025 / lam * (1 - np.exp(-lam * t))
     np.testing.assert_allclose(np.asarray(r.energy)[1:], exact, rtol=1e-8)
-    np.testing.assert_allclose(exact[-1] / (1 - np.exp(-lam * 12.0)), [0.0791, 0.0668, 0.0722, 0.0791, 0.0668], atol=1e-4)
     assert float(jnp.max(r.collision_work)) < 1e-12
+    # the notes' steady energies P/(ηω), reached by a long solve
+    late = pb.simulate(scene, 150.0, n_save=2)
+    np.testing.assert_allclose(late.energy[-1], [0.0791, 0.0668, 0.0722, 0.0791, 0.0668], atol=1e-4)
+
+
+def test_one_oscillator_solve_is_the_free_oscillator():
+    one = pb.Scene(mass=2.0, stiffness=[18.0], loss_factor=0.05, gap=[], contact_stiffness=[],
+                   contact_loss_factor=[], psd=0.2, band=[0, 5], wave_speed=1.0)
+    r = pb.simulate(one, 20.0, rtol=1e-12, atol=1e-15, n_save=11)
+    lam = 0.05 * 3.0
+    exact = (2.0 * 0.2 / 4) / lam * (1 - np.exp(-lam * np.asarray(r.ts)[1:]))
+    np.testing.assert_allclose(np.asarray(r.energy)[1:, 0], exact, rtol=1e-8)
+    assert r.phase.shape == (11, 0) and r.collision_work.shape == (11, 0)
+    assert abs(float(r.balance_error[-1])) < 1e-13
+
+
+def test_random_scenes_solve_with_energies_non_negative_and_books_closed():
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        scene = _random_scene(rng, int(rng.choice([2, 3])))
+        r = pb.simulate(scene, 6.0, solver="kvaerno5", rtol=1e-6, atol=1e-10, n_save=61, max_steps=50_000)
+        scale = float(jnp.sum(r.input_work[-1])) + 1e-12
+        assert float(jnp.min(r.energy)) >= -1e-12 * max(scale, 1.0), scene
+        assert abs(float(r.balance_error[-1])) <= 1e-9 * max(scale, 1e-3)
 
 
 def test_no_excitation_decays_from_initial_energy():
@@ -149,14 +204,27 @@ def test_state_holds_only_what_the_scene_needs():
     assert len(jax.tree_util.tree_leaves(r.state)) == 5
 
 
-def test_regularisation_widths_converge():
-    """Total collision work changes less and less as each width shrinks (docs/model.md table)."""
-    base = float(pb.simulate(REF, 12.0, rtol=1e-10, atol=1e-13, n_save=2).total_collision_work[-1])
-    for field in ("onset_width", "phase_width"):
-        values = []
-        for w in (1e-3, 1e-4, 1e-5):
-            reg = pb.Regularisation(**{field: w})
-            values.append(float(pb.simulate(REF, 12.0, rtol=1e-10, atol=1e-13, n_save=2, regularisation=reg).total_collision_work[-1]))
-        assert abs(values[0] - base) < 1e-9
-        d1, d2 = abs(values[1] - values[0]), abs(values[2] - values[1])
-        assert d2 < d1 and d1 < 2e-4 * base, (field, values)
+def _collision_work_at(**widths):
+    reg = pb.Regularisation(**widths)
+    return float(pb.simulate(REF, 12.0, solver="dopri8", rtol=1e-10, atol=1e-13, n_save=2, regularisation=reg,
+                             max_steps=300_000).total_collision_work[-1])
+
+
+def test_regularisation_widths_plateau():
+    """Total collision work changes less and less as the onset width and energy floor shrink,
+    and by under 3e-4 as the phase width goes from 1e-3 to 1e-7 (docs/model.md table)."""
+    for field, values in (("onset_width", (1e-3, 1e-4, 1e-5)), ("energy_floor", (1e-6, 1e-7, 1e-8))):
+        w = [_collision_work_at(**{field: v}) for v in values]
+        assert abs(w[2] - w[1]) <= abs(w[1] - w[0]) + 1e-12 and abs(w[1] - w[0]) < 1e-5 * w[0], (field, w)
+    phase = [_collision_work_at(phase_width=v) for v in (1e-3, 1e-5, 1e-7)]
+    assert max(phase) - min(phase) < 3e-4 * phase[0], phase
+
+
+@pytest.mark.xfail(strict=True, reason="measured: with phase_width 1e-9 (Kvaerno5) the collision work is 0.0 J, "
+                   "against 0.5556 J at the default 1e-3: in the zero-width limit the phase equation of eqs. "
+                   "(63)-(65) pins every phase at 0 from rest (energy enters unequal oscillators in phase) "
+                   "and no collision ever happens")
+def test_zero_phase_width_limit_keeps_the_collisions():
+    reg = pb.Regularisation(phase_width=1e-9)
+    r = pb.simulate(REF, 12.0, solver="kvaerno5", rtol=1e-7, atol=1e-10, n_save=2, regularisation=reg, max_steps=300_000)
+    assert float(r.total_collision_work[-1]) > 0.5 * _collision_work_at()

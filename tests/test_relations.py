@@ -168,4 +168,18 @@ def test_half_cycle_between_contact_and_free_periods_for_reference_pairs(b2):
     t_c = col.contact_time(col.max_contact_time(w_hat), col.impact_strength_squared(b2, REF.contact_stiffness, k_i))
     t_r = np.asarray(col.half_cycle_time(omega_i, w_hat, t_c))
     assert np.all(t_r >= np.pi / np.asarray(w_hat)) and np.all(t_r <= np.pi / np.asarray(omega_i))
-    assert model.scene.n == 5
+    assert model.threshold.shape == (4,)
+
+
+def test_model_restitution_tends_to_one_at_onset():
+    """ε of the model's pair terms as Ê → Ŝ₀ from above (tiny onset width): ε → 1, t_c → 0."""
+    model = pb.PowerBalance(REF, pb.Regularisation(onset_width=1e-12, energy_floor=1e-9))
+    e = np.full(5, 0.06)
+    s0 = np.asarray(model.threshold)
+    eps = []
+    for excess in (1e-2, 1e-4, 1e-6):
+        th = np.arccos((0.06 - s0 * (1 + excess)) / 0.06)
+        pt = model.pair_terms(jnp.asarray(e), jnp.asarray(th))
+        eps.append(np.asarray(pt.restitution))
+        assert np.all(np.asarray(pt.contact_time) < 0.216 * np.sqrt(excess * 20))
+    assert np.all(eps[2] > 0.995) and np.all(eps[2] > eps[1]) and np.all(eps[1] > eps[0])

@@ -28,9 +28,13 @@ def test_paper_scheme_converges_at_first_order():
 
 
 def test_paper_scheme_steps_at_the_mean_half_cycle():
+    """dt is the mean of tᵣ recomputed each step: π/ω_i without contact (14 steps in 12 s for a
+    gap that never closes), shorter once the contacts shorten the half cycles."""
+    free = pb.simulate(REF.replace(gap=100.0), 12.0, solver="paper", n_save=2)
+    mean_free = float(np.mean(np.pi / np.sqrt(np.array([140 / 24, 168 / 26, 120 / 22, 140 / 24]) / 0.5)))
+    assert free.steps == int(np.ceil(12.0 / mean_free))
     r = paper("reference", 1)
-    # no contact: mean of π/ω_i over the pairs ≈ 0.91 s; in contact tᵣ ≥ π/ω̂_i ≈ 0.22 s
-    assert 12.0 / 0.92 < r.steps < 12.0 / 0.2
+    assert r.steps > 2 * free.steps  # contact shortens the step
     assert paper("reference", 4).steps >= 4 * r.steps - 8
 
 
@@ -55,6 +59,21 @@ def test_paper_scheme_cosine_update_clips_and_keeps_the_branch():
     assert np.all(e_hat >= 0)
 
 
+def test_paper_cosine_update_tends_to_the_zero_width_limit():
+    """The printed cosine update with clipping is the zero-phase-width limit of the model: as K
+    grows, the pinned phases stop the collisions (docs/model.md, "The zero-width limit")."""
+    works = [_total(pb.simulate(REF, 12.0, solver="paper", refinement=k, rates="model", phase_drift=1.0, n_save=2))
+             for k in (64, 4096)]
+    assert abs(works[0] - _total(reference_solution("reference"))) < 5e-3 * works[0]
+    assert works[1] < 1e-6
+
+
+def test_paper_scheme_stops_when_a_step_drives_an_energy_negative():
+    stiff = REF.replace(contact_stiffness=1e6)  # measured: step 4 takes E[3] to -0.29 J
+    with pytest.raises(pb.SolveError, match=r"took E\[\d\] to .*increase refinement"):
+        pb.simulate(stiff, 12.0, solver="paper", n_save=2)
+
+
 @pytest.mark.parametrize("method", ["dopri5", "bosh3", "kvaerno5"])
 def test_adaptive_solvers_by_name_agree(method):
     exact = _total(reference_solution("reference"))
@@ -71,7 +90,7 @@ def test_default_solver_accuracy():
 
 
 def test_failed_solve_raises_with_reason_and_place():
-    with pytest.raises(pb.SolveError, match=r"max_steps = 5.*|max_steps"):
+    with pytest.raises(pb.SolveError, match=r"maximum number of solver steps.*max_steps = 5\)"):
         pb.simulate(REF, 12.0, max_steps=5, n_save=2)
     with pytest.raises(pb.SolveError, match=r"tsit5 stopped before t1.*minimum step size.*before 12 s"):
         pb.simulate(REF, 12.0, rtol=1e-14, atol=1e-16, dtmin=1e-3, n_save=2)

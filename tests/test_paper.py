@@ -63,7 +63,7 @@ def test_5_1_twenty_steps_cover_about_12_s():
 
 
 def test_5_1_first_collision_after_about_3_s():
-    assert approx25(measures("reference")["first"], 3.0)  # measured 2.91 s (pairs 1 and 4)
+    assert approx25(measures("reference")["first"], 3.0)  # measured 2.93 s (pairs 1 and 4)
 
 
 def test_5_1_internal_work_rate_drops_once_collisions_begin():

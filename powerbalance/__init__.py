@@ -19,6 +19,7 @@ from ._io import preset_names as preset_names  # noqa: E402
 from ._result import Result as Result  # noqa: E402
 from ._scene import Scene as Scene, ValidityWarning as ValidityWarning  # noqa: E402
 from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, simulate as simulate  # noqa: E402
+from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
 from ._smooth import Regularisation as Regularisation  # noqa: E402
 from solvers import SolveError as SolveError  # noqa: E402
 
@@ -29,6 +30,7 @@ __all__ = [
     "Regularisation",
     "Result",
     "Scene",
+    "Sensitivity",
     "SolveError",
     "State",
     "ValidityWarning",
@@ -40,5 +42,6 @@ __all__ = [
     "parse_scene",
     "preset",
     "preset_names",
+    "sensitivity",
     "simulate",
 ]

@@ -24,6 +24,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--refinement", type=int, default=1, help="paper scheme: K, steps of dt/K")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     run.add_argument("--plot", metavar="FILE.png", help="write the paper's Figs. 7-9 as one PNG")
+    sens = sub.add_parser("sensitivity", help="Jacobian of the work at t1 with respect to scene fields")
+    sens.add_argument("scene", nargs="?", help="scene TOML file")
+    sens.add_argument("--preset", help="a built-in scene (default: reference)")
+    sens.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
+    sens.add_argument("--of", default="collision_work", help="output: collision_work (default), total_collision_work, internal_work, energy, ...")
+    sens.add_argument("--wrt", default="gap,contact_stiffness", help="comma-separated scene fields (default gap,contact_stiffness)")
+    sens.add_argument("--mode", default="auto", choices=["auto", "forward", "reverse"])
+    sens.add_argument("--solver", default="tsit5", help="adaptive diffrax solver, or paper (forward mode)")
+    sens.add_argument("--json", action="store_true", help="print one JSON object")
     sub.add_parser("presets", help="list the built-in scenes")
     return p
 
@@ -84,6 +93,36 @@ def _run(args) -> int:
     return 0
 
 
+def _sensitivity(args) -> int:
+    import numpy as np
+
+    from ._io import load_scene, preset
+    from ._sensitivity import sensitivity
+
+    if args.scene and args.preset:
+        raise ValueError("give a scene file or --preset, not both")
+    scene = load_scene(args.scene) if args.scene else preset(args.preset or "reference")
+    sens = sensitivity(scene, args.t1, of=args.of, wrt=args.wrt, mode=args.mode, solver=args.solver)
+    if args.json:
+        out = sens.to_dict()
+        out["scene"], out["t1"] = scene.name, args.t1
+        print(json.dumps(out))
+        return 0
+    print(f"scene {scene.name}  t1 = {args.t1:g} s  d {sens.of} / d ({', '.join(sens.wrt)})  mode {sens.mode}")
+    for f in sens.wrt:
+        jac = np.atleast_2d(sens.jacobian[f]) if np.ndim(sens.jacobian[f]) < 2 else sens.jacobian[f]
+        if np.ndim(sens.jacobian[f]) == 1 and len(sens.output_labels) > 1:
+            jac = np.asarray(sens.jacobian[f])[:, None]
+        cols = sens.input_labels[f]
+        print()
+        w = max(len(c) for c in cols) + 2
+        print(f"{'':>30}" + "".join(f"{c:>{w}}" for c in cols))
+        for label, row in zip(sens.output_labels, jac):
+            print(f"{label:>30}" + "".join(f"{v:>{w}.6g}" for v in np.atleast_1d(row)))
+    print(f"\nwall time {sens.wall_time:.3g} s (including compilation)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     command = args.command or "run"
@@ -102,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
                         f"k_c = {float(s.contact_stiffness[0]):g} N/m  eta_c = {float(s.contact_loss_factor[0]):g}"
                     )
                 return 0
+            if command == "sensitivity":
+                return _sensitivity(args)
             return _run(args)
     except Exception as e:  # one clear line, non-zero exit
         from solvers import SolveError

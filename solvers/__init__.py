@@ -4,5 +4,6 @@ Each returns a :class:`Solution`; none knows anything about collisions.
 """
 
 from ._solution import Solution as Solution, SolveError as SolveError
-from .adaptive import SOLVERS as SOLVERS, solve_adaptive as solve_adaptive
-from .paper import solve_paper as solve_paper
+from .adaptive import SOLVERS as SOLVERS, final_state_adaptive as final_state_adaptive
+from .adaptive import solve_adaptive as solve_adaptive
+from .paper import final_state_paper as final_state_paper, solve_paper as solve_paper

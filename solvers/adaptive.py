@@ -14,7 +14,7 @@ from jaxtyping import Array, Float, PyTree
 
 from ._solution import Solution, SolveError
 
-__all__ = ["SOLVERS", "solve_adaptive"]
+__all__ = ["SOLVERS", "final_state_adaptive", "solve_adaptive"]
 
 def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
     """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
@@ -54,6 +54,33 @@ def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
         max_steps=max_steps,
         throw=False,
     )
+
+
+def final_state_adaptive(
+    vector_field: Callable[[Any, PyTree, Any], PyTree],
+    y0: PyTree[Float[Array, "..."]],
+    t1: Float[Array, ""],
+    method: str = "tsit5",
+    rtol: float = 1e-10,
+    atol: float = 1e-13,
+    max_steps: int = 100_000,
+    mode: str = "reverse",
+) -> tuple[PyTree, Array]:
+    """The state at ``t1`` and whether the solve succeeded, traceable, for differentiation through the
+    solve: ``mode="forward"`` uses ``diffrax.ForwardMode`` (for ``jax.jacfwd``), ``"reverse"``
+    ``diffrax.RecursiveCheckpointAdjoint`` (checkpointed, for ``jax.jacrev``). The caller checks
+    the success flag on the primal."""
+    if method not in SOLVERS:
+        raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
+    adjoint = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint()
+    controller = diffrax.PIDController(rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float))
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(vector_field), SOLVERS[method](), t0=0.0, t1=t1, dt0=None, y0=y0,
+        saveat=diffrax.SaveAt(t1=True), stepsize_controller=controller, max_steps=int(max_steps),
+        adjoint=adjoint, throw=False,
+    )
+    y = jax.tree_util.tree_map(lambda x: x[-1], sol.ys)
+    return y, sol.result == diffrax.RESULTS.successful
 
 
 def solve_adaptive(

@@ -23,7 +23,7 @@ from jaxtyping import Array, Float
 
 from ._solution import Solution, SolveError
 
-__all__ = ["solve_paper"]
+__all__ = ["final_state_paper", "solve_paper"]
 
 
 def _branch_angle(cos_new: Float[Array, " p"], predicted: Float[Array, " p"]) -> Float[Array, " p"]:
@@ -115,6 +115,25 @@ def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
 
     t, y, j, steps, out = jax.lax.while_loop(cond, body, (ts[0], y0, jnp.asarray(1), jnp.asarray(0), out))
     return t, y, j, steps, out
+
+
+def final_state_paper(
+    model: Any,
+    y0: Any,
+    t1: Float[Array, ""],
+    refinement: int = 1,
+    rates: str = "printed",
+    phase_drift: float = 2.0,
+    phase_update: str = "cosine",
+    max_steps: int = 1_000_000,
+) -> tuple[Any, Array]:
+    """The state at ``t1`` and whether the scheme got there with admissible energies,
+    traceable for forward-mode differentiation (``jax.jacfwd``); the scheme's loop has no
+    reverse-mode derivative."""
+    ts = jnp.stack([jnp.zeros_like(t1), t1])
+    t, y, j, steps, out = _run(model, y0, ts, float(refinement), rates, float(phase_drift), phase_update, int(max_steps))
+    ok = (j >= 2) & jnp.all(y.energy >= 0) & jnp.all(jnp.isfinite(y.energy))
+    return y, ok
 
 
 def solve_paper(

@@ -1,0 +1,209 @@
+"""Derivatives of the work at t₁ with respect to scene parameters, by autodiff through the solve."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
+
+from ._balance import PowerBalance, State
+from ._scene import Scene
+from ._smooth import Regularisation
+
+__all__ = ["Sensitivity", "sensitivity", "OUTPUTS", "PARAMETERS"]
+
+# scene field -> what it is indexed by
+PARAMETERS = {
+    "gap": "pair",
+    "contact_stiffness": "pair",
+    "contact_loss_factor": "pair",
+    "mass": "oscillator",
+    "stiffness": "oscillator",
+    "loss_factor": "oscillator",
+    "psd": None,
+    "wave_speed": None,
+    "band": "band edge",
+}
+# output name -> (what it is indexed by, function of (model, final state))
+OUTPUTS = {
+    "collision_work": ("pair", lambda m, y: y.collision_work),
+    "internal_work": ("oscillator", lambda m, y: y.internal_work),
+    "energy": ("oscillator", lambda m, y: y.energy),
+    "input_work": ("oscillator", lambda m, y: y.input_work),
+    "phase": ("pair", lambda m, y: y.phase),
+    "difference_energy": ("pair", lambda m, y: m.difference_energy(y.energy, y.phase)),
+    "total_collision_work": (None, lambda m, y: jnp.sum(y.collision_work)),
+    "total_internal_work": (None, lambda m, y: jnp.sum(y.internal_work)),
+}
+
+
+def _labels(kind: str | None, n: int, name: str) -> list[str]:
+    if kind is None:
+        return [name]
+    if kind == "pair":
+        return [f"{name}[pair {r + 1}-{r + 2}]" for r in range(n - 1)]
+    if kind == "oscillator":
+        return [f"{name}[oscillator {r + 1}]" for r in range(n)]
+    return [f"{name}[f_lo]", f"{name}[f_hi]"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Sensitivity:
+    """The Jacobian of ``of`` at t₁ with respect to the scene fields ``wrt``.
+
+    ``jacobian[field][i, j]`` is d(output i)/d(field entry j) (for a scalar output the first axis
+    is absent); ``output_labels[i]`` and ``input_labels[field][j]`` say which is which, e.g.
+    ``"collision_work[pair 1-2]"`` and ``"gap[pair 2-3]"``.
+    """
+
+    of: str
+    wrt: tuple[str, ...]
+    value: np.ndarray
+    jacobian: dict
+    output_labels: list
+    input_labels: dict
+    mode: str
+    solver: str
+    wall_time: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain Python values (the CLI's ``--json``)."""
+        return {
+            "of": self.of,
+            "wrt": list(self.wrt),
+            "mode": self.mode,
+            "solver": self.solver,
+            "value": np.asarray(self.value).tolist(),
+            "output_labels": self.output_labels,
+            "input_labels": {k: v for k, v in self.input_labels.items()},
+            "jacobian": {k: np.asarray(v).tolist() for k, v in self.jacobian.items()},
+            "wall_time_s": self.wall_time,
+        }
+
+
+def _output(params, scene, regularisation, wrt, of, solver, options):
+    s = eqx.tree_at(lambda sc: [getattr(sc, f) for f in wrt], scene, [params[f] for f in wrt])
+    model = PowerBalance(s, regularisation)
+    y0 = model.initial_state(options["energy0"], options["phase0"])
+    t1 = options["t1"]
+    if solver == "paper":
+        y, ok = final_state_paper(
+            model, y0, t1, options["refinement"], options["rates"], options["phase_drift"],
+            options["phase_update"], options["max_steps"],
+        )
+    else:
+        y, ok = final_state_adaptive(
+            model.vector_field, y0, t1, solver, options["rtol"], options["atol"], options["max_steps"], options["mode"]
+        )
+    out = OUTPUTS[of][1](model, y)
+    return out, (out, ok)
+
+
+@eqx.filter_jit
+def _jacobian(params, scene, regularisation, wrt, of, solver, options):
+    if options["mode"] == "forward":
+        jac, (value, ok) = jax.jacfwd(_output, has_aux=True)(params, scene, regularisation, wrt, of, solver, options)
+    else:
+        jac, (value, ok) = jax.jacrev(_output, has_aux=True)(params, scene, regularisation, wrt, of, solver, options)
+    return jac, value, ok
+
+
+def sensitivity(
+    scene: Scene,
+    t1: float = 12.0,
+    of: str = "collision_work",
+    wrt: tuple[str, ...] | list[str] | str = ("gap", "contact_stiffness"),
+    *,
+    mode: str = "auto",
+    solver: str = "tsit5",
+    rtol: float = 1e-10,
+    atol: float = 1e-13,
+    max_steps: int | None = None,
+    regularisation: Regularisation = Regularisation(),
+    refinement: int = 1,
+    rates: str = "printed",
+    phase_drift: float = 2.0,
+    phase_update: str = "cosine",
+    energy0: Any = None,
+    phase0: Any = None,
+) -> Sensitivity:
+    """The Jacobian of the output ``of`` at ``t1`` with respect to the scene fields ``wrt``, by
+    automatic differentiation through the solve (starting at rest with the phases of eq. 66).
+
+    ``of``: one of :data:`OUTPUTS` (per-pair ``collision_work`` by default; ``total_collision_work``,
+    ``internal_work``, ``energy``, …). ``wrt``: scene fields (:data:`PARAMETERS`). ``mode``:
+    ``"forward"`` (diffrax ``ForwardMode``, ``jax.jacfwd``), ``"reverse"`` (checkpointed,
+    ``jax.jacrev``) or ``"auto"``: forward when there are no more inputs than outputs, reverse
+    otherwise. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
+    options as in :func:`powerbalance.simulate`). ``energy0``, ``phase0``: the initial state
+    (default at rest with the phases of eq. 66).
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
+    if isinstance(wrt, str):
+        wrt = tuple(w.strip() for w in wrt.split(",") if w.strip())
+    wrt = tuple(wrt)
+    if not wrt:
+        raise ValueError("wrt: name at least one scene field")
+    for f in wrt:
+        if f not in PARAMETERS:
+            raise ValueError(f"wrt: unknown scene field {f!r}; choose from {', '.join(PARAMETERS)}")
+    if len(set(wrt)) != len(wrt):
+        raise ValueError(f"wrt: a field is named twice in {list(wrt)}")
+    if of not in OUTPUTS:
+        raise ValueError(f"of: unknown output {of!r}; choose from {', '.join(OUTPUTS)}")
+    if not (np.isfinite(t1) and t1 > 0):
+        raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
+    if solver != "paper" and solver not in SOLVERS:
+        raise ValueError(f"solver: unknown {solver!r}; choose 'paper' or one of {', '.join(SOLVERS)}")
+    if mode not in ("auto", "forward", "reverse"):
+        raise ValueError(f"mode: expected 'auto', 'forward' or 'reverse', got {mode!r}")
+    n_in = sum(int(np.size(getattr(scene, f))) for f in wrt)
+    kind = OUTPUTS[of][0]
+    n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
+    if mode == "auto":
+        mode = "forward" if (solver == "paper" or n_in <= n_out) else "reverse"
+    if solver == "paper" and mode == "reverse":
+        raise ValueError("mode: the paper scheme's loop has no reverse-mode derivative; use mode='forward'")
+    options = {
+        "t1": jnp.asarray(float(t1)),
+        "rtol": jnp.asarray(float(rtol)),
+        "atol": jnp.asarray(float(atol)),
+        "max_steps": int(max_steps if max_steps is not None else (1_000_000 if solver == "paper" else 100_000)),
+        "mode": mode,
+        "refinement": int(refinement),
+        "rates": rates,
+        "phase_drift": float(phase_drift),
+        "phase_update": phase_update,
+        "energy0": None if energy0 is None else jnp.broadcast_to(jnp.asarray(energy0, float), (scene.n,)),
+        "phase0": None if phase0 is None else jnp.broadcast_to(jnp.asarray(phase0, float), (scene.n - 1,)),
+    }
+    params = {f: getattr(scene, f) for f in wrt}
+    start = time.perf_counter()
+    jac, value, ok = _jacobian(params, scene, regularisation, wrt, of, solver, options)
+    jac = jax.block_until_ready(jac)
+    wall = time.perf_counter() - start
+    if not bool(ok):
+        raise SolveError(f"sensitivity: the {solver} solve to t1 = {t1:g} s failed (step budget, or an inadmissible state)")
+    jac = {f: np.asarray(jac[f]) for f in wrt}
+    for f, j in jac.items():
+        if not np.all(np.isfinite(j)):
+            raise SolveError(f"sensitivity: d {of} / d {f} holds NaN or infinity")
+    return Sensitivity(
+        of=of,
+        wrt=wrt,
+        value=np.asarray(value),
+        jacobian=jac,
+        output_labels=_labels(kind, scene.n, of),
+        input_labels={f: _labels(PARAMETERS[f], scene.n, f) for f in wrt},
+        mode=mode,
+        solver=solver,
+        wall_time=wall,
+    )

@@ -1,0 +1,142 @@
+"""Derivatives of collision work through the solve: finite differences, modes, hard cases."""
+
+import functools
+
+import numpy as np
+import pytest
+
+import powerbalance as pb
+from helpers import PRESETS
+
+TIGHT = dict(rtol=1e-12, atol=1e-15, max_steps=400_000)
+REF = pb.preset("reference")
+
+
+@functools.lru_cache(maxsize=None)
+def jac(name, mode="forward"):
+    return pb.sensitivity(pb.preset(name), 12.0, mode=mode, **TIGHT)
+
+
+def work(scene):
+    return np.asarray(pb.simulate(scene, 12.0, n_save=2, **TIGHT).collision_work[-1])
+
+
+def central_difference(scene, field, j, rel_step):
+    x = np.asarray(getattr(scene, field)).copy()
+    h = rel_step * x[j]
+    xp, xm = x.copy(), x.copy()
+    xp[j] += h
+    xm[j] -= h
+    return (work(scene.replace(**{field: xp})) - work(scene.replace(**{field: xm}))) / (2 * h)
+
+
+def test_finite_difference_error_is_v_shaped_with_its_bottom_near_1e_4():
+    """Truncation error falls as h², round-off and solver noise grow as 1/h: the V's bottom
+    (relative step 1e-4 to 1e-5) is the step the agreement test uses."""
+    ad = jac("reference").jacobian["gap"][:, 0]
+    steps = [1e-2, 1e-3, 1e-4, 1e-6, 1e-8]
+    errors = [np.max(np.abs(central_difference(REF, "gap", 0, h) - ad)) / np.max(np.abs(ad)) for h in steps]
+    best = int(np.argmin(errors))
+    assert 0 < best < len(steps) - 1, errors
+    assert errors[0] > 100 * errors[best] and errors[-1] > 3 * errors[best]
+    assert errors[best] < 1e-8
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PRESETS)
+def test_gap_and_stiffness_jacobians_match_finite_differences(name):
+    scene = pb.preset(name)
+    sens = jac(name)
+    for field in ("gap", "contact_stiffness"):
+        for j in range(scene.n - 1):
+            ad = sens.jacobian[field][:, j]
+            fd = central_difference(scene, field, j, 1e-4)
+            scale = np.max(np.abs(ad))
+            big = np.abs(ad) > 1e-3 * scale
+            assert np.all(np.abs(fd - ad)[big] <= 1e-6 * np.abs(ad)[big]), (field, j, fd, ad)
+            assert np.all(np.abs(fd - ad)[~big] <= 1e-6 * scale), (field, j, fd, ad)
+
+
+def test_forward_and_reverse_agree():
+    """At the default rtol 1e-10 (measured 3e-12 apart; at rtol 1e-12, with four times the
+    steps, round-off in the two accumulations leaves 5e-10)."""
+    fwd, rev = pb.sensitivity(REF, 12.0, mode="forward"), pb.sensitivity(REF, 12.0, mode="reverse")
+    assert fwd.mode == "forward" and rev.mode == "reverse"
+    for field in ("gap", "contact_stiffness"):
+        a, b = fwd.jacobian[field], rev.jacobian[field]
+        assert np.max(np.abs(a - b)) <= 1e-10 * np.max(np.abs(a))
+    np.testing.assert_allclose(jac("reference").value, work(REF), rtol=1e-12)
+
+
+def test_labels_say_which_derivative_is_which():
+    sens = jac("reference")
+    assert sens.output_labels[1] == "collision_work[pair 2-3]"
+    assert sens.input_labels["gap"][2] == "gap[pair 3-4]"
+    assert sens.jacobian["gap"].shape == (4, 4) and sens.jacobian["contact_stiffness"].shape == (4, 4)
+    d = sens.to_dict()
+    assert d["of"] == "collision_work" and d["wrt"] == ["gap", "contact_stiffness"]
+    assert np.allclose(d["jacobian"]["gap"], sens.jacobian["gap"])
+
+
+def test_auto_mode_and_other_outputs():
+    total = pb.sensitivity(REF, 12.0, of="total_collision_work", wrt=("gap", "contact_stiffness", "psd"))
+    assert total.mode == "reverse" and total.jacobian["gap"].shape == (4,)
+    np.testing.assert_allclose(total.jacobian["gap"], jac("reference").jacobian["gap"].sum(axis=0), rtol=1e-6)
+    # input work is m G t1/4 per oscillator: d/dpsd = m t1/4 = 3 exactly, d/dgap = 0
+    inp = pb.sensitivity(REF, 12.0, of="input_work", wrt="psd,gap")
+    assert inp.mode == "forward"
+    np.testing.assert_allclose(inp.jacobian["psd"], 3.0, rtol=1e-12)
+    assert np.all(inp.jacobian["gap"] == 0)
+
+
+def test_paper_scheme_forward_mode():
+    sens = pb.sensitivity(REF, 12.0, solver="paper", rates="model", phase_drift=1.0, phase_update="phase", refinement=256)
+    assert sens.mode == "forward"
+    exact = jac("reference").jacobian["gap"]
+    assert np.max(np.abs(sens.jacobian["gap"] - exact)) < 2e-3 * np.max(np.abs(exact))
+    with pytest.raises(ValueError, match="reverse-mode"):
+        pb.sensitivity(REF, 12.0, solver="paper", mode="reverse")
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="wrt: unknown scene field 'gapp'"):
+        pb.sensitivity(REF, 12.0, wrt="gapp")
+    with pytest.raises(ValueError, match="of: unknown output 'work'"):
+        pb.sensitivity(REF, 12.0, of="work")
+    with pytest.raises(ValueError, match="mode"):
+        pb.sensitivity(REF, 12.0, mode="sideways")
+
+
+HARD = {
+    "gap 1e-4": REF.replace(gap=1e-4),
+    "gap never closes": REF.replace(gap=100.0),
+    "k_c 1e6": REF.replace(contact_stiffness=1e6),
+    "k_c 0.1": REF.replace(contact_stiffness=0.1),
+    "eta_c 0": REF.replace(contact_loss_factor=0.0),
+    "eta_c 10": REF.replace(contact_loss_factor=10.0),
+    "identical": REF.replace(stiffness=12.0),
+    "eta 0": REF.replace(loss_factor=0.0),
+    "band leaves 1 and 4 out": REF.replace(band=[0.55, 5.0]),
+    "n = 2": pb.Scene(mass=1.0, stiffness=[10.0, 14.0], loss_factor=0.1, gap=0.1, contact_stiffness=100.0,
+                      contact_loss_factor=1.0, psd=0.1, band=[0, 5], wave_speed=1.0),
+}
+
+
+@pytest.mark.parametrize("case", list(HARD))
+def test_gradients_finite_on_hard_cases(case):
+    sens = pb.sensitivity(HARD[case], 12.0, of="total_collision_work", wrt=("gap", "contact_stiffness"),
+                          solver="kvaerno5", rtol=1e-8, atol=1e-11, max_steps=200_000)
+    for field in sens.wrt:
+        assert np.all(np.isfinite(sens.jacobian[field]))
+
+
+@pytest.mark.parametrize("phase", [0.0, np.pi])
+def test_gradients_finite_from_onset_and_phase_poles(phase):
+    """From energies at the onset (Ê = Ŝ₀ for pair 1) and from phases at 0 and π."""
+    model = pb.PowerBalance(REF)
+    s0 = float(model.threshold[0])
+    e = np.full(5, 0.06)
+    onset = np.arccos((0.06 - s0) / 0.06)
+    for th in (np.full(4, phase), np.array([onset, phase, phase, phase])):
+        sens = pb.sensitivity(REF, 6.0, of="total_collision_work", energy0=e, phase0=th)
+        assert all(np.all(np.isfinite(sens.jacobian[f])) for f in sens.wrt)

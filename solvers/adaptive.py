@@ -65,6 +65,7 @@ def final_state_adaptive(
     atol: float = 1e-13,
     max_steps: int = 100_000,
     mode: str = "reverse",
+    checkpoints: int | None = None,
 ) -> tuple[PyTree, Array]:
     """The state at ``t1`` and whether the solve succeeded, traceable, for differentiation through the
     solve: ``mode="forward"`` uses ``diffrax.ForwardMode`` (for ``jax.jacfwd``), ``"reverse"``
@@ -72,7 +73,9 @@ def final_state_adaptive(
     the success flag on the primal."""
     if method not in SOLVERS:
         raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
-    adjoint = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint()
+    # Reverse mode: binomial checkpointing (diffrax's default); storing a checkpoint per step
+    # (`checkpoints` = 4096) measured no faster on the n = 50 scene.
+    adjoint = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint(checkpoints=checkpoints)
     controller = diffrax.PIDController(rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float))
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field), SOLVERS[method](), t0=0.0, t1=t1, dt0=None, y0=y0,

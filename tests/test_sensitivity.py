@@ -140,3 +140,17 @@ def test_gradients_finite_from_onset_and_phase_poles(phase):
     for th in (np.full(4, phase), np.array([onset, phase, phase, phase])):
         sens = pb.sensitivity(REF, 6.0, of="total_collision_work", energy0=e, phase0=th)
         assert all(np.all(np.isfinite(sens.jacobian[f])) for f in sens.wrt)
+
+
+def test_gap_sweep_derivative_matches_the_curve_slope():
+    """Gap of pair 1 from 0.005 to 0.3 m (docs/gap_sweep.png): the autodiff derivative of the
+    total collision work equals the local slope of the curve, including past the gap (0.21 m)
+    beyond which pair 1 no longer collides within 12 s."""
+    for g in (0.005, 0.02, 0.06, 0.12, 0.19, 0.25):
+        scene = REF.replace(gap=[g, 0.1, 0.1, 0.1])
+        sens = pb.sensitivity(scene, 12.0, of="total_collision_work", wrt="gap", **TIGHT)
+        h = 1e-4 * g
+        up, down = (float(pb.simulate(scene.replace(gap=[g + d, 0.1, 0.1, 0.1]), 12.0, n_save=2, **TIGHT)
+                          .total_collision_work[-1]) for d in (h, -h))
+        slope = (up - down) / (2 * h)
+        assert abs(float(sens.jacobian["gap"][0]) - slope) <= 1e-5 * 2.3 + 1e-5 * abs(slope), (g, sens.jacobian, slope)

@@ -20,11 +20,13 @@ from ._result import Result as Result  # noqa: E402
 from ._scene import Scene as Scene, ValidityWarning as ValidityWarning  # noqa: E402
 from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, simulate as simulate  # noqa: E402
 from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
+from ._design import Design as Design, design as design  # noqa: E402
 from ._smooth import Regularisation as Regularisation  # noqa: E402
 from solvers import SolveError as SolveError  # noqa: E402
 
 __all__ = [
     "DEFAULT_SOLVER",
+    "Design",
     "PairTerms",
     "PowerBalance",
     "Regularisation",
@@ -35,6 +37,7 @@ __all__ = [
     "State",
     "ValidityWarning",
     "collision",
+    "design",
     "energy",
     "load_scene",
     "oscillator",

@@ -33,6 +33,16 @@ def _parser() -> argparse.ArgumentParser:
     sens.add_argument("--mode", default="auto", choices=["auto", "forward", "reverse"])
     sens.add_argument("--solver", default="tsit5", help="adaptive diffrax solver, or paper (forward mode)")
     sens.add_argument("--json", action="store_true", help="print one JSON object")
+    des = sub.add_parser("design", help="choose the infill of each gap by gradient (contact stiffness and loss factor)")
+    des.add_argument("scene", nargs="?", help="scene TOML file")
+    des.add_argument("--preset", help="a built-in scene (default: reference)")
+    des.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
+    des.add_argument("--objective", default="max_collision_work",
+                     choices=["max_collision_work", "max_internal_work", "total_collision_work"])
+    des.add_argument("--stiffness-bounds", default="1,1000", help="contact stiffness bounds lo,hi in N/m (default 1,1000)")
+    des.add_argument("--loss-bounds", default="0.1,2", help="contact loss factor bounds lo,hi (default 0.1,2)")
+    des.add_argument("--steps", type=int, default=40, help="optimiser steps (default 40)")
+    des.add_argument("--json", action="store_true", help="print one JSON object")
     sub.add_parser("presets", help="list the built-in scenes")
     return p
 
@@ -123,6 +133,39 @@ def _sensitivity(args) -> int:
     return 0
 
 
+def _bounds(text: str, name: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{name}: expected lo,hi, got {text!r}") from None
+    return lo, hi
+
+
+def _design(args) -> int:
+    from ._design import design
+    from ._io import load_scene, preset
+
+    if args.scene and args.preset:
+        raise ValueError("give a scene file or --preset, not both")
+    scene = load_scene(args.scene) if args.scene else preset(args.preset or "reference")
+    bounds = {
+        "contact_stiffness": _bounds(args.stiffness_bounds, "--stiffness-bounds"),
+        "contact_loss_factor": _bounds(args.loss_bounds, "--loss-bounds"),
+    }
+    d = design(scene, args.t1, bounds=bounds, objective=args.objective, max_steps=args.steps)
+    if args.json:
+        print(json.dumps({
+            "scene": scene.name, "t1": args.t1, "objective": args.objective,
+            "fields": {k: v.tolist() for k, v in d.fields.items()}, "collision_work": d.collision_work.tolist(),
+            "objective_start": d.objective_start, "objective_reached": d.objective, "solves": d.solves,
+            "grid_objective": d.grid_objective, "grid_fields": d.grid_fields, "grid_solves": d.grid_solves,
+        }))
+        return 0
+    print(f"scene {scene.name}  t1 = {args.t1:g} s  minimise {args.objective}\n")
+    print(d.table())
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     command = args.command or "run"
@@ -143,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
                 return 0
             if command == "sensitivity":
                 return _sensitivity(args)
+            if command == "design":
+                return _design(args)
             return _run(args)
     except Exception as e:  # one clear line, non-zero exit
         from solvers import SolveError

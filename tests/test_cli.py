@@ -81,3 +81,19 @@ def test_presets_command(capsys):
 def test_console_script_entry_point():
     proc = subprocess.run([sys.executable, "-m", "powerbalance", "presets"], capture_output=True, text=True)
     assert proc.returncode == 0 and "reference" in proc.stdout
+
+
+def test_sensitivity_json(capsys):
+    assert main(["sensitivity", "--preset", "reference", "--wrt", "gap", "--of", "total_collision_work", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["of"] == "total_collision_work" and out["wrt"] == ["gap"]
+    assert len(out["jacobian"]["gap"]) == 4 and out["input_labels"]["gap"][0] == "gap[pair 1-2]"
+    assert out["jacobian"]["gap"][0] == pytest.approx(-0.7939, rel=1e-3)
+
+
+def test_sensitivity_table_and_errors(capsys):
+    assert main(["sensitivity", "--wrt", "gap"]) == 0
+    out = capsys.readouterr().out
+    assert "collision_work[pair 1-2]" in out and "gap[pair 4-5]" in out
+    assert main(["sensitivity", "--wrt", "gapp"]) == 1
+    assert "wrt: unknown scene field 'gapp'" in capsys.readouterr().err

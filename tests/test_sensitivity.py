@@ -125,7 +125,7 @@ HARD = {
 @pytest.mark.parametrize("case", list(HARD))
 def test_gradients_finite_on_hard_cases(case):
     sens = pb.sensitivity(HARD[case], 12.0, of="total_collision_work", wrt=("gap", "contact_stiffness"),
-                          solver="kvaerno5", rtol=1e-8, atol=1e-11, max_steps=200_000)
+                          rtol=1e-8, atol=1e-11, max_steps=200_000)
     for field in sens.wrt:
         assert np.all(np.isfinite(sens.jacobian[field]))
 

@@ -21,12 +21,14 @@ from ._scene import Scene as Scene, ValidityWarning as ValidityWarning  # noqa: 
 from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, simulate as simulate  # noqa: E402
 from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
 from ._design import Design as Design, design as design  # noqa: E402
+from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402
 from ._smooth import Regularisation as Regularisation  # noqa: E402
 from solvers import SolveError as SolveError  # noqa: E402
 
 __all__ = [
     "DEFAULT_SOLVER",
     "Design",
+    "HardCase",
     "PairTerms",
     "PowerBalance",
     "Regularisation",
@@ -39,6 +41,7 @@ __all__ = [
     "collision",
     "design",
     "energy",
+    "hard_cases",
     "load_scene",
     "oscillator",
     "pair",

@@ -3,7 +3,7 @@
     python -m benchmarks.gradients
 
 For n = 5 (the reference) and n = 50 (the reference pattern of stiffnesses repeated), times
-(median of 5 runs after a warm-up, ``block_until_ready``; compile time in its own column):
+(median of 11 runs after a warm-up, ``block_until_ready``; compile time in its own column):
 one solve; the full Jacobian of per-pair collision work with respect to all gaps and contact
 stiffnesses, in forward and in reverse mode; and the gradient of the total collision work with
 respect to the same parameters in reverse mode. Writes ``benchmarks/results/gradients.csv``.
@@ -12,6 +12,7 @@ respect to the same parameters in reverse mode. Writes ``benchmarks/results/grad
 from __future__ import annotations
 
 import csv
+import os
 import platform
 import statistics
 import time
@@ -43,7 +44,7 @@ def solve(s):
     return y.collision_work, ok
 
 
-def timed(fn, *args, repeats=5):
+def timed(fn, *args, repeats=11):
     start = time.perf_counter()
     jax.block_until_ready(fn(*args))
     first = time.perf_counter() - start
@@ -89,7 +90,7 @@ def main() -> None:
         w.writerows(rows)
     (RESULTS / "gradients_machine.txt").write_text(
         f"{platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}, jax {jax.__version__}, "
-        f"CPU, 2 cores; rtol {RTOL}, t1 {T1} s\n"
+        f"CPU, {os.cpu_count()} cores; rtol {RTOL}, t1 {T1} s\n"
     )
 
 

@@ -125,8 +125,10 @@ def _sensitivity(args) -> int:
             jac = np.asarray(sens.jacobian[f])[:, None]
         cols = sens.input_labels[f]
         print()
-        w = max(len(c) for c in cols) + 2
+        w = max(max(len(c) for c in cols), 12) + 2
         print(f"{'':>30}" + "".join(f"{c:>{w}}" for c in cols))
+        if len(sens.output_labels) == 1:
+            jac = np.atleast_2d(np.asarray(sens.jacobian[f]).reshape(-1))
         for label, row in zip(sens.output_labels, jac):
             print(f"{label:>30}" + "".join(f"{v:>{w}.6g}" for v in np.atleast_1d(row)))
     print(f"\nwall time {sens.wall_time:.3g} s (including compilation)")

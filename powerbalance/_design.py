@@ -13,10 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from solvers import final_state_adaptive
+from solvers import SolveError, final_state_adaptive
 
 from ._balance import PowerBalance, State
-from ._scene import Scene
+from ._scene import Scene, anonymous
 
 __all__ = ["Design", "design"]
 
@@ -137,9 +137,10 @@ def design(
         lo, hi = bounds[f]
         start_values[f] = jnp.clip(start_values[f], lo, hi)
     t_start = time.perf_counter()
+    scene = anonymous(scene)
     model0, y0, ok0 = eqx.filter_jit(final)(start_values)
     if not bool(ok0):
-        raise RuntimeError("design: the solve at the starting point failed")
+        raise SolveError("design: the solve at the starting point failed (step budget)")
     start = float(raw_objective(model0, y0))
     if objective in ("max_collision_work", "max_internal_work"):
         tau = smoothness * max(start, 1e-30)
@@ -158,7 +159,9 @@ def design(
     def fn(z, args):
         values = {f: maps[f][0](z[f]) for f in fields}
         model, y, ok = final(values)
-        return smooth(model, y), y.collision_work
+        # A solve that stops early must not look like a low objective: +inf makes the line
+        # search reject the step.
+        return jnp.where(ok, smooth(model, y), jnp.inf), y.collision_work
 
     z0 = {f: jnp.asarray(maps[f][1](np.asarray(start_values[f]))) for f in fields}
     # BFGS starts from the identity Hessian, so its first steps are as long as the gradient:
@@ -176,6 +179,8 @@ def design(
                         options={"autodiff_mode": "fwd"})
     chosen = {f: np.asarray(maps[f][0](sol.value[f])) for f in fields}
     model1, y1, ok1 = eqx.filter_jit(final)({f: jnp.asarray(v) for f, v in chosen.items()})
+    if not bool(ok1):
+        raise SolveError("design: the solve at the chosen infill failed (step budget)")
     wall = time.perf_counter() - t_start
     reached = float(raw_objective(model1, y1))
     evaluations = int(sol.stats["num_steps"]) + 2  # the scaling gradient and the final solve
@@ -188,7 +193,11 @@ def design(
         for f in fields:
             lo, hi = bounds[f]
             axes[f] = np.geomspace(lo, hi, per_axis) if (lo > 0 and hi / lo > 10) else np.linspace(lo, hi, per_axis)
-        batched = eqx.filter_jit(jax.vmap(lambda vals: raw_objective(*final(vals)[:2])))
+        def grid_objective(vals):
+            model, y, ok = final(vals)
+            return jnp.where(ok, raw_objective(model, y), jnp.nan)
+
+        batched = eqx.filter_jit(jax.vmap(grid_objective))
         combos = list(itertools.product(*(axes[f] for f in fields)))
         values = {f: jnp.asarray([[c[i]] * n_pairs for c in combos]) for i, f in enumerate(fields)}
         t_grid = time.perf_counter()
@@ -210,5 +219,5 @@ def design(
         grid_objective=grid_best,
         grid_solves=grid_solves,
         grid_wall_time=grid_wall,
-        status=str(sol.result).split("<")[-1].rstrip(">")[:60],
+        status="converged" if sol.result == optx.RESULTS.successful else f"stopped after {max_steps} steps, not converged",
     )

@@ -26,6 +26,7 @@ class Result(eqx.Module):
     ts: Float[Array, " T"]
     state: State
     model: PowerBalance
+    scene: Any  # the scene as given (the model holds an anonymous copy, see `anonymous`)
     steps: int = eqx.field(static=True)
     rejected_steps: int = eqx.field(static=True)
     rhs_evaluations: int = eqx.field(static=True)
@@ -33,10 +34,6 @@ class Result(eqx.Module):
     message: str = eqx.field(static=True)
     solver: str = eqx.field(static=True)
     wall_time: float = eqx.field(static=True, default=float("nan"))
-
-    @property
-    def scene(self):
-        return self.model.scene
 
     @property
     def energy(self) -> Float[Array, "T n"]:

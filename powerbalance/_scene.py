@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-__all__ = ["Scene", "ValidityWarning"]
+__all__ = ["Scene", "ValidityWarning", "anonymous"]
 
 # (field, per what, must be strictly positive)
 _OSCILLATOR_FIELDS = (("mass", True), ("stiffness", True), ("loss_factor", False))
@@ -232,3 +232,13 @@ def _scalar(name: str, value: Any) -> float:
     if not math.isfinite(x):
         raise ValueError(f"{name}: must be finite, got {x!r}")
     return x
+
+
+def anonymous(scene: Scene) -> Scene:
+    """The same scene under the name ``"scene"``. The name is a static field, so compiled solves
+    are cached per name; solving the anonymous copy lets every scene of one shape share them."""
+    if scene.name == "scene":
+        return scene
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ValidityWarning)  # already said when it was built
+        return scene.replace(name="scene")

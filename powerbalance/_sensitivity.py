@@ -14,7 +14,7 @@ import numpy as np
 from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
 
 from ._balance import PowerBalance, State
-from ._scene import Scene
+from ._scene import Scene, anonymous
 from ._smooth import Regularisation
 
 __all__ = ["Sensitivity", "sensitivity", "OUTPUTS", "PARAMETERS"]
@@ -140,8 +140,8 @@ def sensitivity(
     ``of``: one of :data:`OUTPUTS` (per-pair ``collision_work`` by default; ``total_collision_work``,
     ``internal_work``, ``energy``, …). ``wrt``: scene fields (:data:`PARAMETERS`). ``mode``:
     ``"forward"`` (diffrax ``ForwardMode``, ``jax.jacfwd``), ``"reverse"`` (checkpointed,
-    ``jax.jacrev``) or ``"auto"``: forward when there are no more inputs than outputs, reverse
-    otherwise. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
+    ``jax.jacrev``) or ``"auto"``: forward up to twice as many inputs as outputs (forward costs
+    about 1.3 solves per input, reverse about 3 per output), reverse beyond. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
     options as in :func:`powerbalance.simulate`). ``energy0``, ``phase0``: the initial state
     (default at rest with the phases of eq. 66).
     """
@@ -169,7 +169,9 @@ def sensitivity(
     kind = OUTPUTS[of][0]
     n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
     if mode == "auto":
-        mode = "forward" if (solver == "paper" or n_in <= n_out) else "reverse"
+        # Measured (benchmarks/gradients.py): forward mode costs about 1.3 solves per input,
+        # reverse mode about 3 per output, so forward wins up to about twice as many inputs.
+        mode = "forward" if (solver == "paper" or n_in <= 2 * n_out) else "reverse"
     if solver == "paper" and mode == "reverse":
         raise ValueError("mode: the paper scheme's loop has no reverse-mode derivative; use mode='forward'")
     options = {
@@ -187,7 +189,7 @@ def sensitivity(
     }
     params = {f: getattr(scene, f) for f in wrt}
     start = time.perf_counter()
-    jac, value, ok = _jacobian(params, scene, regularisation, wrt, of, solver, options)
+    jac, value, ok = _jacobian(params, anonymous(scene), regularisation, wrt, of, solver, options)
     jac = jax.block_until_ready(jac)
     wall = time.perf_counter() - start
     if not bool(ok):

@@ -13,7 +13,7 @@ from solvers import SOLVERS, solve_adaptive, solve_paper
 
 from ._balance import PowerBalance
 from ._result import Result
-from ._scene import Scene
+from ._scene import Scene, anonymous
 from ._smooth import Regularisation
 
 __all__ = ["simulate", "DEFAULT_SOLVER"]
@@ -77,7 +77,7 @@ def simulate(
         if not np.all(np.isfinite(p)):
             raise ValueError(f"phase0: must be finite, got {p.tolist()!r}")
 
-    model = PowerBalance(scene, regularisation)
+    model = PowerBalance(anonymous(scene), regularisation)
     y0 = model.initial_state(energy0, phase0)
     ts = jnp.asarray(ts)
     start = time.perf_counter()
@@ -87,7 +87,7 @@ def simulate(
         sol = solve_paper(model, y0, ts, refinement=refinement, rates=rates, phase_drift=drift, phase_update=phase_update, **steps, **solver_options)
     elif solver in SOLVERS:
         if phase_drift not in (None, 1.0):
-            model = PowerBalance(scene, regularisation, phase_drift=float(phase_drift))
+            model = PowerBalance(anonymous(scene), regularisation, phase_drift=float(phase_drift))
         sol = solve_adaptive(model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=100_000 if max_steps is None else max_steps, **solver_options)
     else:
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper' or one of {', '.join(SOLVERS)}")
@@ -96,6 +96,7 @@ def simulate(
         ts=sol.ts,
         state=sol.ys,
         model=model,
+        scene=scene,
         steps=sol.steps,
         rejected_steps=sol.rejected,
         rhs_evaluations=sol.nfev,

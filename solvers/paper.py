@@ -28,7 +28,10 @@ __all__ = ["final_state_paper", "solve_paper"]
 
 def _branch_angle(cos_new: Float[Array, " p"], predicted: Float[Array, " p"]) -> Float[Array, " p"]:
     """The angle with cosine ``cos_new`` nearest to ``predicted``: ±arccos(c) + 2πk."""
-    base = jnp.arccos(cos_new)
+    # arccos has an infinite slope at ±1, where the clip leaves a zero one: the doubled `where`
+    # keeps the product zero there (a clipped phase does not move with the parameters).
+    inner = jnp.abs(cos_new) < 1.0
+    base = jnp.where(inner, jnp.arccos(jnp.where(inner, cos_new, 0.0)), jnp.where(cos_new > 0, 0.0, jnp.pi))
     turns = jnp.round(predicted / (2 * jnp.pi)) * 2 * jnp.pi
     candidates = jnp.stack(
         [turns + base, turns - base, turns + 2 * jnp.pi - base, turns - 2 * jnp.pi + base]

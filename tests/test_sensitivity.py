@@ -81,6 +81,7 @@ def test_labels_say_which_derivative_is_which():
 def test_auto_mode_and_other_outputs():
     total = pb.sensitivity(REF, 12.0, of="total_collision_work", wrt=("gap", "contact_stiffness", "psd"))
     assert total.mode == "reverse" and total.jacobian["gap"].shape == (4,)
+    assert pb.sensitivity(REF, 12.0, of="total_collision_work", wrt="psd,wave_speed").mode == "forward"
     np.testing.assert_allclose(total.jacobian["gap"], jac("reference").jacobian["gap"].sum(axis=0), rtol=1e-6)
     # input work is m G t1/4 per oscillator: d/dpsd = m t1/4 = 3 exactly, d/dgap = 0
     inp = pb.sensitivity(REF, 12.0, of="input_work", wrt="psd,gap")
@@ -107,27 +108,29 @@ def test_bad_arguments_are_named():
         pb.sensitivity(REF, 12.0, mode="sideways")
 
 
-HARD = {
-    "gap 1e-4": REF.replace(gap=1e-4),
-    "gap never closes": REF.replace(gap=100.0),
-    "k_c 1e6": REF.replace(contact_stiffness=1e6),
-    "k_c 0.1": REF.replace(contact_stiffness=0.1),
-    "eta_c 0": REF.replace(contact_loss_factor=0.0),
-    "eta_c 10": REF.replace(contact_loss_factor=10.0),
-    "identical": REF.replace(stiffness=12.0),
-    "eta 0": REF.replace(loss_factor=0.0),
-    "band leaves 1 and 4 out": REF.replace(band=[0.55, 5.0]),
-    "n = 2": pb.Scene(mass=1.0, stiffness=[10.0, 14.0], loss_factor=0.1, gap=0.1, contact_stiffness=100.0,
-                      contact_loss_factor=1.0, psd=0.1, band=[0, 5], wave_speed=1.0),
-}
+HARD = {c.name: c for c in pb.hard_cases()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(HARD))
 def test_gradients_finite_on_hard_cases(case):
-    sens = pb.sensitivity(HARD[case], 12.0, of="total_collision_work", wrt=("gap", "contact_stiffness"),
-                          rtol=1e-8, atol=1e-11, max_steps=200_000)
+    """Every named hard scene (powerbalance.hard_cases): the gradient of the total collision
+    work with respect to all gaps and contact stiffnesses is finite."""
+    c = HARD[case]
+    if c.scene.n == 1:
+        sens = pb.sensitivity(c.scene, c.t1, of="total_internal_work", wrt=("stiffness", "loss_factor"))
+    else:
+        sens = pb.sensitivity(c.scene, c.t1, of="total_collision_work", wrt=("gap", "contact_stiffness"),
+                              rtol=1e-8, atol=1e-11, max_steps=max(c.step_budget, 50_000), energy0=c.energy0)
     for field in sens.wrt:
         assert np.all(np.isfinite(sens.jacobian[field]))
+
+
+def test_paper_scheme_cosine_update_gradient_is_finite():
+    """A clipped cosine (cos θ̂ = ±1) has a zero derivative, not 0·∞."""
+    for k in (8, 64):
+        sens = pb.sensitivity(REF, 12.0, solver="paper", refinement=k, rates="model", phase_drift=1.0)
+        assert all(np.all(np.isfinite(sens.jacobian[f])) for f in sens.wrt)
 
 
 @pytest.mark.parametrize("phase", [0.0, np.pi])

@@ -7,3 +7,4 @@ from ._solution import Solution as Solution, SolveError as SolveError
 from .adaptive import SOLVERS as SOLVERS, final_state_adaptive as final_state_adaptive
 from .adaptive import solve_adaptive as solve_adaptive
 from .paper import final_state_paper as final_state_paper, solve_paper as solve_paper
+from .scipy_ivp import SCIPY_METHODS as SCIPY_METHODS, solve_scipy as solve_scipy

@@ -119,3 +119,14 @@ def test_both_return_the_same_result_type():
         assert np.shape(getattr(a, field)) == np.shape(getattr(b, field))
     np.testing.assert_array_equal(a.ts, b.ts)
     assert isinstance(b.steps, int) and b.status == 0
+
+
+@pytest.mark.parametrize("method", ["DOP853", "RK45", "Radau", "BDF", "LSODA"])
+def test_scipy_solve_ivp_contenders_agree_and_close_the_books(method):
+    """solve_ivp on the same jitted right-hand side (jacfwd Jacobian for the implicit methods):
+    it confirms the Dopri8 reference (Radau at rtol 1e-8: 3e-11 apart) and keeps the books."""
+    exact = _total(reference_solution("reference"))
+    r = pb.simulate(REF, 12.0, solver=f"scipy-{method}", rtol=1e-8, atol=1e-11, n_save=2)
+    assert abs(_total(r) - exact) / exact < 1e-7
+    assert abs(float(r.balance_error[-1])) < 1e-12
+    assert r.rhs_evaluations > 100 and r.solver == f"scipy-{method}"

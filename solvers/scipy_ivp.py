@@ -1,0 +1,69 @@
+"""``scipy.integrate.solve_ivp`` on the same right-hand side, jitted, with a ``jax.jacfwd``
+Jacobian for the implicit methods."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+from jaxtyping import Array, Float, PyTree
+from scipy.integrate import solve_ivp
+
+from ._solution import Solution, SolveError
+
+__all__ = ["SCIPY_METHODS", "solve_scipy"]
+
+SCIPY_METHODS = ("RK45", "RK23", "DOP853", "LSODA", "Radau", "BDF")
+_IMPLICIT = ("LSODA", "Radau", "BDF")
+
+
+def solve_scipy(
+    vector_field: Callable[[Any, PyTree, Any], PyTree],
+    y0: PyTree[Float[Array, "..."]],
+    ts: Float[Array, " T"],
+    method: str = "DOP853",
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+) -> Solution:
+    """Integrate with ``scipy.integrate.solve_ivp(method=...)`` from ``ts[0] = 0`` to ``ts[-1]``,
+    saving at ``ts``. The state pytree is flattened; the right-hand side (and, for ``LSODA``,
+    ``Radau`` and ``BDF``, its Jacobian by ``jax.jacfwd``) is compiled once per call.
+    ``stats["compile_s"]`` holds the compile time apart from the solve."""
+    if method not in SCIPY_METHODS:
+        raise ValueError(f"method: unknown solve_ivp method {method!r}; choose one of {', '.join(SCIPY_METHODS)}")
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: must be > 0 and finite, got {value!r}")
+    flat0, unravel = ravel_pytree(y0)
+
+    def flat_field(t, y):
+        return ravel_pytree(vector_field(t, unravel(y), None))[0]
+
+    fun = jax.jit(flat_field)
+    jac = jax.jit(jax.jacfwd(flat_field, argnums=1))
+    start = time.perf_counter()
+    fun(0.0, flat0).block_until_ready()
+    if method in _IMPLICIT:
+        jac(0.0, flat0).block_until_ready()
+    compile_s = time.perf_counter() - start
+    ts = np.asarray(ts, dtype=float)
+    options = {"jac": lambda t, y: np.asarray(jac(t, y))} if method in _IMPLICIT else {}
+    sol = solve_ivp(
+        lambda t, y: np.asarray(fun(t, y)), (0.0, float(ts[-1])), np.asarray(flat0), method=method, t_eval=ts,
+        rtol=rtol, atol=atol, **options,
+    )
+    if sol.status != 0:
+        reached = float(sol.t[-1]) if sol.t.size else 0.0
+        raise SolveError(f"solve_ivp {method} stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}")
+    if not np.all(np.isfinite(sol.y)):
+        raise SolveError(f"solve_ivp {method}: the solution holds NaN or infinity")
+    ys = jax.vmap(unravel)(jnp.asarray(sol.y.T))
+    return Solution(
+        ts=jnp.asarray(sol.t), ys=ys, steps=int(sol.t.size), rejected=-1, nfev=int(sol.nfev), status=0,
+        message=str(sol.message), method=f"scipy-{method}",
+        stats={"njev": int(sol.njev), "nlu": int(sol.nlu), "compile_s": compile_s},
+    )

@@ -168,7 +168,9 @@ def solve_paper(
     if phase_update not in ("cosine", "phase"):
         raise ValueError(f"phase_update: expected 'cosine' or 'phase', got {phase_update!r}")
     ts = jnp.asarray(ts, dtype=float)
-    t, y, j, steps, out = _run(model, y0, ts, float(refinement), rates, float(phase_drift), phase_update, int(max_steps))
+    # K as an array: traced, so that one compile serves every refinement
+    t, y, j, steps, out = _run(model, y0, ts, jnp.asarray(float(refinement)), rates, float(phase_drift), phase_update,
+                               int(max_steps))
     steps = int(steps)
     energy = np.asarray(y.energy)
     if not (np.all(np.isfinite(energy)) and np.all(energy >= 0)):

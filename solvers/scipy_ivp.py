@@ -32,7 +32,8 @@ def solve_scipy(
     """Integrate with ``scipy.integrate.solve_ivp(method=...)`` from ``ts[0] = 0`` to ``ts[-1]``,
     saving at ``ts``. The state pytree is flattened; the right-hand side (and, for ``LSODA``,
     ``Radau`` and ``BDF``, its Jacobian by ``jax.jacfwd``) is compiled once per call.
-    ``stats["compile_s"]`` holds the compile time apart from the solve."""
+    ``stats["compile_s"]`` holds the compile time apart from the solve. ``solve_ivp`` does not
+    report its steps: ``steps`` and ``rejected`` are −1; ``nfev`` is its own count."""
     if method not in SCIPY_METHODS:
         raise ValueError(f"method: unknown solve_ivp method {method!r}; choose one of {', '.join(SCIPY_METHODS)}")
     for name, value in (("rtol", rtol), ("atol", atol)):
@@ -63,7 +64,7 @@ def solve_scipy(
         raise SolveError(f"solve_ivp {method}: the solution holds NaN or infinity")
     ys = jax.vmap(unravel)(jnp.asarray(sol.y.T))
     return Solution(
-        ts=jnp.asarray(sol.t), ys=ys, steps=int(sol.t.size), rejected=-1, nfev=int(sol.nfev), status=0,
+        ts=jnp.asarray(sol.t), ys=ys, steps=-1, rejected=-1, nfev=int(sol.nfev), status=0,
         message=str(sol.message), method=f"scipy-{method}",
         stats={"njev": int(sol.njev), "nlu": int(sol.nlu), "compile_s": compile_s},
     )

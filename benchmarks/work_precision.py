@@ -101,7 +101,8 @@ def main() -> None:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    print(cost_table(rows))
+    for name in dict.fromkeys(r["scene"] for r in rows):
+        print(f"\n{name}\n" + cost_table([r for r in rows if r["scene"] == name]))
     (RESULTS / "work_precision_machine.txt").write_text(
         f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, jax {jax.__version__}\n")
 

@@ -72,13 +72,19 @@ def _table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _run(args) -> int:
+def _scene(args):
+    """The scene a subcommand names: a TOML file, or a preset (default: reference)."""
     from ._io import load_scene, preset
-    from ._simulate import DEFAULT_SOLVER, simulate
 
     if args.scene and args.preset:
         raise ValueError("give a scene file or --preset, not both")
-    scene = load_scene(args.scene) if args.scene else preset(args.preset or "reference")
+    return load_scene(args.scene) if args.scene else preset(args.preset or "reference")
+
+
+def _run(args) -> int:
+    from ._simulate import DEFAULT_SOLVER, simulate
+
+    scene = _scene(args)
     options = {}
     if args.rtol is not None:
         options["rtol"] = args.rtol
@@ -106,12 +112,9 @@ def _run(args) -> int:
 def _sensitivity(args) -> int:
     import numpy as np
 
-    from ._io import load_scene, preset
     from ._sensitivity import sensitivity
 
-    if args.scene and args.preset:
-        raise ValueError("give a scene file or --preset, not both")
-    scene = load_scene(args.scene) if args.scene else preset(args.preset or "reference")
+    scene = _scene(args)
     sens = sensitivity(scene, args.t1, of=args.of, wrt=args.wrt, mode=args.mode, solver=args.solver)
     if args.json:
         out = sens.to_dict()
@@ -145,11 +148,8 @@ def _bounds(text: str, name: str) -> tuple[float, float]:
 
 def _design(args) -> int:
     from ._design import design
-    from ._io import load_scene, preset
 
-    if args.scene and args.preset:
-        raise ValueError("give a scene file or --preset, not both")
-    scene = load_scene(args.scene) if args.scene else preset(args.preset or "reference")
+    scene = _scene(args)
     bounds = {
         "contact_stiffness": _bounds(args.stiffness_bounds, "--stiffness-bounds"),
         "contact_loss_factor": _bounds(args.loss_bounds, "--loss-bounds"),

@@ -7,7 +7,7 @@ from typing import Any
 import equinox as eqx
 from jaxtyping import Array, Float, PyTree
 
-__all__ = ["Solution", "SolveError"]
+__all__ = ["Solution", "SolveError", "check_tolerances"]
 
 
 class SolveError(RuntimeError):
@@ -30,3 +30,12 @@ class Solution(eqx.Module):
     message: str
     method: str
     stats: dict[str, Any] = eqx.field(default_factory=dict)
+
+
+def check_tolerances(rtol: float, atol: float) -> None:
+    """A ValueError naming ``rtol`` or ``atol`` unless both are finite and positive."""
+    import numpy as np
+
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: must be > 0 and finite, got {value!r}")

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, PyTree
 
-from ._solution import Solution, SolveError
+from ._solution import Solution, SolveError, check_tolerances
 
 __all__ = ["SOLVERS", "final_state_adaptive", "solve_adaptive"]
 
@@ -112,9 +112,7 @@ def solve_adaptive(
     """
     if method not in SOLVERS:
         raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
-    for name, value in (("rtol", rtol), ("atol", atol)):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name}: must be > 0 and finite, got {value!r}")
+    check_tolerances(rtol, atol)
     if not (isinstance(max_steps, (int, np.integer)) and max_steps > 0):
         raise ValueError(f"max_steps: must be a positive integer, got {max_steps!r}")
     ts = jnp.asarray(ts, dtype=float)

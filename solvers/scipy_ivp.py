@@ -13,7 +13,7 @@ from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, PyTree
 from scipy.integrate import solve_ivp
 
-from ._solution import Solution, SolveError
+from ._solution import Solution, SolveError, check_tolerances
 
 __all__ = ["SCIPY_METHODS", "solve_scipy"]
 
@@ -36,9 +36,7 @@ def solve_scipy(
     report its steps: ``steps`` and ``rejected`` are −1; ``nfev`` is its own count."""
     if method not in SCIPY_METHODS:
         raise ValueError(f"method: unknown solve_ivp method {method!r}; choose one of {', '.join(SCIPY_METHODS)}")
-    for name, value in (("rtol", rtol), ("atol", atol)):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name}: must be > 0 and finite, got {value!r}")
+    check_tolerances(rtol, atol)
     flat0, unravel = ravel_pytree(y0)
 
     def flat_field(t, y):

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from solvers import SCIPY_METHODS, SOLVERS, solve_adaptive, solve_paper, solve_scipy
+from solvers import CVODE_METHODS, SCIPY_METHODS, SOLVERS, solve_adaptive, solve_cvode, solve_paper, solve_scipy
 
 from ._balance import PowerBalance
 from ._result import Result
@@ -45,7 +45,9 @@ def simulate(
     ``solver``: a diffrax solver by name (``tsit5`` — the default —, ``dopri5``, ``dopri8``,
     ``bosh3``, ``kvaerno5``, …; adaptive, with ``rtol``, ``atol``, ``max_steps``, default
     100 000), ``"scipy-<method>"`` (``scipy.integrate.solve_ivp`` with ``RK45``, ``DOP853``,
-    ``LSODA``, ``Radau``, ``BDF``, …; ``rtol``, ``atol``) or ``"paper"``,
+    ``LSODA``, ``Radau``, ``BDF``, …; ``rtol``, ``atol``), ``"cvode-BDF"`` or ``"cvode-Adams"``
+    (SUNDIALS CVODE through scikit-sundae, the ``sundials`` extra; ``rtol``, ``atol``,
+    ``max_steps`` between saved times) or ``"paper"``,
     the fixed-step scheme of §4 (``refinement`` K, ``rates`` ``"printed"`` or ``"model"``,
     ``phase_drift`` 2 as printed or 1 as eq. 33, ``phase_update`` ``"cosine"`` as printed or
     ``"phase"``; its defaults are the scheme as printed).
@@ -88,13 +90,16 @@ def simulate(
         sol = solve_paper(model, y0, ts, refinement=refinement, rates=rates, phase_drift=drift, phase_update=phase_update, **steps, **solver_options)
     elif solver.startswith("scipy-") and solver[6:] in SCIPY_METHODS:
         sol = solve_scipy(model.vector_field, y0, ts, method=solver[6:], rtol=rtol, atol=atol)
+    elif solver.startswith("cvode-") and solver[6:] in CVODE_METHODS:
+        steps = {} if max_steps is None else {"max_steps": max_steps}
+        sol = solve_cvode(model.vector_field, y0, ts, method=solver[6:], rtol=rtol, atol=atol, **steps)
     elif solver in SOLVERS:
         if phase_drift not in (None, 1.0):
             model = PowerBalance(anonymous(scene), regularisation, phase_drift=float(phase_drift))
         sol = solve_adaptive(model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=100_000 if max_steps is None else max_steps, **solver_options)
     else:
-        scipy_names = ", ".join(f"scipy-{m}" for m in SCIPY_METHODS)
-        raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(SOLVERS)}, or {scipy_names}")
+        host_names = ", ".join([f"scipy-{m}" for m in SCIPY_METHODS] + [f"cvode-{m}" for m in CVODE_METHODS])
+        raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(SOLVERS)}, or {host_names}")
     wall = time.perf_counter() - start
     return Result(
         ts=sol.ts,

@@ -8,3 +8,4 @@ from .adaptive import SOLVERS as SOLVERS, final_state_adaptive as final_state_ad
 from .adaptive import solve_adaptive as solve_adaptive
 from .paper import final_state_paper as final_state_paper, solve_paper as solve_paper
 from .scipy_ivp import SCIPY_METHODS as SCIPY_METHODS, solve_scipy as solve_scipy
+from .cvode import CVODE_METHODS as CVODE_METHODS, solve_cvode as solve_cvode

@@ -3,16 +3,15 @@ Jacobian for the implicit methods."""
 
 from __future__ import annotations
 
-import time
 from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, PyTree
 from scipy.integrate import solve_ivp
 
+from ._host import host_problem
 from ._solution import Solution, SolveError, check_tolerances
 
 __all__ = ["SCIPY_METHODS", "solve_scipy"]
@@ -37,22 +36,11 @@ def solve_scipy(
     if method not in SCIPY_METHODS:
         raise ValueError(f"method: unknown solve_ivp method {method!r}; choose one of {', '.join(SCIPY_METHODS)}")
     check_tolerances(rtol, atol)
-    flat0, unravel = ravel_pytree(y0)
-
-    def flat_field(t, y):
-        return ravel_pytree(vector_field(t, unravel(y), None))[0]
-
-    fun = jax.jit(flat_field)
-    jac = jax.jit(jax.jacfwd(flat_field, argnums=1))
-    start = time.perf_counter()
-    fun(0.0, flat0).block_until_ready()
-    if method in _IMPLICIT:
-        jac(0.0, flat0).block_until_ready()
-    compile_s = time.perf_counter() - start
+    problem = host_problem(vector_field, y0, jacobian=method in _IMPLICIT)
     ts = np.asarray(ts, dtype=float)
-    options = {"jac": lambda t, y: np.asarray(jac(t, y))} if method in _IMPLICIT else {}
+    options = {"jac": problem.jac} if method in _IMPLICIT else {}
     sol = solve_ivp(
-        lambda t, y: np.asarray(fun(t, y)), (0.0, float(ts[-1])), np.asarray(flat0), method=method, t_eval=ts,
+        problem.fun, (0.0, float(ts[-1])), problem.y0, method=method, t_eval=ts,
         rtol=rtol, atol=atol, **options,
     )
     if sol.status != 0:
@@ -60,9 +48,9 @@ def solve_scipy(
         raise SolveError(f"solve_ivp {method} stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}")
     if not np.all(np.isfinite(sol.y)):
         raise SolveError(f"solve_ivp {method}: the solution holds NaN or infinity")
-    ys = jax.vmap(unravel)(jnp.asarray(sol.y.T))
+    ys = jax.vmap(problem.unravel)(jnp.asarray(sol.y.T))
     return Solution(
         ts=jnp.asarray(sol.t), ys=ys, steps=-1, rejected=-1, nfev=int(sol.nfev), status=0,
         message=str(sol.message), method=f"scipy-{method}",
-        stats={"njev": int(sol.njev), "nlu": int(sol.nlu), "compile_s": compile_s},
+        stats={"njev": int(sol.njev), "nlu": int(sol.nlu), "compile_s": problem.compile_s},
     )

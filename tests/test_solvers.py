@@ -130,3 +130,24 @@ def test_scipy_solve_ivp_contenders_agree_and_close_the_books(method):
     assert abs(_total(r) - exact) / exact < 1e-7
     assert abs(float(r.balance_error[-1])) < 1e-12
     assert r.rhs_evaluations > 100 and r.solver == f"scipy-{method}"
+
+
+@pytest.mark.parametrize("method", ["BDF", "Adams"])
+def test_cvode_contenders_agree_and_close_the_books(method):
+    """SUNDIALS CVODE through scikit-sundae on the same right-hand side (exact Jacobian): it
+    agrees with the Dopri8 reference and keeps the books."""
+    pytest.importorskip("sksundae")
+    exact = _total(reference_solution("reference"))
+    r = pb.simulate(REF, 12.0, solver=f"cvode-{method}", rtol=1e-9, atol=1e-12, n_save=3)
+    assert abs(_total(r) - exact) / exact < 1e-6
+    assert abs(float(r.balance_error[-1])) < 1e-12
+    assert r.rhs_evaluations > 100 and r.solver == f"cvode-{method}"
+    np.testing.assert_allclose(r.ts, [0.0, 6.0, 12.0])
+
+
+def test_cvode_reports_a_step_budget_it_cannot_keep():
+    pytest.importorskip("sksundae")
+    with pytest.raises(pb.SolveError, match="CVODE BDF stopped"):
+        pb.simulate(REF, 12.0, solver="cvode-BDF", rtol=1e-9, atol=1e-12, n_save=2, max_steps=10)
+    with pytest.raises(ValueError, match="solver: unknown 'cvode-bdf'"):
+        pb.simulate(REF, 1.0, solver="cvode-bdf")

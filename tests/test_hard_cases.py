@@ -81,3 +81,19 @@ def test_band_leaves_oscillators_unexcited():
     win = np.asarray(r.input_work[-1])
     assert win[0] == 0 and win[3] == 0 and win[1] > 0
     assert float(r.energy[-1, 0]) > 0  # fed by its neighbour through the collisions
+
+
+@pytest.mark.parametrize("name", ["|mu| = 0.3", "random 1"])
+def test_stiff_cases_recommended_solver_agrees(name):
+    """The README recommends CVODE BDF for the stiff cases: it must give the default's answer
+    (collision work to 1e-5 at these tolerances) and keep the books."""
+    pytest.importorskip("sksundae")
+    case = CASES[name]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pb.ValidityWarning)
+        r = pb.simulate(case.scene, case.t1, solver="cvode-BDF", rtol=1e-9, atol=1e-12, n_save=201)
+    ref = solved(name)
+    w, w_ref = float(r.total_collision_work[-1]), float(ref.total_collision_work[-1])
+    assert abs(w - w_ref) <= 1e-5 * w_ref
+    scale = float(np.sum(r.input_work[-1]))
+    assert np.max(np.abs(np.asarray(r.balance_error))) <= 1e-9 * scale

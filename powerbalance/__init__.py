@@ -23,10 +23,18 @@ from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity
 from ._design import Design as Design, design as design  # noqa: E402
 from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402
 from ._smooth import Regularisation as Regularisation  # noqa: E402
+from ._direct import DirectResult as DirectResult, mean_and_ci as mean_and_ci  # noqa: E402
+from ._direct import simulate_direct as simulate_direct  # noqa: E402
+from ._opensees import simulate_opensees as simulate_opensees  # noqa: E402
+from ._validate import Comparison as Comparison, Validation as Validation, trend as trend  # noqa: E402
+from ._validate import validate as validate  # noqa: E402
+from ._plot import plot_result as plot_result, plot_validation as plot_validation  # noqa: E402
 from solvers import SolveError as SolveError  # noqa: E402
 
 __all__ = [
+    "Comparison",
     "DEFAULT_SOLVER",
+    "DirectResult",
     "Design",
     "HardCase",
     "PairTerms",
@@ -35,6 +43,7 @@ __all__ = [
     "Result",
     "Scene",
     "Sensitivity",
+    "Validation",
     "SolveError",
     "State",
     "ValidityWarning",
@@ -43,11 +52,18 @@ __all__ = [
     "energy",
     "hard_cases",
     "load_scene",
+    "mean_and_ci",
     "oscillator",
     "pair",
     "parse_scene",
+    "plot_result",
+    "plot_validation",
     "preset",
     "preset_names",
     "sensitivity",
     "simulate",
+    "simulate_direct",
+    "simulate_opensees",
+    "trend",
+    "validate",
 ]

@@ -1,4 +1,4 @@
-"""Command line: ``powerbalance run`` and ``powerbalance presets``."""
+"""Command line: ``powerbalance run``, ``sensitivity``, ``design``, ``validate`` and ``presets``."""
 
 from __future__ import annotations
 
@@ -43,6 +43,16 @@ def _parser() -> argparse.ArgumentParser:
     des.add_argument("--loss-bounds", default="0.1,2", help="contact loss factor bounds lo,hi (default 0.1,2)")
     des.add_argument("--steps", type=int, default=40, help="optimiser steps (default 40)")
     des.add_argument("--json", action="store_true", help="print one JSON object")
+    val = sub.add_parser("validate", help="the power balance against an ensemble of direct time histories")
+    val.add_argument("scene", nargs="?", help="scene TOML file")
+    val.add_argument("--preset", help="a built-in scene (default: reference)")
+    val.add_argument("--realizations", type=int, default=1000, help="direct simulations (default 1000)")
+    val.add_argument("--t1", type=float, default=60.0, help="final time in s (default 60; the second half is the steady state)")
+    val.add_argument("--seed", type=int, default=0, help="seed of the ground motions (default 0)")
+    val.add_argument("--contact-law", default="no_tension", choices=["no_tension", "viscoelastic_gap"])
+    val.add_argument("--displacements", default="relative", choices=["relative", "absolute"])
+    val.add_argument("--json", action="store_true", help="print one JSON object")
+    val.add_argument("--plot", metavar="FILE.png", help="collision work per pair, direct against the model")
     sub.add_parser("presets", help="list the built-in scenes")
     return p
 
@@ -168,6 +178,30 @@ def _design(args) -> int:
     return 0
 
 
+def _validate(args) -> int:
+    from ._validate import validate
+
+    scene = _scene(args)
+    v = validate(scene, args.t1, args.realizations, args.seed, contact_law=args.contact_law,
+                 displacements=args.displacements, progress=not args.json and sys.stderr.isatty())
+    if args.json:
+        print(json.dumps(v.summary()))
+    else:
+        print(f"scene {scene.name}  t1 = {v.t1:g} s  {v.realizations} direct realisations (seed {v.seed}, "
+              f"dt = {v.direct.dt:.4g} s, {v.contact_law}, {v.displacements} displacements)\n")
+        print(v.table())
+        compiled = "compile apart" if v.direct_compile_s == v.direct_compile_s else "including compile"
+        print(f"\ndirect ensemble {v.direct_wall_s:.3g} s ({compiled}); power balance {v.model_wall_s * 1e3:.3g} ms; "
+              f"direct books close to {v.books_defect:.1e} of the input")
+    if args.plot:
+        from ._plot import plot_validation
+
+        plot_validation(v, args.plot)
+        if not args.json:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     command = args.command or "run"
@@ -190,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
                 return _sensitivity(args)
             if command == "design":
                 return _design(args)
+            if command == "validate":
+                return _validate(args)
             return _run(args)
     except Exception as e:  # one clear line, non-zero exit
         from solvers import SolveError

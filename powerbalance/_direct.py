@@ -229,7 +229,8 @@ class ContactStatistics(eqx.Module):
     (½m_iδ̇_out²), ``duration`` (s), ``energy_change_left`` and ``energy_change_right`` (the
     change of Eᵣ and of Eᵣ₊₁ from the last step before the onset to the first step after the
     end). ``collision_work`` W_c = ∫F dδ and ``contact_input_work`` W_ci = ∫F d(x_g,r − x_g,r₊₁)
-    (trapezoidal, like every other book). The rest is the state of contacts in progress.
+    (trapezoidal, like every other book), and ``late_collision_work``, the part of W_c taken in
+    steps after ``late_after`` (the steady half). The rest is the state of contacts in progress.
     """
 
     closed: Array
@@ -249,6 +250,7 @@ class ContactStatistics(eqx.Module):
     energy_change_right: Array
     collision_work: Array
     contact_input_work: Array
+    late_collision_work: Array
 
     @classmethod
     def start(cls, p: int) -> "ContactStatistics":
@@ -370,6 +372,7 @@ class DirectModel(eqx.Module):
             energy_change_right=add(stats.energy_change_right, end, e1[1:] - stats.onset_energy_right),
             collision_work=stats.collision_work + mean_force * (d1 - d0),
             contact_input_work=stats.contact_input_work + mean_force * (x1 - x0),
+            late_collision_work=add(stats.late_collision_work, previous.t >= self.late_after, mean_force * (d1 - d0)),
         )
 
     def solve(
@@ -464,6 +467,11 @@ class DirectResult(eqx.Module):
     def collision_rate(self) -> Float[Array, "R n-1"]:
         """Contact onsets per second over the run (1/s)."""
         return self.contacts.onsets / self.t1
+
+    @property
+    def steady_collision_power(self) -> Float[Array, "R n-1"]:
+        """Collision work per second over the second half of the run (W)."""
+        return self.contacts.late_collision_work / (0.5 * self.t1)
 
     @property
     def steady_collision_rate(self) -> Float[Array, "R n-1"]:

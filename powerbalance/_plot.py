@@ -8,7 +8,7 @@ import numpy as np
 
 from ._result import Result
 
-__all__ = ["plot_result"]
+__all__ = ["plot_result", "plot_validation"]
 
 
 def plot_result(result: Result, path: str | Path) -> Path:
@@ -50,3 +50,31 @@ def plot_result(result: Result, path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_validation(validations, path: str | Path) -> Path:
+    """Collision work per pair, the direct ensemble (bars, 95 % confidence interval) against the
+    power balance (dots), one panel per :class:`powerbalance.Validation` (one, or a dict of
+    them by name)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = validations if isinstance(validations, dict) else {validations.scene.name: validations}
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.2 * len(runs) + 0.6, 3.4), sharey=True, constrained_layout=True, squeeze=False)
+    for ax, (name, v) in zip(axes[0], runs.items()):
+        c = v.work["collision_work"]
+        pairs = np.arange(1, c.mean.size + 1)
+        ax.bar(pairs, c.mean, yerr=c.ci, color="0.75", capsize=3, label=f"direct ({v.realizations} runs, 95% CI)")
+        ax.plot(pairs, c.model, "o", color="C3", label="power balance")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("pair")
+        ax.set_xticks(pairs)
+        ax.grid(alpha=0.3, axis="y")
+    first = next(iter(runs.values()))
+    axes[0][0].set_ylabel(f"collision work over {first.t1:g} s (J)")
+    axes[0][0].legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

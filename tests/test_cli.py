@@ -97,3 +97,21 @@ def test_sensitivity_table_and_errors(capsys):
     assert "collision_work[pair 1-2]" in out and "gap[pair 4-5]" in out
     assert main(["sensitivity", "--wrt", "gapp"]) == 1
     assert "wrt: unknown scene field 'gapp'" in capsys.readouterr().err
+
+
+def test_validate_json_and_plot(tmp_path, capsys):
+    png = tmp_path / "validation.png"
+    argv = ["validate", "--preset", "reference", "--realizations", "40", "--t1", "20", "--seed", "3", "--json", "--plot", str(png)]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scene"] == "reference" and out["realizations"] == 40 and out["t1"] == pytest.approx(20.0)
+    work = out["work"]["collision_work"]
+    assert len(work["direct_mean"]) == 4 and len(work["model"]) == 4
+    assert work["model_over_direct"][0] == pytest.approx(work["model"][0] / work["direct_mean"][0], rel=1e-12)
+    assert out["direct_books_defect"] < 1e-12
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_validate_rejects_bad_realizations(capsys):
+    assert main(["validate", "--realizations", "0", "--t1", "5"]) == 1
+    assert "realizations" in capsys.readouterr().err

@@ -1,0 +1,268 @@
+"""How good is the power balance? The model against an ensemble of direct time histories.
+
+:func:`validate` runs both on one scene from rest over [0, t1]: the power balance
+(:func:`powerbalance.simulate`) and :func:`powerbalance.simulate_direct` (Newmark, one SDOF per
+building, Kelvin–Voigt contacts). It reports, per pair and per oscillator, the direct ensemble's
+mean with its 95 % confidence interval, the model's value, and their ratio; and, to find which
+relation is responsible where they differ, the per-collision quantities of both over the steady
+second half of the run: collision rate against the model's νᵣ (from tᵣ, eq. 41), impact energy
+against T̂ (eq. 36), restitution against ε (eq. 43), energy passed against X (eq. 59), contact
+duration against t_c (eq. 39) and collision work per collision against the contact's share of
+D̂ (eq. 49, Appendix A). The model keeps the paper's relations; nothing here is tuned.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _collision as col
+from . import _pair as pair
+from ._direct import DirectResult, mean_and_ci, simulate_direct
+from ._scene import Scene
+from ._simulate import DEFAULT_SOLVER, simulate
+
+__all__ = ["Comparison", "Validation", "validate", "trend"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Comparison:
+    """One quantity, per pair or per oscillator: the direct ensemble's ``mean`` and the
+    half-width ``ci`` of its 95 % confidence interval, and the ``model``'s value; ``ratio`` is
+    model / direct."""
+
+    name: str
+    unit: str
+    mean: np.ndarray
+    ci: np.ndarray
+    model: np.ndarray
+
+    @property
+    def ratio(self) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self.model / self.mean
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "unit": self.unit,
+            "direct_mean": self.mean.tolist(),
+            "direct_ci95": self.ci.tolist(),
+            "model": self.model.tolist(),
+            "model_over_direct": self.ratio.tolist(),
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Validation:
+    """The comparison of :func:`validate` for one scene.
+
+    ``work``: collision work per pair and internal work per oscillator at t1, and their totals;
+    ``steady``: steady-state (second-half) collision power per pair and mean energy per
+    oscillator; ``diagnostics``: the per-collision quantities of the second half (module
+    docstring). ``direct`` is the ensemble itself; the wall times are those of the whole
+    ensemble (compile apart) and of one power-balance solve (after a warm-up).
+    """
+
+    scene: Scene
+    t1: float
+    realizations: int
+    seed: int
+    contact_law: str
+    displacements: str
+    work: dict[str, Comparison]
+    steady: dict[str, Comparison]
+    diagnostics: dict[str, Comparison]
+    direct: DirectResult
+    direct_wall_s: float
+    direct_compile_s: float
+    model_wall_s: float
+    books_defect: float  # the direct ensemble's largest relative books defect
+
+    def summary(self) -> dict[str, Any]:
+        """Plain Python numbers (the CLI's ``--json`` payload)."""
+        return {
+            "scene": self.scene.name,
+            "t1": self.t1,
+            "realizations": self.realizations,
+            "seed": self.seed,
+            "contact_law": self.contact_law,
+            "displacements": self.displacements,
+            "dt": self.direct.dt,
+            "work": {k: v.as_dict() for k, v in self.work.items()},
+            "steady": {k: v.as_dict() for k, v in self.steady.items()},
+            "diagnostics": {k: v.as_dict() for k, v in self.diagnostics.items()},
+            "direct_wall_s": self.direct_wall_s,
+            "direct_compile_s": self.direct_compile_s,
+            "model_wall_s": self.model_wall_s,
+            "direct_books_defect": self.books_defect,
+        }
+
+    def table(self) -> str:
+        """Markdown: each compared quantity, per entry, direct ± CI, model and ratio."""
+        lines = ["| quantity | index | direct (mean ± 95% CI) | model | model / direct |", "| --- | --- | --- | --- | --- |"]
+        for group in (self.work, self.steady, self.diagnostics):
+            for c in group.values():
+                for i in range(c.mean.size):
+                    lines.append(
+                        f"| {c.name} ({c.unit}) | {i + 1 if c.mean.size > 1 else '—'} | {_g(c.mean.flat[i])} ± {_g(c.ci.flat[i])} "
+                        f"| {_g(c.model.flat[i])} | {_g(c.ratio.flat[i], 3)} |"
+                    )
+        return "\n".join(lines)
+
+
+def _g(x: float, digits: int = 4) -> str:
+    return "—" if not np.isfinite(x) else f"{x:.{digits}g}"
+
+
+def _total(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return mean_and_ci(np.sum(x, axis=-1))
+
+
+def _compare(name: str, unit: str, samples: Any, model: Any) -> Comparison:
+    mean, ci = mean_and_ci(np.asarray(samples))
+    return Comparison(name, unit, np.atleast_1d(mean), np.atleast_1d(ci), np.atleast_1d(np.asarray(model, float)))
+
+
+def _model_per_collision(result, late: np.ndarray) -> dict[str, np.ndarray]:
+    """The model's per-collision quantities of each pair, averaged over the saved times in
+    ``late``: νᵣ, T̂, ε, X, t_c and the contact's share of D̂."""
+    model = result.model
+    s = model.scene
+    terms = jax.vmap(model.pair_terms)(result.energy[late], result.phase[late])
+    nu = jax.vmap(model.collision_rate)(terms.half_cycle_time)
+    k_i = pair.interaction_stiffness(s.stiffness)
+    eta_i = pair.interaction_loss_factor(s.stiffness, s.loss_factor)
+    share = col.contact_share(eta_i, k_i, s.contact_loss_factor, s.contact_stiffness)
+    mean = lambda x: np.asarray(jnp.mean(x, axis=0))  # noqa: E731
+    return {
+        "rate": mean(nu),
+        "impact": mean(terms.collision_energy),
+        "restitution": mean(terms.restitution),
+        "transfer": mean(terms.transfer),
+        "duration": mean(terms.contact_time),
+        "work_per_collision": mean(share * terms.loss),
+        "difference_energy": mean(terms.difference_energy),
+    }
+
+
+def _difference_motion(direct: DirectResult, late: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of the difference motion x = uᵣ − uᵣ₊₁ of the direct ensemble over ``late``: ⟨x²⟩ and
+    ⟨ẋ²⟩ per realisation (R, n−1), and Rice's mean rate of up-crossings of the gap by a Gaussian
+    process of the ensemble's variances, (1/2π)(σ_ẋ/σ_x) exp(−Δ²/2σ_x²) — the collision rate a
+    random response of that size would have (n−1,)."""
+    u = np.asarray(direct.displacement)[:, late]
+    v = np.asarray(direct.velocity)[:, late]
+    x_u = np.mean((u[..., :-1] - u[..., 1:]) ** 2, axis=1)
+    x_v = np.mean((v[..., :-1] - v[..., 1:]) ** 2, axis=1)
+    var_u, var_v = x_u.mean(axis=0), x_v.mean(axis=0)
+    gap = np.asarray(direct.scene.gap)
+    rice = np.sqrt(var_v / var_u) / (2 * np.pi) * np.exp(-gap**2 / (2 * var_u))
+    return x_u, x_v, rice
+
+
+def validate(
+    scene: Scene,
+    t1: float = 60.0,
+    realizations: int = 1000,
+    seed: int = 0,
+    *,
+    contact_law: str = "no_tension",
+    displacements: str = "relative",
+    dt: float | None = None,
+    solver: str = DEFAULT_SOLVER,
+    progress: bool = True,
+) -> Validation:
+    """Compare the power balance of ``scene`` with ``realizations`` direct time histories (seed
+    ``seed``), both from rest over [0, ``t1``] (s).
+
+    ``contact_law``, ``displacements``, ``dt``: options of :func:`simulate_direct`; ``solver``:
+    the power balance's solver. The second half of the run, [t1/2, t1], is taken as the steady
+    state; choose t1 several times the build-up time 1/(ηω) (3 s on the presets) and long enough
+    for contacts to be many (60 s by default).
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
+    if scene.n < 2:
+        raise ValueError(f"scene: validation compares collisions and needs n >= 2 oscillators, got n = {scene.n}")
+    direct = simulate_direct(
+        scene, t1, realizations=realizations, seed=seed, dt=dt, contact_law=contact_law,
+        displacements=displacements, progress=progress,
+    )
+    ts = np.asarray(direct.ts)
+    t1 = float(ts[-1])
+    simulate(scene, t1, ts=ts, solver=solver)  # warm-up: compile apart from the timed solve
+    start = time.perf_counter()
+    result = simulate(scene, t1, ts=ts, solver=solver)
+    jax.block_until_ready(result.state)
+    model_wall = time.perf_counter() - start
+
+    late = ts >= 0.5 * t1
+    half = int(np.argmax(late))
+    span = ts[-1] - ts[half]
+    model = _model_per_collision(result, late)
+    c = direct.contacts
+    w_c = np.asarray(result.collision_work)
+    w_int = np.asarray(result.internal_work)
+
+    work = {
+        "collision_work": _compare("collision work at t1", "J", direct.collision_work, w_c[-1]),
+        "internal_work": _compare("internal work at t1", "J", direct.internal_work, w_int[-1]),
+        "total_collision_work": _compare("total collision work at t1", "J", np.sum(direct.collision_work, axis=-1), w_c[-1].sum()),
+        "total_internal_work": _compare("total internal work at t1", "J", np.sum(direct.internal_work, axis=-1), w_int[-1].sum()),
+    }
+    steady = {
+        "collision_power": _compare(
+            "steady collision power", "W", direct.steady_collision_power, (w_c[-1] - w_c[half]) / span
+        ),
+        "energy": _compare(
+            "steady mean energy", "J", np.mean(np.asarray(direct.energy)[:, late], axis=1), np.mean(np.asarray(result.energy)[late], axis=0)
+        ),
+    }
+    x_u, x_v, rice = _difference_motion(direct, late)
+    m_i = np.asarray(pair.interaction_mass(scene.mass))
+    k_i = np.asarray(pair.interaction_stiffness(scene.stiffness))
+    per_contact = lambda total, count: np.where(np.asarray(count) > 0, np.asarray(total) / np.maximum(np.asarray(count), 1), np.nan)  # noqa: E731
+    diagnostics = {
+        "difference_energy": _compare(
+            "difference energy ½m_i⟨ẋ²⟩ + ½k_i⟨x²⟩ vs Ê", "J", 0.5 * m_i * x_v + 0.5 * k_i * x_u, model["difference_energy"]
+        ),
+        "rate": _compare("collisions per second (steady) vs ν", "1/s", direct.steady_collision_rate, model["rate"]),
+        "rice_rate": _compare(
+            "collisions per second (steady) vs Rice's rate of the direct x", "1/s", direct.steady_collision_rate, rice
+        ),
+        "impact": _compare("impact energy ½m_iδ̇² vs T̂", "J", direct.mean_impact_energy, model["impact"]),
+        "restitution": _compare("restitution (energy-weighted) vs ε", "–", direct.energy_restitution, model["restitution"]),
+        "transfer": _compare("energy passed r → r+1 per collision vs X", "J", direct.mean_transfer, model["transfer"]),
+        "duration": _compare("contact duration vs t_c", "s", direct.mean_duration, model["duration"]),
+        "work_per_collision": _compare(
+            "collision work per collision vs share × D̂", "J", per_contact(c.collision_work, c.onsets), model["work_per_collision"]
+        ),
+    }
+    return Validation(
+        scene=scene, t1=t1, realizations=direct.realizations, seed=seed, contact_law=contact_law,
+        displacements=displacements, work=work, steady=steady, diagnostics=diagnostics, direct=direct,
+        direct_wall_s=direct.wall_time, direct_compile_s=direct.compile_time, model_wall_s=model_wall,
+        books_defect=float(np.max(np.abs(np.asarray(direct.relative_books_defect)))),
+    )
+
+
+def trend(before: Validation, after: Validation, key: str = "total_collision_work") -> dict[str, float]:
+    """How a quantity of ``work`` (default: total collision work) changes from one scene to
+    another: the direct ratio after/before with its 95 % interval (independent ensembles, first
+    order in the relative errors), the model's ratio, and whether both move the same way."""
+    a, b = before.work[key], after.work[key]
+    direct = float(b.mean[0] / a.mean[0])
+    spread = direct * math.hypot(float(a.ci[0] / a.mean[0]), float(b.ci[0] / b.mean[0]))
+    model = float(b.model[0] / a.model[0])
+    return {
+        "direct_ratio": direct,
+        "direct_ci95": spread,
+        "model_ratio": model,
+        "same_direction": bool(np.sign(direct - 1) == np.sign(model - 1)),
+    }

@@ -1,0 +1,94 @@
+"""The comparison of the power balance with direct time histories (powerbalance.validate)."""
+
+import functools
+import json
+
+import numpy as np
+import pytest
+
+import powerbalance as pb
+
+REF = pb.preset("reference")
+R, T1 = 40, 20.0
+
+
+@functools.lru_cache(maxsize=None)
+def validated(name="reference", realizations=R, t1=T1):
+    return pb.validate(pb.preset(name), t1, realizations, seed=3, progress=False)
+
+
+def test_model_column_is_the_power_balance_at_t1():
+    v = validated()
+    r = pb.simulate(REF, v.t1, ts=np.asarray(v.direct.ts))
+    np.testing.assert_allclose(v.work["collision_work"].model, np.asarray(r.collision_work[-1]), rtol=1e-12)
+    np.testing.assert_allclose(v.work["internal_work"].model, np.asarray(r.internal_work[-1]), rtol=1e-12)
+    assert v.work["total_collision_work"].model[0] == pytest.approx(float(r.total_collision_work[-1]), rel=1e-12)
+
+
+def test_direct_column_is_the_ensemble_mean_with_its_interval():
+    v = validated()
+    w = np.asarray(v.direct.collision_work)
+    assert w.shape == (R, REF.n - 1)
+    c = v.work["collision_work"]
+    np.testing.assert_allclose(c.mean, w.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(c.ci, 1.959963984540054 * w.std(axis=0, ddof=1) / np.sqrt(R), rtol=1e-9)
+    np.testing.assert_allclose(c.ratio, c.model / c.mean, rtol=1e-12)
+    total = v.work["total_collision_work"]
+    assert total.mean[0] == pytest.approx(w.sum(axis=1).mean(), rel=1e-12)
+    assert v.books_defect < 1e-12
+
+
+def test_steady_collision_power_is_the_second_half():
+    """Direct: the late part of W_c over t1/2; it cannot exceed the whole run's W_c."""
+    v = validated()
+    late = np.asarray(v.direct.contacts.late_collision_work)
+    total = np.asarray(v.direct.collision_work)
+    assert np.all(late <= total + 1e-15) and np.all(late >= -1e-15)
+    np.testing.assert_allclose(v.steady["collision_power"].mean, (late / (0.5 * v.t1)).mean(axis=0), rtol=1e-12)
+
+
+def test_trend_by_hand():
+    a, b = validated(), validated("narrow_gap")
+    t = pb.trend(a, b)
+    wa, wb = a.work["total_collision_work"], b.work["total_collision_work"]
+    assert t["direct_ratio"] == pytest.approx(wb.mean[0] / wa.mean[0], rel=1e-12)
+    assert t["model_ratio"] == pytest.approx(wb.model[0] / wa.model[0], rel=1e-12)
+    rel = np.hypot(wa.ci[0] / wa.mean[0], wb.ci[0] / wb.mean[0])
+    assert t["direct_ci95"] == pytest.approx(t["direct_ratio"] * rel, rel=1e-12)
+    assert t["same_direction"] == ((t["direct_ratio"] > 1) == (t["model_ratio"] > 1))
+
+
+def test_summary_is_plain_json():
+    s = json.loads(json.dumps(validated().summary()))
+    assert s["realizations"] == R and len(s["work"]["collision_work"]["direct_mean"]) == REF.n - 1
+    assert set(s["diagnostics"]) >= {"rate", "impact", "restitution", "transfer", "duration"}
+
+
+def test_bad_input():
+    with pytest.raises(TypeError, match="scene"):
+        pb.validate("reference")
+    single = pb.Scene(mass=1.0, stiffness=10.0, loss_factor=0.1, gap=[], contact_stiffness=[], contact_loss_factor=[],
+                      psd=0.1, band=[0.0, 5.0], wave_speed=1.0, n=1)
+    with pytest.raises(ValueError, match="n >= 2"):
+        pb.validate(single, 5.0, 2)
+    with pytest.raises(ValueError, match="realizations"):
+        pb.validate(REF, 5.0, 0)
+
+
+@pytest.mark.slow
+def test_gap_trend_of_section_5_2_agrees_with_direct():
+    """§5.2 (gap 0.1 → 0.01 m): the power balance's collision work falls by 0.80×, the direct
+    ensemble's by 0.81 ± 0.02× (1000 runs, 60 s): same direction, and the same size within 10%."""
+    a, b = validated("reference", 300, 60.0), validated("narrow_gap", 300, 60.0)
+    t = pb.trend(a, b)
+    assert t["direct_ratio"] < 1 and t["model_ratio"] < 1
+    assert abs(t["model_ratio"] / t["direct_ratio"] - 1) < 0.1
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured (1000 runs, 60 s): the power balance's collision work is 4.8x the "
+                   "direct ensemble's on the reference (4.8-17x on the presets); its collision rate (one per half cycle "
+                   "of the difference motion) is 4-12x the direct rate")
+def test_power_balance_collision_work_within_25_percent_of_direct():
+    v = validated("reference", 300, 60.0)
+    assert abs(v.work["total_collision_work"].ratio[0] - 1) < 0.25

@@ -9,6 +9,10 @@ import powerbalance as pb
 from helpers import PRESETS
 
 TIGHT = dict(rtol=1e-12, atol=1e-15, max_steps=400_000)
+# The finite differences take the most accurate solve there is: Tsit5's own differences at rtol
+# 1e-12 carry a bias of up to 1.2e-6 relative from the mesh changing with the parameter
+# (low_contact_damping, d(work of pair 3)/d(gap 4)), where Dopri8 at 1e-13 agrees to 5e-8.
+FD_SOLVE = dict(solver="dopri8", rtol=1e-13, atol=1e-16, max_steps=400_000)
 REF = pb.preset("reference")
 
 
@@ -18,7 +22,7 @@ def jac(name, mode="forward"):
 
 
 def work(scene):
-    return np.asarray(pb.simulate(scene, 12.0, n_save=2, **TIGHT).collision_work[-1])
+    return np.asarray(pb.simulate(scene, 12.0, n_save=2, **FD_SOLVE).collision_work[-1])
 
 
 def central_difference(scene, field, j, rel_step):

@@ -141,7 +141,7 @@ def sensitivity(
     ``internal_work``, ``energy``, …). ``wrt``: scene fields (:data:`PARAMETERS`). ``mode``:
     ``"forward"`` (diffrax ``ForwardMode``, ``jax.jacfwd``), ``"reverse"`` (checkpointed,
     ``jax.jacrev``) or ``"auto"``: forward up to twice as many inputs as outputs (forward costs
-    about 1.3 solves per input, reverse about 3 per output), reverse beyond. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
+    1.1–2.5 solves per input, reverse 2.2–3.9 per output), reverse beyond. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
     options as in :func:`powerbalance.simulate`). ``energy0``, ``phase0``: the initial state
     (default at rest with the phases of eq. 66).
     """
@@ -169,8 +169,8 @@ def sensitivity(
     kind = OUTPUTS[of][0]
     n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
     if mode == "auto":
-        # Measured (benchmarks/gradients.py): forward mode costs about 1.3 solves per input,
-        # reverse mode about 3 per output, so forward wins up to about twice as many inputs.
+        # Measured (benchmarks/gradients.py, n = 5 and 50): forward mode costs 1.1-2.5 solves
+        # per input, reverse mode 2.2-3.9 per output, so forward wins up to about twice as many inputs.
         mode = "forward" if (solver == "paper" or n_in <= 2 * n_out) else "reverse"
     if solver == "paper" and mode == "reverse":
         raise ValueError("mode: the paper scheme's loop has no reverse-mode derivative; use mode='forward'")

@@ -17,7 +17,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scene", nargs="?", help="scene TOML file")
     run.add_argument("--preset", help="a built-in scene (see `powerbalance presets`)")
     run.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
-    run.add_argument("--solver", default=None, help="tsit5 (default), dopri5, dopri8, bosh3, kvaerno5, ..., or paper")
+    run.add_argument("--solver", default=None, help="tsit5 (default), dopri5, dopri8, bosh3, kvaerno5, ..., scipy-LSODA, ..., cvode-BDF, cvode-Adams, or paper")
     run.add_argument("--rtol", type=float, default=None, help="relative tolerance of an adaptive solver")
     run.add_argument("--atol", type=float, default=None, help="absolute tolerance of an adaptive solver")
     run.add_argument("--max-steps", type=int, default=None, help="step budget (adaptive default 100000)")

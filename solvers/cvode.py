@@ -44,7 +44,7 @@ def solve_cvode(
         from sksundae.cvode import CVODE
     except ImportError as e:  # pragma: no cover - exercised only without the extra
         raise ImportError(
-            "solver 'cvode-...' needs scikit-sundae: pip install \"powerbalance[sundials]\""
+            f"solver 'cvode-{method}' needs scikit-sundae: pip install \"powerbalance[sundials]\""
         ) from e
     problem = host_problem(vector_field, y0, jacobian=True)
 

@@ -18,7 +18,6 @@ import platform
 from pathlib import Path
 
 import jax
-import numpy as np
 
 import powerbalance as pb
 

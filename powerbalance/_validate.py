@@ -120,10 +120,6 @@ def _g(x: float, digits: int = 4) -> str:
     return "—" if not np.isfinite(x) else f"{x:.{digits}g}"
 
 
-def _total(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return mean_and_ci(np.sum(x, axis=-1))
-
-
 def _compare(name: str, unit: str, samples: Any, model: Any) -> Comparison:
     mean, ci = mean_and_ci(np.asarray(samples))
     return Comparison(name, unit, np.atleast_1d(mean), np.atleast_1d(ci), np.atleast_1d(np.asarray(model, float)))

@@ -91,7 +91,7 @@ def trend_table(trends: dict) -> str:
     for label, by_key in trends.items():
         for key, t in by_key.items():
             lines.append(f"| {label} | {key.replace('_', ' ')} | {t['direct_ratio']:.3f} ± {t['direct_ci95']:.3f} | "
-                         f"{t['model_ratio']:.3f} | {'yes' if t['same_direction'] else '**no**'} |")
+                         f"{t['model_ratio']:.3f} | { {True: 'yes', False: '**no**', None: 'no direct change'}[t['same_direction']] } |")
     return "\n".join(lines)
 
 

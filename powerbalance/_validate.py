@@ -4,11 +4,16 @@
 (:func:`powerbalance.simulate`) and :func:`powerbalance.simulate_direct` (Newmark, one SDOF per
 building, Kelvin–Voigt contacts). It reports, per pair and per oscillator, the direct ensemble's
 mean with its 95 % confidence interval, the model's value, and their ratio; and, to find which
-relation is responsible where they differ, the per-collision quantities of both over the steady
-second half of the run: collision rate against the model's νᵣ (from tᵣ, eq. 41), impact energy
+relation is responsible where they differ, the per-collision quantities of both: collision rate
+against the model's νᵣ (from tᵣ, eq. 41), difference energy against Ê (eq. 31), impact energy
 against T̂ (eq. 36), restitution against ε (eq. 43), energy passed against X (eq. 59), contact
 duration against t_c (eq. 39) and collision work per collision against the contact's share of
-D̂ (eq. 49, Appendix A). The model keeps the paper's relations; nothing here is tuned.
+D̂ (eq. 49, Appendix A). The model's side is averaged over the steady second half [t1/2, t1]; so
+are the direct collision rate, difference energy and work per collision, while the direct
+impact energy, restitution, transfer and duration are means over every contact of the run
+(about half of them in the first half; over the second half alone they differ by 0.82–1.03×,
+measured on 300 runs, small against the ratios they are compared with). The model keeps the
+paper's relations; nothing here is tuned.
 """
 
 from __future__ import annotations
@@ -35,13 +40,14 @@ __all__ = ["Comparison", "Validation", "validate", "trend"]
 class Comparison:
     """One quantity, per pair or per oscillator: the direct ensemble's ``mean`` and the
     half-width ``ci`` of its 95 % confidence interval, and the ``model``'s value; ``ratio`` is
-    model / direct."""
+    model / direct. ``samples`` holds the per-realisation values (R, ...) behind the mean."""
 
     name: str
     unit: str
     mean: np.ndarray
     ci: np.ndarray
     model: np.ndarray
+    samples: np.ndarray = dataclasses.field(default=None, repr=False)
 
     @property
     def ratio(self) -> np.ndarray:
@@ -64,8 +70,8 @@ class Validation:
 
     ``work``: collision work per pair and internal work per oscillator at t1, and their totals;
     ``steady``: steady-state (second-half) collision power per pair and mean energy per
-    oscillator; ``diagnostics``: the per-collision quantities of the second half (module
-    docstring). ``direct`` is the ensemble itself; the wall times are those of the whole
+    oscillator; ``diagnostics``: the per-collision quantities (module docstring says over which
+    window each side is taken). ``direct`` is the ensemble itself; the wall times are those of the whole
     ensemble (compile apart) and of one power-balance solve (after a warm-up).
     """
 
@@ -121,8 +127,9 @@ def _g(x: float, digits: int = 4) -> str:
 
 
 def _compare(name: str, unit: str, samples: Any, model: Any) -> Comparison:
-    mean, ci = mean_and_ci(np.asarray(samples))
-    return Comparison(name, unit, np.atleast_1d(mean), np.atleast_1d(ci), np.atleast_1d(np.asarray(model, float)))
+    samples = np.asarray(samples, dtype=float)
+    mean, ci = mean_and_ci(samples)
+    return Comparison(name, unit, np.atleast_1d(mean), np.atleast_1d(ci), np.atleast_1d(np.asarray(model, float)), samples)
 
 
 def _model_per_collision(result, late: np.ndarray) -> dict[str, np.ndarray]:
@@ -230,14 +237,16 @@ def validate(
         ),
         "rate": _compare("collisions per second (steady) vs ν", "1/s", direct.steady_collision_rate, model["rate"]),
         "rice_rate": _compare(
-            "collisions per second (steady) vs Rice's rate of the direct x", "1/s", direct.steady_collision_rate, rice
+            "collisions per second (steady) vs Rice's rate of the direct x (not the model)", "1/s",
+            direct.steady_collision_rate, rice,
         ),
         "impact": _compare("impact energy ½m_iδ̇² vs T̂", "J", direct.mean_impact_energy, model["impact"]),
         "restitution": _compare("restitution (energy-weighted) vs ε", "–", direct.energy_restitution, model["restitution"]),
         "transfer": _compare("energy passed r → r+1 per collision vs X", "J", direct.mean_transfer, model["transfer"]),
         "duration": _compare("contact duration vs t_c", "s", direct.mean_duration, model["duration"]),
         "work_per_collision": _compare(
-            "collision work per collision vs share × D̂", "J", per_contact(c.collision_work, c.onsets), model["work_per_collision"]
+            "collision work per collision (steady) vs share × D̂", "J", per_contact(c.late_collision_work, c.late_onsets),
+            model["work_per_collision"],
         ),
     }
     return Validation(
@@ -248,17 +257,27 @@ def validate(
     )
 
 
-def trend(before: Validation, after: Validation, key: str = "total_collision_work") -> dict[str, float]:
-    """How a quantity of ``work`` (default: total collision work) changes from one scene to
-    another: the direct ratio after/before with its 95 % interval (independent ensembles, first
-    order in the relative errors), the model's ratio, and whether both move the same way."""
+def trend(before: Validation, after: Validation, key: str = "total_collision_work") -> dict[str, Any]:
+    """How a total of ``work`` (``"total_collision_work"`` or ``"total_internal_work"``) changes
+    from one scene to another: the direct ratio after/before with its 95 % interval, the model's
+    ratio, and whether both move the same way (``None`` where the direct interval holds 1: the
+    direct ensemble shows no change).
+
+    The interval is the delta method on the ratio of two means. When both ensembles have the
+    same size their realisations are paired by index (same seed: the same ground-motion phases,
+    as in ``benchmarks/validation.py``), and the interval uses the spread of the paired
+    differences yᵢ/ȳ − xᵢ/x̄, which holds the ensembles' correlation; otherwise they are taken
+    as independent.
+    """
+    if key not in ("total_collision_work", "total_internal_work"):
+        raise ValueError(f"key: expected 'total_collision_work' or 'total_internal_work', got {key!r}")
     a, b = before.work[key], after.work[key]
-    direct = float(b.mean[0] / a.mean[0])
-    spread = direct * math.hypot(float(a.ci[0] / a.mean[0]), float(b.ci[0] / b.mean[0]))
+    x, y = a.samples, b.samples
+    direct = float(y.mean() / x.mean())
+    if x.shape == y.shape:
+        spread = 1.959963984540054 * direct * float(np.std(y / y.mean() - x / x.mean(), ddof=1)) / math.sqrt(x.size)
+    else:
+        spread = direct * math.hypot(float(a.ci[0] / a.mean[0]), float(b.ci[0] / b.mean[0]))
     model = float(b.model[0] / a.model[0])
-    return {
-        "direct_ratio": direct,
-        "direct_ci95": spread,
-        "model_ratio": model,
-        "same_direction": bool(np.sign(direct - 1) == np.sign(model - 1)),
-    }
+    same = None if abs(direct - 1) <= spread else bool(np.sign(direct - 1) == np.sign(model - 1))
+    return {"direct_ratio": direct, "direct_ci95": spread, "model_ratio": model, "same_direction": same}

@@ -47,15 +47,50 @@ def test_steady_collision_power_is_the_second_half():
     np.testing.assert_allclose(v.steady["collision_power"].mean, (late / (0.5 * v.t1)).mean(axis=0), rtol=1e-12)
 
 
-def test_trend_by_hand():
-    a, b = validated(), validated("narrow_gap")
-    t = pb.trend(a, b)
-    wa, wb = a.work["total_collision_work"], b.work["total_collision_work"]
-    assert t["direct_ratio"] == pytest.approx(wb.mean[0] / wa.mean[0], rel=1e-12)
-    assert t["model_ratio"] == pytest.approx(wb.model[0] / wa.model[0], rel=1e-12)
-    rel = np.hypot(wa.ci[0] / wa.mean[0], wb.ci[0] / wb.mean[0])
-    assert t["direct_ci95"] == pytest.approx(t["direct_ratio"] * rel, rel=1e-12)
-    assert t["same_direction"] == ((t["direct_ratio"] > 1) == (t["model_ratio"] > 1))
+def _fake(work, model, key="total_collision_work"):
+    samples = np.asarray(work, float)
+    mean, ci = pb.mean_and_ci(samples)
+    c = pb.Comparison("w", "J", np.atleast_1d(mean), np.atleast_1d(ci), np.atleast_1d(model), samples)
+    return type("V", (), {"work": {key: c}})()
+
+
+def test_trend_pairs_realisations_and_reports_no_change():
+    rng = np.random.default_rng(0)
+    x = 1.0 + 0.2 * rng.standard_normal(400)
+    y_paired = 0.9 * x + 0.01 * rng.standard_normal(400)  # the same realisations, 10% less
+    t = pb.trend(_fake(x, 2.0), _fake(y_paired, 1.0))
+    assert t["direct_ratio"] == pytest.approx(y_paired.mean() / x.mean(), rel=1e-12)
+    assert t["model_ratio"] == pytest.approx(0.5)
+    assert t["same_direction"] is True
+    # Paired, the interval is set by the 1% noise, not by the 20% spread of the realisations.
+    assert t["direct_ci95"] < 0.005
+    independent = pb.trend(_fake(x, 2.0), _fake(y_paired[:399], 1.0))
+    assert independent["direct_ci95"] > 5 * t["direct_ci95"]
+    # A change inside the direct interval is no change: the direction is undetermined.
+    flat = pb.trend(_fake(x, 1.0), _fake(x + 0.05 * rng.standard_normal(400), 3.0))
+    assert abs(flat["direct_ratio"] - 1) < flat["direct_ci95"] and flat["same_direction"] is None
+    with pytest.raises(ValueError, match="key"):
+        pb.trend(_fake(x, 1.0, "collision_work"), _fake(x, 1.0, "collision_work"), "collision_work")
+
+
+def test_rice_rate_of_a_gaussian_process_counts_its_crossings():
+    """The diagnostic's Rice rate against up-crossings counted on a synthetic Gaussian x."""
+    from powerbalance._validate import _difference_motion
+
+    rng = np.random.default_rng(1)
+    t = np.arange(0, 400.0, 0.01)
+    f = rng.uniform(0.3, 0.8, 300)
+    phase = rng.uniform(0, 2 * np.pi, 300)
+    amp = 0.1 / np.sqrt(150)  # σ_x = 0.1 m
+    x = (amp * np.cos(2 * np.pi * f[:, None] * t + phase[:, None])).sum(axis=0)
+    v = (-amp * 2 * np.pi * f[:, None] * np.sin(2 * np.pi * f[:, None] * t + phase[:, None])).sum(axis=0)
+    u = np.stack([x, np.zeros_like(x)], axis=-1)[None]  # one realisation, two oscillators
+    w = np.stack([v, np.zeros_like(v)], axis=-1)[None]
+    gap = 0.15
+    fake = type("D", (), {"displacement": u, "velocity": w, "scene": type("S", (), {"gap": np.array([gap])})()})()
+    _, _, rice = _difference_motion(fake, np.ones(t.size, bool))
+    counted = np.sum((x[:-1] <= gap) & (x[1:] > gap)) / t[-1]
+    assert rice[0] == pytest.approx(counted, rel=0.15)
 
 
 def test_summary_is_plain_json():
@@ -82,13 +117,13 @@ def test_gap_trend_of_section_5_2_agrees_with_direct():
     a, b = validated("reference", 300, 60.0), validated("narrow_gap", 300, 60.0)
     t = pb.trend(a, b)
     assert t["direct_ratio"] < 1 and t["model_ratio"] < 1
-    assert abs(t["model_ratio"] / t["direct_ratio"] - 1) < 0.1
+    assert abs(t["model_ratio"] / t["direct_ratio"] - 1) < 0.1 and t["same_direction"] is True
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="measured (1000 runs, 60 s): the power balance's collision work is 4.8x the "
-                   "direct ensemble's on the reference (4.8-17x on the presets); its collision rate (one per half cycle "
-                   "of the difference motion) is 4-12x the direct rate")
+                   "direct ensemble's on the reference (4.8-17x on the presets); its collision rate (eq. 1: about one "
+                   "per cycle of the pair's motion) is 4-12x the direct rate")
 def test_power_balance_collision_work_within_25_percent_of_direct():
     v = validated("reference", 300, 60.0)
     assert abs(v.work["total_collision_work"].ratio[0] - 1) < 0.25

@@ -77,6 +77,10 @@ def _opensees() -> Any:
             "simulate_opensees needs openseespy: install the 'validation' extra "
             "(pip install 'powerbalance[validation]')"
         ) from e
+    except RuntimeError as e:  # pragma: no cover - openseespy's own error where BLAS/LAPACK is missing
+        raise ImportError(
+            f"openseespy is installed but does not load ({e}); on Debian it needs libblas3 and liblapack3"
+        ) from e
     return ops
 
 

@@ -28,7 +28,11 @@ import functools
 import numpy as np
 import pytest
 
-pytest.importorskip("openseespy.opensees")
+try:  # openseespy raises RuntimeError, not ImportError, where BLAS or LAPACK is missing
+    import openseespy.opensees  # noqa: F401
+except (ImportError, RuntimeError) as e:
+    pytest.skip(f"openseespy cannot be imported ({e}); CI installs it with libblas3 and liblapack3",
+                allow_module_level=True)
 
 import powerbalance as pb  # noqa: E402
 from powerbalance._direct import default_time_step, simulate_direct  # noqa: E402

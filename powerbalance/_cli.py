@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import warnings
 
@@ -190,7 +191,7 @@ def _validate(args) -> int:
         print(f"scene {scene.name}  t1 = {v.t1:g} s  {v.realizations} direct realisations (seed {v.seed}, "
               f"dt = {v.direct.dt:.4g} s, {v.contact_law}, {v.displacements} displacements)\n")
         print(v.table())
-        compiled = "compile apart" if v.direct_compile_s == v.direct_compile_s else "including compile"
+        compiled = "including compile" if math.isnan(v.direct_compile_s) else "compile apart"
         print(f"\ndirect ensemble {v.direct_wall_s:.3g} s ({compiled}); power balance {v.model_wall_s * 1e3:.3g} ms; "
               f"direct books close to {v.books_defect:.1e} of the input")
     if args.plot:

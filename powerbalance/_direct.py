@@ -474,6 +474,11 @@ class DirectResult(eqx.Module):
         return self.contacts.late_collision_work / (0.5 * self.t1)
 
     @property
+    def steady_work_per_collision(self) -> Float[Array, "R n-1"]:
+        """Collision work per contact onset over the second half of the run (J)."""
+        return self._per_contact(self.contacts.late_collision_work, self.contacts.late_onsets)
+
+    @property
     def steady_collision_rate(self) -> Float[Array, "R n-1"]:
         """Contact onsets per second over the second half of the run (1/s)."""
         return self.contacts.late_onsets / (0.5 * self.t1)

@@ -209,7 +209,6 @@ def validate(
     half = int(np.argmax(late))
     span = ts[-1] - ts[half]
     model = _model_per_collision(result, late)
-    c = direct.contacts
     w_c = np.asarray(result.collision_work)
     w_int = np.asarray(result.internal_work)
 
@@ -230,7 +229,6 @@ def validate(
     x_u, x_v, rice = _difference_motion(direct, late)
     m_i = np.asarray(pair.interaction_mass(scene.mass))
     k_i = np.asarray(pair.interaction_stiffness(scene.stiffness))
-    per_contact = lambda total, count: np.where(np.asarray(count) > 0, np.asarray(total) / np.maximum(np.asarray(count), 1), np.nan)  # noqa: E731
     diagnostics = {
         "difference_energy": _compare(
             "difference energy ½m_i⟨ẋ²⟩ + ½k_i⟨x²⟩ vs Ê", "J", 0.5 * m_i * x_v + 0.5 * k_i * x_u, model["difference_energy"]
@@ -245,7 +243,7 @@ def validate(
         "transfer": _compare("energy passed r → r+1 per collision vs X", "J", direct.mean_transfer, model["transfer"]),
         "duration": _compare("contact duration vs t_c", "s", direct.mean_duration, model["duration"]),
         "work_per_collision": _compare(
-            "collision work per collision (steady) vs share × D̂", "J", per_contact(c.late_collision_work, c.late_onsets),
+            "collision work per collision (steady) vs share × D̂", "J", direct.steady_work_per_collision,
             model["work_per_collision"],
         ),
     }

@@ -100,7 +100,8 @@ def _output(params, scene, regularisation, wrt, of, solver, options):
         )
     else:
         y, ok = final_state_adaptive(
-            model.vector_field, y0, t1, solver, options["rtol"], options["atol"], options["max_steps"], options["mode"]
+            model.vector_field, y0, t1, solver, options["rtol"], options["atol"], options["max_steps"], options["mode"],
+            options.get("adjoint", "mesh"),
         )
     out = OUTPUTS[of][1](model, y)
     return out, (out, ok)
@@ -139,9 +140,10 @@ def sensitivity(
 
     ``of``: one of :data:`OUTPUTS` (per-pair ``collision_work`` by default; ``total_collision_work``,
     ``internal_work``, ``energy``, …). ``wrt``: scene fields (:data:`PARAMETERS`). ``mode``:
-    ``"forward"`` (diffrax ``ForwardMode``, ``jax.jacfwd``), ``"reverse"`` (checkpointed,
-    ``jax.jacrev``) or ``"auto"``: forward up to twice as many inputs as outputs (forward costs
-    1.1–2.5 solves per input, reverse 2.2–3.9 per output), reverse beyond. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
+    ``"forward"`` (diffrax ``ForwardMode``, ``jax.jacfwd``), ``"reverse"`` (``jax.jacrev``, back
+    along the accepted steps, :mod:`solvers.mesh_adjoint`) or ``"auto"``: forward up to twice as
+    many inputs as outputs (forward costs 0.9–2.4 solves per input, reverse 1.9–2.7 per output
+    and about 1.5 s more compile), reverse beyond. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
     options as in :func:`powerbalance.simulate`). ``energy0``, ``phase0``: the initial state
     (default at rest with the phases of eq. 66).
     """
@@ -169,8 +171,9 @@ def sensitivity(
     kind = OUTPUTS[of][0]
     n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
     if mode == "auto":
-        # Measured (benchmarks/gradients.py, n = 5 and 50): forward mode costs 1.1-2.5 solves
-        # per input, reverse mode 2.2-3.9 per output, so forward wins up to about twice as many inputs.
+        # Measured (benchmarks/gradients.py, n = 5 and 50): forward mode costs 0.9-2.4 solves
+        # per input, reverse mode 1.9-2.7 per output and compiles about 1.5 s longer, so forward
+        # wins up to about twice as many inputs.
         mode = "forward" if (solver == "paper" or n_in <= 2 * n_out) else "reverse"
     if solver == "paper" and mode == "reverse":
         raise ValueError("mode: the paper scheme's loop has no reverse-mode derivative; use mode='forward'")
@@ -180,6 +183,7 @@ def sensitivity(
         "atol": jnp.asarray(float(atol)),
         "max_steps": int(max_steps if max_steps is not None else (1_000_000 if solver == "paper" else 100_000)),
         "mode": mode,
+        "adjoint": "mesh",
         "refinement": int(refinement),
         "rates": rates,
         "phase_drift": float(phase_drift),

@@ -14,6 +14,7 @@ from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, PyTree
 
 from ._solution import Solution, SolveError, check_tolerances
+from .mesh_adjoint import explicit_tableau, final_state_mesh_adjoint
 
 __all__ = ["SOLVERS", "final_state_adaptive", "solve_adaptive"]
 
@@ -79,23 +80,31 @@ def final_state_adaptive(
     atol: float = 1e-13,
     max_steps: int = 100_000,
     mode: str = "reverse",
-    checkpoints: int | None = None,
+    adjoint: str = "mesh",
 ) -> tuple[PyTree, Array]:
     """The state at ``t1`` and whether the solve succeeded, traceable, for differentiation through the
-    solve: ``mode="forward"`` uses ``diffrax.ForwardMode`` (for ``jax.jacfwd``), ``"reverse"``
-    ``diffrax.RecursiveCheckpointAdjoint`` (checkpointed, for ``jax.jacrev``). The caller checks
-    the success flag on the primal."""
+    solve. ``mode="forward"``: ``diffrax.ForwardMode`` (for ``jax.jacfwd``). ``mode="reverse"``
+    (for ``jax.jacrev``/``jax.grad``): with ``adjoint="mesh"`` (the default, explicit Runge–Kutta
+    methods) the pullback is taken along the accepted steps (:mod:`solvers.mesh_adjoint`); with
+    ``adjoint="checkpoint"``, or for an implicit method, through diffrax's
+    ``RecursiveCheckpointAdjoint``. Both give the same derivative, of the same discrete solve, to
+    round-off. The caller checks the success flag on the primal."""
     if method not in SOLVERS:
         raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
-    # Reverse mode: binomial checkpointing (diffrax's default); storing a checkpoint per step
-    # (`checkpoints` = 4096) measured no faster on the n = 50 scene.
-    adjoint = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint(checkpoints=checkpoints)
+    if mode not in ("forward", "reverse"):
+        raise ValueError(f"mode: expected 'forward' or 'reverse', got {mode!r}")
+    if adjoint not in ("mesh", "checkpoint"):
+        raise ValueError(f"adjoint: expected 'mesh' or 'checkpoint', got {adjoint!r}")
+    solver = SOLVERS[method]
+    if mode == "reverse" and adjoint == "mesh" and explicit_tableau(solver()) is not None:
+        return final_state_mesh_adjoint(vector_field, y0, t1, solver, rtol, atol, max_steps)
+    adjoint_ = diffrax.ForwardMode() if mode == "forward" else diffrax.RecursiveCheckpointAdjoint()
     controller = diffrax.PIDController(rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float))
     term, flat0, unravel = _flat(vector_field, y0)
     sol = diffrax.diffeqsolve(
-        term, SOLVERS[method](), t0=0.0, t1=t1, dt0=None, y0=flat0,
+        term, solver(), t0=0.0, t1=t1, dt0=None, y0=flat0,
         saveat=diffrax.SaveAt(t1=True), stepsize_controller=controller, max_steps=int(max_steps),
-        adjoint=adjoint, throw=False,
+        adjoint=adjoint_, throw=False,
     )
     return unravel(sol.ys[-1]), sol.result == diffrax.RESULTS.successful
 

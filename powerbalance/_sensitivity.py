@@ -101,7 +101,7 @@ def _output(params, scene, regularisation, wrt, of, solver, options):
     else:
         y, ok = final_state_adaptive(
             model.vector_field, y0, t1, solver, options["rtol"], options["atol"], options["max_steps"], options["mode"],
-            options.get("adjoint", "mesh"),
+            options["adjoint"],
         )
     out = OUTPUTS[of][1](model, y)
     return out, (out, ok)

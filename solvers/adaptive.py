@@ -13,6 +13,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, PyTree
 
+from ._flat import flat_field
 from ._solution import Solution, SolveError, check_tolerances
 from .mesh_adjoint import explicit_tableau, final_state_mesh_adjoint
 
@@ -42,15 +43,10 @@ SOLVERS: dict[str, type[diffrax.AbstractSolver]] = _ode_solvers()
 
 
 def _flat(vector_field, y0):
-    """The right-hand side on one flat vector: the Runge–Kutta stage combinations then act on
-    one array, not on every leaf of the state. Same arithmetic, same steps (diffrax's RMS norm
-    spans all leaves either way); measured 1.8x faster on a 50-oscillator row."""
+    """The diffrax term of ``vector_field`` on the flat state, the flat initial state, and the
+    map back (:func:`solvers._flat.flat_field`)."""
     flat0, unravel = ravel_pytree(y0)
-
-    def field(t, y, args):
-        return ravel_pytree(vector_field(t, unravel(y), args))[0]
-
-    return diffrax.ODETerm(field), flat0, unravel
+    return diffrax.ODETerm(flat_field(vector_field, unravel)), flat0, unravel
 
 
 @eqx.filter_jit

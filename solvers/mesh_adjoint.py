@@ -33,6 +33,8 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Bool, Float, PyTree
 
+from ._flat import flat_field
+
 __all__ = ["explicit_tableau", "final_state_mesh_adjoint"]
 
 
@@ -77,10 +79,6 @@ def _forward(vector_field, y0, t1, method, rtol, atol, max_steps, stride):
     """One diffrax solve on the flat state: the end state, success, the accepted mesh and the
     state every ``stride`` accepted steps (index 0: y0)."""
     flat0, unravel = ravel_pytree(y0)
-
-    def field(t, y, args):
-        return ravel_pytree(vector_field(t, unravel(y), args))[0]
-
     saveat = diffrax.SaveAt(
         subs=[
             diffrax.SubSaveAt(t1=True),
@@ -89,7 +87,7 @@ def _forward(vector_field, y0, t1, method, rtol, atol, max_steps, stride):
         ]
     )
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field), method(), t0=0.0, t1=t1, dt0=None, y0=flat0, saveat=saveat,
+        diffrax.ODETerm(flat_field(vector_field, unravel)), method(), t0=0.0, t1=t1, dt0=None, y0=flat0, saveat=saveat,
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol), max_steps=max_steps, throw=False,
     )
     out = (unravel(sol.ys[0][-1]), sol.result == diffrax.RESULTS.successful)
@@ -116,9 +114,9 @@ def _solve_bwd(residuals, grad_obj, perturbed, vjp_arg, t1, method, rtol, atol, 
     diff, static = eqx.partition(vector_field, perturbed[0])
     tree_map = jax.tree_util.tree_map
 
-    def flat_field(d):
-        field = eqx.combine(d, static)
-        return lambda t, x: ravel_pytree(field(t, unravel(x), None))[0]
+    def field(d):
+        f = flat_field(eqx.combine(d, static), unravel)
+        return lambda t, x: f(t, x, None)
 
     n_stages = len(tableau.b)
     a = jnp.asarray([list(row) + [0.0] * (n_stages - len(row)) for row in ((),) + tableau.a])  # (s, s)
@@ -130,7 +128,7 @@ def _solve_bwd(residuals, grad_obj, perturbed, vjp_arg, t1, method, rtol, atol, 
     times = jnp.concatenate([jnp.zeros((1,), mesh.dtype), mesh])
     segments = (accepted + stride - 1) // stride
     stages0 = jnp.zeros((stride, n_stages, flat0.size), flat0.dtype)
-    f = flat_field(diff)
+    f = field(diff)
 
     def segment(carry):
         j, lam, g = carry
@@ -153,7 +151,7 @@ def _solve_bwd(residuals, grad_obj, perturbed, vjp_arg, t1, method, rtol, atol, 
                 y_bar, lam_acc, g = st
                 r = n_stages - 1 - q
                 k_bar = h * (b[r] * lam + a[:, r] @ y_bar)
-                _, pullback = jax.vjp(lambda d, y: flat_field(d)(t0 + c[r] * h, y), diff, stages[k, r])
+                _, pullback = jax.vjp(lambda d, y: field(d)(t0 + c[r] * h, y), diff, stages[k, r])
                 dg, yr_bar = pullback(k_bar)
                 return y_bar.at[r].set(yr_bar), lam_acc + yr_bar, tree_map(jnp.add, g, dg)
 

@@ -17,7 +17,7 @@ The cost is one solve, one more pass over the accepted steps and one pullback of
 right-hand side per stage of each accepted step. Memory: ``max_steps`` floats for the mesh and
 ``max_steps / stride + stride·s`` states (s stages). The stage loop is a ``lax.fori_loop`` with
 one pullback in its body: measured against one vector–Jacobian product of a whole unrolled
-step, it compiles in half the time (3.5 against 6.8 s at n = 50) and runs 15 % slower.
+step, it compiles in half the time (3.5 against 6.8 s at n = 50) and runs 3–15 % slower.
 """
 
 from __future__ import annotations

@@ -16,6 +16,7 @@ from typing import Literal
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from . import _collision as col
@@ -89,9 +90,14 @@ class PowerBalance(eqx.Module):
     @property
     def energy_scale(self) -> Float[Array, " n-1"]:
         """A typical energy of each pair (J), the scale of the phase width and the energy floor:
-        the mean over the pair of the free steady energies Pᵣ/(ηᵣωᵣ) (no collisions), or the
-        threshold Ŝ₀ where that is zero or infinite (no excitation, no damping). It depends on
-        the parameters only, never on the state."""
+        the mean over the pair of the free steady energies Pᵣ/(ηᵣωᵣ) (no collisions). Where that
+        is zero or infinite (neither oscillator excited, or one undamped) it is the mean of the
+        row's finite, positive free steady energies, the energy that reaches the pair through
+        the collisions of its neighbours; where the row has none (no excitation, no damping
+        anywhere), the threshold Ŝ₀. It depends on the parameters only, never on the state.
+        (``docs/model.md`` § 6: with Ŝ₀ as the scale of an unexcited pair beside excited ones,
+        a 10⁻⁴ m gap made the phase width 10⁻¹² of the energies there, and the Jacobian's
+        largest eigenvalue 7.6·10¹².)"""
         s = self.scene
         p = self.input_power()
         lam = s.loss_factor * self.omega
@@ -99,7 +105,11 @@ class PowerBalance(eqx.Module):
         free = jnp.where(damped, p / jnp.where(damped, lam, 1.0), jnp.inf)
         pair_free = 0.5 * (free[:-1] + free[1:])
         valid = jnp.isfinite(pair_free) & (pair_free > 0)
-        return jnp.where(valid, jnp.where(valid, pair_free, 1.0), self.threshold)
+        usable = jnp.isfinite(free) & (free > 0)
+        count = jnp.sum(usable)
+        row = jnp.sum(jnp.where(usable, free, 0.0)) / jnp.maximum(count, 1)
+        fallback = jnp.where(count > 0, row, self.threshold)
+        return jnp.where(valid, jnp.where(valid, pair_free, 1.0), fallback)
 
     def input_power(self) -> Float[Array, " n"]:
         s = self.scene
@@ -229,3 +239,22 @@ class PowerBalance(eqx.Module):
     def vector_field(self, t: float, y: State, args: object = None) -> State:
         """dy/dt of the state, the smooth right-hand side integrated by the adaptive solvers."""
         return self.rates(y, "model").state
+
+    def jacobian_sparsity(self) -> np.ndarray:
+        """Which state components each rate may depend on, over the flat state
+        (``jax.flatten_util.ravel_pytree`` order: energy, phase, collision_work, internal_work,
+        input_work): ``pattern[i, j]`` is True where d(rate i)/d(component j) can be non-zero.
+
+        Every relation is local along the row. Put oscillator r at site r and pair r at site
+        r + ½. Pair r's terms (eqs. 31–59) depend on Eᵣ, Eᵣ₊₁, θ̂ᵣ (within ½ of its site); its rate νᵣ
+        on the half cycles of pairs r−1, r, r+1 (§ 4.3), so within 1½. dEᵣ/dt holds νᵣ₋₁ and νᵣ
+        (within 2); dθ̂ᵣ/dt holds dEᵣ/dt and dEᵣ₊₁/dt (within 2½); the collision work of pair r
+        holds νᵣ (1½); the internal work of oscillator r the same terms as dEᵣ/dt (2); the input
+        work depends on nothing. No rate depends on a work accumulator. ``tests/test_balance.py``
+        checks the pattern against the Jacobian itself."""
+        n = self.scene.n
+        p = n - 1
+        site = np.concatenate([np.arange(n), np.arange(p) + 0.5, np.arange(p) + 0.5, np.arange(n), np.arange(n)])
+        reach = np.concatenate([np.full(n, 2.0), np.full(p, 2.5), np.full(p, 1.5), np.full(n, 2.0), np.full(n, -1.0)])
+        coupled = np.concatenate([np.ones(n + p, bool), np.zeros(p + 2 * n, bool)])
+        return (np.abs(site[:, None] - site[None, :]) <= reach[:, None]) & coupled[None, :]

@@ -56,15 +56,21 @@ def max_contact_time(omega_hat_i: Float[Array, " p"]) -> Float[Array, " p"]:
     return jnp.pi / omega_hat_i
 
 
+_NEGLIGIBLE = 1e-200
+
+
 def contact_time(t_c_max: Float[Array, " p"], beta_hat2: Float[Array, " p"]) -> Float[Array, " p"]:
     """Eq. (39): t_cᵣ = t̂_cᵣ √(1 − 1/√(1 + β̂ᵣ²)) (s).
 
     Written as √(x/(√(1+x)(1+√(1+x)))) with x = β̂², which is the same number without the
     cancellation of 1 − 1/√(1+x) at small x. Below the onset the collision energy, and so x,
-    decays exponentially (``smooth_positive_part``) and √x with it; where x has underflowed to
-    exactly 0 the `where` only keeps the gradient finite (its limit there is 0).
+    decays exponentially (``smooth_positive_part``) and √x with it. Below x = 10⁻²⁰⁰ (t_c below
+    10⁻¹⁰⁰ t̂_c) the `where` returns its limit, 0, and keeps the gradient finite. The cut sits far
+    above the subnormal range: compiled code flushes subnormals to zero, so a guard at x > 0 could
+    pass a value that the square root then sees as 0, with an infinite derivative (measured: NaN
+    Jacobian rows on a fuzz scene whose collision energy had decayed to 10⁻³¹⁰).
     """
-    positive = beta_hat2 > 0
+    positive = beta_hat2 > _NEGLIGIBLE
     x = jnp.where(positive, beta_hat2, 1.0)
     root = jnp.sqrt(1 + x)
     return jnp.where(positive, t_c_max * jnp.sqrt(x / (root * (1 + root))), 0.0)

@@ -22,6 +22,7 @@ from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, simulate as simulate  #
 from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
 from ._design import Design as Design, design as design  # noqa: E402
 from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402
+from ._random import random_case as random_case, random_scene as random_scene  # noqa: E402
 from ._smooth import Regularisation as Regularisation  # noqa: E402
 from ._direct import DirectResult as DirectResult, mean_and_ci as mean_and_ci  # noqa: E402
 from ._direct import simulate_direct as simulate_direct  # noqa: E402
@@ -60,6 +61,8 @@ __all__ = [
     "plot_validation",
     "preset",
     "preset_names",
+    "random_case",
+    "random_scene",
     "sensitivity",
     "simulate",
     "simulate_direct",

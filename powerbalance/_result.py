@@ -19,8 +19,10 @@ class Result(eqx.Module):
 
     ``energy`` (T, n) J; ``phase`` (T, n−1) rad; ``collision_work`` (T, n−1) J per contact;
     ``internal_work`` (T, n) J per oscillator; ``input_work`` (T, n) J per oscillator;
-    ``steps``, ``rejected_steps``, ``rhs_evaluations``; ``status`` (0: reached t1) and
-    ``message``; ``solver`` (name and settings); ``wall_time`` (s, including any compile).
+    ``steps``, ``rejected_steps``, ``rhs_evaluations``; ``stiff_steps`` (accepted steps of the
+    implicit method) and ``switches`` (changes of method) of ``solver="auto"``; ``status`` (0:
+    reached t1) and ``message``; ``solver`` (name and settings); ``wall_time`` (s, including any
+    compile).
     """
 
     ts: Float[Array, " T"]
@@ -34,6 +36,8 @@ class Result(eqx.Module):
     message: str = eqx.field(static=True)
     solver: str = eqx.field(static=True)
     wall_time: float = eqx.field(static=True, default=float("nan"))
+    stiff_steps: int = eqx.field(static=True, default=0)  # accepted steps taken by the implicit method
+    switches: int = eqx.field(static=True, default=0)  # changes of method (solver="auto")
 
     @property
     def energy(self) -> Float[Array, "T n"]:

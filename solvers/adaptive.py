@@ -15,9 +15,12 @@ from jaxtyping import Array, Float, PyTree
 
 from ._flat import flat_field
 from ._solution import Solution, SolveError, check_tolerances
+from ._structure import Sparsity
+from .auto import solve_auto
 from .mesh_adjoint import explicit_tableau, final_state_mesh_adjoint
+from .rosenbrock import AbstractRosenbrock, Rodas4, Rodas5P
 
-__all__ = ["SOLVERS", "final_state_adaptive", "solve_adaptive"]
+__all__ = ["METHODS", "SOLVERS", "final_state_adaptive", "solve_adaptive"]
 
 def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
     """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
@@ -39,7 +42,16 @@ def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
     return found
 
 
-SOLVERS: dict[str, type[diffrax.AbstractSolver]] = _ode_solvers()
+SOLVERS: dict[str, type[diffrax.AbstractSolver]] = {**_ode_solvers(), "rodas5p": Rodas5P, "rodas4": Rodas4}
+
+# Every adaptive method by name: the diffrax and Rosenbrock solvers, and "auto", which switches
+# between Tsit5 and Rodas5P as the problem stiffens and relaxes (:mod:`solvers.auto`).
+METHODS: tuple[str, ...] = ("auto", *SOLVERS)
+
+
+def _solver(method: str, sparsity: Sparsity | None) -> diffrax.AbstractSolver:
+    cls = SOLVERS[method]
+    return cls(sparsity=sparsity) if issubclass(cls, AbstractRosenbrock) else cls()
 
 
 def _flat(vector_field, y0):
@@ -65,6 +77,13 @@ def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
         throw=False,
     )
     return sol.ts, jax.vmap(unravel)(sol.ys), sol.result, sol.stats
+
+
+@eqx.filter_jit
+def _auto_solve(vector_field, y0, ts, controller, max_steps, sparsity):
+    term, flat0, unravel = _flat(vector_field, y0)
+    sol_ts, ys, result, stats = solve_auto(term, flat0, ts, controller, max_steps, sparsity)
+    return sol_ts, jax.vmap(unravel)(ys), result, stats
 
 
 def final_state_adaptive(
@@ -118,24 +137,30 @@ def solve_adaptive(
     icoeff: float = 1.0,
     dcoeff: float = 0.0,
     dtmin: float | None = None,
+    sparsity: np.ndarray | Sparsity | None = None,
 ) -> Solution:
     """Integrate dy/dt = ``vector_field(t, y, None)`` from ``ts[0] = 0`` to ``ts[-1]``, saving at
-    ``ts``, with the diffrax solver ``method`` (a key of :data:`SOLVERS`) and a PID step-size
-    controller (``pcoeff``, ``icoeff``, ``dcoeff``; the defaults are diffrax's integral
-    controller). ``dtmin``: a step-size floor; a step that would fall below it ends the solve
-    with an error (step-size collapse) instead of spending the step budget. ``vector_field`` is any ``equinox.Module`` or function; it is traced, not
-    specialised, so one compile serves every scene of the same shape.
+    ``ts``, with ``method`` (one of :data:`METHODS`: ``"auto"``, or a diffrax or Rosenbrock solver
+    of :data:`SOLVERS`) and a PID step-size controller (``pcoeff``, ``icoeff``, ``dcoeff``; the
+    defaults are diffrax's integral controller). ``dtmin``: a step-size floor; a step that would
+    fall below it ends the solve with an error (step-size collapse) instead of spending the step
+    budget. ``sparsity``: which components of the flat state each rate depends on (a boolean
+    matrix, or a :class:`solvers._structure.Sparsity`), used by the implicit steps of ``auto``,
+    ``rodas5p`` and ``rodas4``; dense if not given. ``vector_field`` is any ``equinox.Module`` or
+    function; it is traced, not specialised, so one compile serves every scene of the same
+    shape.
 
     Raises :class:`SolveError` if the solve stops early (step budget spent, step size
     collapsed, non-finite state), naming the reason and the time reached.
     """
-    if method not in SOLVERS:
-        raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
+    if method not in METHODS:
+        raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(METHODS)}")
     check_tolerances(rtol, atol)
     if not (isinstance(max_steps, (int, np.integer)) and max_steps > 0):
         raise ValueError(f"max_steps: must be a positive integer, got {max_steps!r}")
     ts = jnp.asarray(ts, dtype=float)
-    solver = SOLVERS[method]()
+    if sparsity is not None and not isinstance(sparsity, Sparsity):
+        sparsity = Sparsity(sparsity)
     # Tolerances and coefficients as arrays: traced, so that one compile serves every value.
     controller = diffrax.PIDController(
         rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float), pcoeff=jnp.asarray(pcoeff, float),
@@ -143,7 +168,11 @@ def solve_adaptive(
         dtmin=None if dtmin is None else jnp.asarray(dtmin, float),
         force_dtmin=False,
     )
-    sol_ts, sol_ys, result, sol_stats = _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, int(max_steps))
+    if method == "auto":
+        sol_ts, sol_ys, result, sol_stats = _auto_solve(vector_field, y0, ts, controller, int(max_steps), sparsity)
+    else:
+        solver = _solver(method, sparsity)
+        sol_ts, sol_ys, result, sol_stats = _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, int(max_steps))
     ok = result == diffrax.RESULTS.successful
     stats = {k: int(v) for k, v in sol_stats.items() if jnp.ndim(v) == 0}
     if not bool(ok):
@@ -169,12 +198,31 @@ def solve_adaptive(
         ys=sol_ys,
         steps=stats["num_accepted_steps"],
         rejected=stats["num_rejected_steps"],
-        nfev=stats["num_steps"] * _stages(solver) + 1,
+        nfev=_evaluations(method, stats, sparsity),
         status=0,
         message="reached t1",
         method=method,
         stats=stats,
     )
+
+
+def _evaluations(method: str, stats: dict, sparsity: Sparsity | None) -> int:
+    """Right-hand-side evaluations of a solve, a Jacobian counted as its forward-mode products
+    (one per colour; a stiffness probe of ``auto`` as one evaluation)."""
+    implicit = SOLVERS.get(method, Rodas5P)
+    if method == "auto":
+        stiff = stats["num_stiff_attempted"]
+        explicit_steps = stats["num_steps"] - stiff
+        return explicit_steps * (_stages(diffrax.Tsit5()) + 1) + stiff * _implicit_cost(Rodas5P, sparsity) + 2
+    if issubclass(implicit, AbstractRosenbrock):
+        return stats["num_steps"] * _implicit_cost(implicit, sparsity)
+    return stats["num_steps"] * _stages(implicit()) + 1
+
+
+def _implicit_cost(cls: type[AbstractRosenbrock], sparsity: Sparsity | None) -> int:
+    tab = cls.tableau
+    colours = sparsity.n_colours if sparsity is not None else 0  # dense: one product per component
+    return tab.stages + (colours if colours else 1)
 
 
 def _stages(solver: diffrax.AbstractSolver) -> int:

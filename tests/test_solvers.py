@@ -85,14 +85,15 @@ def test_adaptive_solvers_by_name_agree(method):
 def test_default_solver_accuracy():
     exact = _total(reference_solution("reference"))
     r = pb.simulate(REF, 12.0, n_save=2)
-    assert r.solver == "tsit5" == pb.DEFAULT_SOLVER
+    assert r.solver == "auto" == pb.DEFAULT_SOLVER
+    assert r.stiff_steps == 0 and r.switches == 0  # the reference is not stiff: Tsit5 all the way
     assert abs(_total(r) - exact) / exact < 1e-6
 
 
 def test_failed_solve_raises_with_reason_and_place():
     with pytest.raises(pb.SolveError, match=r"maximum number of solver steps.*max_steps = 5\)"):
         pb.simulate(REF, 12.0, max_steps=5, n_save=2)
-    with pytest.raises(pb.SolveError, match=r"tsit5 stopped before t1.*minimum step size.*before 12 s"):
+    with pytest.raises(pb.SolveError, match=r"auto stopped before t1.*minimum step size.*before 12 s"):
         pb.simulate(REF, 12.0, rtol=1e-14, atol=1e-16, dtmin=1e-3, n_save=2)
     with pytest.raises(pb.SolveError, match="max_steps = 3"):
         pb.simulate(REF, 12.0, solver="paper", max_steps=3, n_save=2)

@@ -18,11 +18,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scene", nargs="?", help="scene TOML file")
     run.add_argument("--preset", help="a built-in scene (see `powerbalance presets`)")
     run.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
-    run.add_argument("--solver", default=None, help="tsit5 (default), dopri5, dopri8, bosh3, kvaerno5, ..., scipy-LSODA, ..., cvode-BDF, cvode-Adams, or paper")
+    run.add_argument("--solver", default=None, help="auto (default: Tsit5, Rodas5P where stiff), tsit5, rodas5p, dopri5, dopri8, kvaerno5, ..., scipy-LSODA, ..., cvode-BDF, cvode-Adams, or paper")
     run.add_argument("--rtol", type=float, default=None, help="relative tolerance of an adaptive solver")
     run.add_argument("--atol", type=float, default=None, help="absolute tolerance of an adaptive solver")
     run.add_argument("--max-steps", type=int, default=None, help="step budget (adaptive default 100000)")
-    run.add_argument("--refinement", type=int, default=1, help="paper scheme: K, steps of dt/K")
+    run.add_argument("--refinement", type=int, default=None, help="paper scheme: K, steps of dt/K (default 1)")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     run.add_argument("--plot", metavar="FILE.png", help="write the paper's Figs. 7-9 as one PNG")
     sens = sub.add_parser("sensitivity", help="Jacobian of the work at t1 with respect to scene fields")
@@ -104,10 +104,14 @@ def _run(args) -> int:
     if args.max_steps is not None:
         options["max_steps"] = args.max_steps
     solver = args.solver or DEFAULT_SOLVER
-    if solver == "paper":
-        if "rtol" in options or "atol" in options:
-            raise ValueError("--rtol/--atol apply to adaptive solvers, not to the paper scheme")
+    if solver == "paper" and ("rtol" in options or "atol" in options):
+        raise ValueError("--rtol/--atol apply to adaptive solvers, not to the paper scheme")
+    if args.refinement is not None:
+        if solver != "paper":
+            raise ValueError(f"--refinement: an option of the paper scheme (--solver paper), not of {solver}")
         options["refinement"] = args.refinement
+    if solver.startswith("scipy-") and "max_steps" in options:
+        raise ValueError(f"--max-steps: scipy.integrate.solve_ivp has no step budget; not an option of {solver}")
     result = simulate(scene, args.t1, solver=solver, **options)
     summary = result.summary()
     print(json.dumps(summary) if args.json else _table(summary))

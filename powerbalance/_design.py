@@ -102,6 +102,8 @@ def design(
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
     if scene.n < 2:
         raise ValueError(f"scene: a design needs at least one gap, got n = {scene.n}")
+    if not (np.isfinite(t1) and t1 > 0):
+        raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
     bounds = dict(DEFAULT_BOUNDS if bounds is None else bounds)
     for field, b in bounds.items():
         if field not in ("gap", "contact_stiffness", "contact_loss_factor"):

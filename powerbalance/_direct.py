@@ -70,6 +70,7 @@ from ._ground_motion import (
     sample_ground_motion,
 )
 from ._scene import Scene, anonymous
+from ._limits import check_memory
 
 __all__ = [
     "CONTACT_LAWS",
@@ -531,9 +532,15 @@ def mean_and_ci(x: ArrayLike, axis: int = 0, level: float = 0.95) -> tuple[np.nd
 
     x = np.asarray(x, dtype=float)
     count = np.sum(~np.isnan(x), axis=axis)
-    mean = np.nanmean(x, axis=axis)
-    sd = np.nanstd(x, axis=axis, ddof=1) if np.all(count > 1) else np.full_like(mean, np.nan)
-    return mean, norm.ppf(0.5 + level / 2) * sd / np.sqrt(count)
+    total = np.nansum(x, axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # Where nothing was measured (no contact in any realisation) the mean is NaN, said by
+        # the tables as "—", not by a NumPy warning.
+        mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+        dev = np.where(np.isnan(x), 0.0, x - np.expand_dims(mean, axis))
+        var = np.sum(dev * dev, axis=axis) / np.maximum(count - 1, 1)
+        sd = np.where(count > 1, np.sqrt(var), np.nan)
+        return mean, norm.ppf(0.5 + level / 2) * sd / np.sqrt(np.maximum(count, 1))
 
 
 # -- running an ensemble -----------------------------------------------------------------------
@@ -604,6 +611,21 @@ def _progress(total: int, enabled: bool):
     return None
 
 
+def _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements) -> None:
+    """Refuse an ensemble that cannot fit in memory, before anything is allocated: per batch the
+    complex spectrum of each record (FFT length L) and the base motions at every step, and in all
+    the saved displacements, velocities and work of every realisation."""
+    records = 3 if displacements == "absolute" else 1
+    per_batch = min(batch, realizations) * (3 * 16.0 * length + 3 * 8.0 * records * (steps + 1) * scene.n)
+    saved = realizations * (steps // save_every + 1) * scene.n * 8.0 * 6
+    check_memory(
+        per_batch + saved,
+        f"a direct ensemble of {realizations} realisations of t1 = {t1:g} s at dt = {step:.3g} s ({steps} steps; "
+        f"dt from band[1] = {float(scene.band[1]):g} Hz and the contact and oscillator periods)",
+        "lower band[1], t1 or realizations, or give a larger dt",
+    )
+
+
 def simulate_direct(
     scene: Scene,
     t1: float,
@@ -651,9 +673,10 @@ def simulate_direct(
     v0 = _check_state("initial_velocity", initial_velocity, scene.n)
 
     step, steps = time_grid(t1, dt_max, save_every)
+    length = record_length(steps, step, float(np.max(arrival_delays(scene))))
+    _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements)
     plain = anonymous(scene)
     model = DirectModel(plain, jnp.asarray(step), contact_law, displacements, jnp.asarray(0.5 * t1))
-    length = record_length(steps, step, float(np.max(arrival_delays(plain))))
     bar = _progress(realizations, progress)
     parts, start = [], time.perf_counter()
     for first in range(0, realizations, batch):

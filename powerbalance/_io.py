@@ -51,6 +51,10 @@ def parse_scene(data: dict[str, Any], default_name: str = "scene") -> Scene:
                 key != "n" and not isinstance(value, (int, float, list))
             ):
                 raise ValueError(f"[{table}] {key}: expected a number or a list of numbers, got {value!r}")
+            if isinstance(value, list):
+                for i, item in enumerate(value):
+                    if isinstance(item, bool) or not isinstance(item, (int, float)):
+                        raise ValueError(f"[{table}] {key}[{i}]: expected a number, got {item!r}")
             kwargs[keys[key]] = value
     return Scene(**kwargs)
 
@@ -59,7 +63,7 @@ def load_scene(path: str | Path) -> Scene:
     """Read a scene from a TOML file (schema in the README and ``docs/model.md``)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark, as some editors write, is not TOML
     except OSError as e:
         raise ValueError(f"scene file {str(path)!r}: {e.strerror}") from None
     try:

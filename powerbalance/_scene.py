@@ -8,6 +8,8 @@ nothing invalid reaches the model or a solver.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import warnings
 from typing import Any
 
@@ -28,6 +30,22 @@ class ValidityWarning(UserWarning):
     """A scene is valid but lies where the paper's approximations lose accuracy."""
 
 
+_PACKAGE = os.path.dirname(os.path.abspath(__file__))
+_EQUINOX = os.path.dirname(os.path.abspath(eqx.__file__))
+
+
+def caller_stacklevel() -> int:
+    """The ``stacklevel`` that attributes a warning to the first frame outside this package and
+    equinox (whose module machinery wraps ``Scene.__init__``): the user's line."""
+    level, frame = 1, sys._getframe(1)
+    while frame is not None:
+        path = os.path.abspath(frame.f_code.co_filename)
+        if not (path.startswith(_PACKAGE) or path.startswith(_EQUINOX)):
+            return level
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def _is_concrete(x: Any) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
@@ -37,6 +55,7 @@ def _as_array(name: str, value: Any, size: int, what: str) -> Float[Array, " siz
     if not _is_concrete(value):
         arr = jnp.asarray(value, dtype=float)
         return jnp.broadcast_to(arr, (size,)) if arr.ndim == 0 else arr
+    _reject_text(name, value)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -51,10 +70,28 @@ def _as_array(name: str, value: Any, size: int, what: str) -> Float[Array, " siz
     return jnp.asarray(arr, dtype=jnp.float64)
 
 
+def _reject_text(name: str, value: Any) -> None:
+    """NumPy turns "2" into 2.0; a scene takes numbers only (and no booleans)."""
+    items = value if isinstance(value, (list, tuple)) else [value]
+    for i, item in enumerate(items):
+        if isinstance(item, (str, bytes, bool, np.bool_)):
+            where = f"{name}[{i}]" if isinstance(value, (list, tuple)) else name
+            raise ValueError(f"{where}: expected a number, got {item!r}")
+
+
+# Every scene value in SI units stays below this: the model multiplies and squares them, and
+# 1e308 kg overflows float64 in the first mass ratio (real rows are many orders below it).
+LARGEST = 1e100
+
+
 def _check_values(name: str, arr: np.ndarray, positive: bool) -> None:
     bad = ~np.isfinite(arr)
     if bad.any():
         raise ValueError(f"{name}: must be finite, got {arr.tolist()!r}")
+    big = np.abs(arr) > LARGEST
+    if big.any():
+        i = int(np.argmax(big))
+        raise ValueError(f"{name}[{i}]: must be at most {LARGEST:g} (SI units), got {float(arr[i])!r}")
     bad = arr <= 0 if positive else arr < 0
     if bad.any():
         rule = "> 0" if positive else ">= 0"
@@ -135,7 +172,11 @@ class Scene(eqx.Module):
             else jnp.float64(_scalar("wave_speed", wave_speed))
         )
         if _is_concrete(band):
-            b = np.asarray(band, dtype=float)
+            _reject_text("band", band)
+            try:
+                b = np.asarray(band, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"band: expected [f_lo, f_hi] in Hz, got {band!r}") from None
             if b.shape != (2,):
                 raise ValueError(f"band: expected [f_lo, f_hi] in Hz, got {np.asarray(band).tolist()!r}")
             self.band = jnp.asarray(b)
@@ -156,11 +197,14 @@ class Scene(eqx.Module):
         band = np.asarray(self.band)
         if not np.all(np.isfinite(band)):
             raise ValueError(f"band: must be finite, got {band.tolist()!r}")
+        if np.any(band > LARGEST):
+            raise ValueError(f"band: must be at most {LARGEST:g} Hz, got {band.tolist()!r}")
         if band[0] < 0 or band[1] < band[0]:
             raise ValueError(f"band: expected 0 <= f_lo <= f_hi, got {band.tolist()!r}")
         self._warn_validity()
 
     def _warn_validity(self) -> None:
+        stacklevel = caller_stacklevel()
         m = np.asarray(self.mass)
         k = np.asarray(self.stiffness)
         omega = np.sqrt(k / m)
@@ -171,7 +215,7 @@ class Scene(eqx.Module):
                     f"pair {r}: frequency ratio omega[{r}]/omega[{r + 1}] = {ratio:.3g} lies outside "
                     "[1/2, 2], where the sum/difference split of §3.1 loses accuracy",
                     ValidityWarning,
-                    stacklevel=4,
+                    stacklevel=stacklevel,
                 )
             mu = (m[r] - m[r + 1]) / (m[r] + m[r + 1])
             if abs(mu) > 0.3:
@@ -179,7 +223,7 @@ class Scene(eqx.Module):
                     f"pair {r}: mass ratio |mu| = {abs(mu):.3g} exceeds 0.3, where eq. (48)'s "
                     "approximation of the energy transfer loses accuracy (§3.3.2)",
                     ValidityWarning,
-                    stacklevel=4,
+                    stacklevel=stacklevel,
                 )
 
     # -- derived ----------------------------------------------------------------------------
@@ -222,6 +266,7 @@ class Scene(eqx.Module):
 
 
 def _scalar(name: str, value: Any) -> float:
+    _reject_text(name, value)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

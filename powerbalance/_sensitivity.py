@@ -167,9 +167,14 @@ def sensitivity(
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper' or one of {', '.join(SOLVERS)}")
     if mode not in ("auto", "forward", "reverse"):
         raise ValueError(f"mode: expected 'auto', 'forward' or 'reverse', got {mode!r}")
+    for f in wrt:
+        if np.size(getattr(scene, f)) == 0:
+            raise ValueError(f"wrt: {f} has no entries on a scene of n = {scene.n} oscillator(s) (no pairs)")
     n_in = sum(int(np.size(getattr(scene, f))) for f in wrt)
     kind = OUTPUTS[of][0]
     n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
+    if n_out == 0:
+        raise ValueError(f"of: {of} has no entries on a scene of n = {scene.n} oscillator(s) (no pairs)")
     if mode == "auto":
         # Measured (benchmarks/gradients.py, n = 5 and 50): forward mode costs 0.9-2.4 solves
         # per input, reverse mode 1.9-2.7 per output and compiles about 1.5 s longer, so forward

@@ -38,18 +38,19 @@ class Regularisation(eqx.Module):
     energy_floor: float = 1e-6
 
     def __check_init__(self):
-        for name in ("onset_width", "phase_width", "energy_floor"):
-            value = getattr(self, name)
-            try:
-                ok = float(value) > 0 and jnp.isfinite(value)
-            except TypeError:  # traced
-                ok = True
-            if not ok:
-                raise ValueError(f"Regularisation.{name}: must be > 0 and finite, got {value!r}")
-        try:
-            w, e = float(self.onset_width), float(self.energy_floor)
-        except TypeError:  # traced
+        # Traced widths (built inside `jit`, `vmap` or `grad`) are checked where they were made
+        # concrete; only concrete values can be checked here.
+        values = [getattr(self, name) for name in ("onset_width", "phase_width", "energy_floor")]
+        if any(isinstance(v, jax.core.Tracer) for v in values):
             return
+        for name, value in zip(("onset_width", "phase_width", "energy_floor"), values):
+            try:
+                x = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"Regularisation.{name}: expected a number, got {value!r}") from None
+            if not (x > 0 and math.isfinite(x)):
+                raise ValueError(f"Regularisation.{name}: must be > 0 and finite, got {value!r}")
+        w, e = float(self.onset_width), float(self.energy_floor)
         # At rest the smooth collision energy is w·Ŝ₀·log(1 + e^{-1/w}); the internal-dissipation
         # share stays below what an oscillator holds only while that is below the energy floor.
         if w * math.log1p(math.exp(-1.0 / w)) > e:

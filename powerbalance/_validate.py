@@ -169,6 +169,18 @@ def _difference_motion(direct: DirectResult, late: np.ndarray) -> tuple[np.ndarr
     return x_u, x_v, rice
 
 
+def _stages(enabled: bool):
+    """A bar over what follows the direct ensemble (compile and solve the power balance, then the
+    statistics), which takes seconds with no other feedback; a silent stand-in when disabled."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=3, desc="power balance", unit="stage", disable=not enabled, leave=False)
+
+
+# The shortest run whose second half holds ten of the direct ensemble's saved times (every 0.05 s).
+MIN_T1 = 1.0
+
+
 def validate(
     scene: Scene,
     t1: float = 60.0,
@@ -193,17 +205,28 @@ def validate(
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
     if scene.n < 2:
         raise ValueError(f"scene: validation compares collisions and needs n >= 2 oscillators, got n = {scene.n}")
+    if isinstance(realizations, (int, np.integer)) and not isinstance(realizations, bool) and realizations < 2:
+        raise ValueError(f"realizations: the statistics need at least 2 realisations (a confidence interval), got {realizations}")
+    if isinstance(t1, (int, float, np.floating)) and np.isfinite(t1) and 0 < t1 < MIN_T1:
+        raise ValueError(f"t1: {t1:g} s leaves no steady second half to average (the ensemble is saved every "
+                         f"0.05 s; the statistics need t1 >= {MIN_T1:g} s, and several build-up times 1/(eta omega))")
     direct = simulate_direct(
         scene, t1, realizations=realizations, seed=seed, dt=dt, contact_law=contact_law,
         displacements=displacements, progress=progress,
     )
     ts = np.asarray(direct.ts)
     t1 = float(ts[-1])
+    stages = _stages(progress)
+    stages.set_description("power balance (compile)")
     simulate(scene, t1, ts=ts, solver=solver)  # warm-up: compile apart from the timed solve
+    stages.update()
+    stages.set_description("power balance (timed)")
     start = time.perf_counter()
     result = simulate(scene, t1, ts=ts, solver=solver)
     jax.block_until_ready(result.state)
     model_wall = time.perf_counter() - start
+    stages.update()
+    stages.set_description("statistics")
 
     late = ts >= 0.5 * t1
     half = int(np.argmax(late))
@@ -247,6 +270,8 @@ def validate(
             model["work_per_collision"],
         ),
     }
+    stages.update()
+    stages.close()
     return Validation(
         scene=scene, t1=t1, realizations=direct.realizations, seed=seed, contact_law=contact_law,
         displacements=displacements, work=work, steady=steady, diagnostics=diagnostics, direct=direct,

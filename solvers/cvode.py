@@ -3,6 +3,8 @@ right-hand side, with a ``jax.jacfwd`` Jacobian for its Newton iterations."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 from typing import Any, Callable
 
 import jax
@@ -16,6 +18,18 @@ from ._solution import Solution, SolveError, check_tolerances
 __all__ = ["CVODE_METHODS", "solve_cvode"]
 
 CVODE_METHODS = ("BDF", "Adams")
+
+
+@contextlib.contextmanager
+def _captured_messages():
+    """What scikit-sundae prints while it solves (SUNDIALS' failure messages, e.g.
+    ``[CVode, Error: -1] At t = …, mxstep steps taken before reaching tout.``, go to standard
+    output), captured so that it reaches the caller inside the ``SolveError`` instead of as a
+    stray line."""
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+        yield said
+    said.seek(0)
 
 
 def solve_cvode(
@@ -58,10 +72,15 @@ def solve_cvode(
     # CVODE needs at least two output times; a single saved time t1 = 0 is the initial state.
     span = ts if ts.size >= 2 else np.array([0.0, float(ts[-1])])
     solver = CVODE(rhs, method=method, rtol=rtol, atol=atol, jacfn=jac, max_num_steps=int(max_steps))
-    sol = solver.solve(span, problem.y0)
+    with _captured_messages() as said:
+        sol = solver.solve(span, problem.y0)
     if not sol.success or sol.t.size != span.size:
         reached = float(sol.t[-1]) if sol.t.size else 0.0
-        raise SolveError(f"CVODE {method} stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}")
+        detail = " ".join(said.read().split())
+        raise SolveError(
+            f"CVODE {method} stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}"
+            + (f" ({detail})" if detail else "")
+        )
     y = np.asarray(sol.y)[-ts.size:]
     if not np.all(np.isfinite(y)):
         raise SolveError(f"CVODE {method}: the solution holds NaN or infinity")

@@ -39,10 +39,14 @@ def solve_scipy(
     problem = host_problem(vector_field, y0, jacobian=method in _IMPLICIT)
     ts = np.asarray(ts, dtype=float)
     options = {"jac": problem.jac} if method in _IMPLICIT else {}
-    sol = solve_ivp(
-        problem.fun, (0.0, float(ts[-1])), problem.y0, method=method, t_eval=ts,
-        rtol=rtol, atol=atol, **options,
-    )
+    try:
+        sol = solve_ivp(
+            problem.fun, (0.0, float(ts[-1])), problem.y0, method=method, t_eval=ts,
+            rtol=rtol, atol=atol, **options,
+        )
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
+        # e.g. Radau's LU of a Jacobian gone non-finite: "array must not contain infs or NaNs"
+        raise SolveError(f"solve_ivp {method} failed before t1 = {ts[-1]:.6g} s: {e}") from None
     if sol.status != 0:
         reached = float(sol.t[-1]) if sol.t.size else 0.0
         raise SolveError(f"solve_ivp {method} stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}")

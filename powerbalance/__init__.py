@@ -18,7 +18,8 @@ from ._io import load_scene as load_scene, parse_scene as parse_scene, preset as
 from ._io import preset_names as preset_names  # noqa: E402
 from ._result import Result as Result  # noqa: E402
 from ._scene import Scene as Scene, ValidityWarning as ValidityWarning  # noqa: E402
-from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, simulate as simulate  # noqa: E402
+from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, WIDTH_TOLERANCE as WIDTH_TOLERANCE, simulate as simulate  # noqa: E402
+from ._simulate import step_budget as step_budget  # noqa: E402
 from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
 from ._design import Design as Design, design as design  # noqa: E402
 from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402

@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Literal
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
@@ -239,6 +240,17 @@ class PowerBalance(eqx.Module):
     def vector_field(self, t: float, y: State, args: object = None) -> State:
         """dy/dt of the state, the smooth right-hand side integrated by the adaptive solvers."""
         return self.rates(y, "model").state
+
+    def phase_relaxation_rate(self, y: State) -> Float[Array, " n-1"]:
+        """−∂(dθ̂ᵣ/dt)/∂θ̂ᵣ at the state ``y`` (1/s): how fast each difference phase relaxes back to
+        where eq. (63)'s turn pins it. A pinned phase relaxes at a rate ∝ 1/phase_width, far above
+        the oscillators' frequencies; an explicit step is stable only while h·rate stays below
+        about 3.5 (Tsit5), so that pair sets the step of an explicit solve (``docs/model.md`` § 8)."""
+
+        def phase_rate(phase):
+            return self.vector_field(0.0, State(y.energy, phase, y.collision_work, y.internal_work, y.input_work)).phase
+
+        return -jnp.diagonal(jax.jacfwd(phase_rate)(y.phase))
 
     def jacobian_sparsity(self) -> np.ndarray:
         """Which state components each rate may depend on, over the flat state

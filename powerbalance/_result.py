@@ -20,9 +20,11 @@ class Result(eqx.Module):
     ``energy`` (T, n) J; ``phase`` (T, n−1) rad; ``collision_work`` (T, n−1) J per contact;
     ``internal_work`` (T, n) J per oscillator; ``input_work`` (T, n) J per oscillator;
     ``steps``, ``rejected_steps``, ``rhs_evaluations``; ``stiff_steps`` (accepted steps of the
-    implicit method) and ``switches`` (changes of method) of ``solver="auto"``; ``status`` (0:
+    implicit method) and ``switches`` (changes of method) of ``solver="auto"``; ``width_change``
+    (relative change of the total collision work at a tenth of the phase width, ``nan`` where not
+    checked: ``simulate``'s ``width_check``); ``status`` (0:
     reached t1) and ``message``; ``solver`` (name and settings); ``wall_time`` (s, including any
-    compile).
+    compile; the width check's second solve not included).
     """
 
     ts: Float[Array, " T"]
@@ -38,6 +40,8 @@ class Result(eqx.Module):
     wall_time: float = eqx.field(static=True, default=float("nan"))
     stiff_steps: int = eqx.field(static=True, default=0)  # accepted steps taken by the implicit method
     switches: int = eqx.field(static=True, default=0)  # changes of method (solver="auto")
+    # relative change of the total collision work at phase_width / 10 (simulate's width_check); nan: not checked
+    width_change: float = eqx.field(static=True, default=float("nan"))
 
     @property
     def energy(self) -> Float[Array, "T n"]:

@@ -11,10 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
+from solvers import SOLVERS, SolveError, Sparsity, final_state_adaptive, final_state_paper
 
 from ._balance import PowerBalance, State
 from ._scene import Scene, anonymous
+from ._simulate import simulate
 from ._smooth import Regularisation
 
 __all__ = ["Sensitivity", "sensitivity", "OUTPUTS", "PARAMETERS"]
@@ -101,7 +102,7 @@ def _output(params, scene, regularisation, wrt, of, solver, options):
     else:
         y, ok = final_state_adaptive(
             model.vector_field, y0, t1, solver, options["rtol"], options["atol"], options["max_steps"], options["mode"],
-            options["adjoint"],
+            options["adjoint"], options["sparsity"],
         )
     out = OUTPUTS[of][1](model, y)
     return out, (out, ok)
@@ -123,7 +124,7 @@ def sensitivity(
     wrt: tuple[str, ...] | list[str] | str = ("gap", "contact_stiffness"),
     *,
     mode: str = "auto",
-    solver: str = "tsit5",
+    solver: str = "auto",
     rtol: float = 1e-10,
     atol: float = 1e-13,
     max_steps: int | None = None,
@@ -143,8 +144,12 @@ def sensitivity(
     ``"forward"`` (diffrax ``ForwardMode``, ``jax.jacfwd``), ``"reverse"`` (``jax.jacrev``, back
     along the accepted steps, :mod:`solvers.mesh_adjoint`) or ``"auto"``: forward up to twice as
     many inputs as outputs (forward costs 0.9–2.4 solves per input, reverse 1.9–2.7 per output
-    and about 1.5 s more compile), reverse beyond. ``solver``: an adaptive diffrax solver or ``"paper"`` (forward mode only; its
-    options as in :func:`powerbalance.simulate`). ``energy0``, ``phase0``: the initial state
+    and about 1.5 s more compile), reverse beyond. ``solver``: ``"auto"`` (default: a first solve
+    with :func:`powerbalance.simulate`'s default tells whether the scene stiffens; if it does, the
+    derivative is taken through Rodas5P, whose steps stay stable on a pinned phase, else through
+    Tsit5, the derivative of the presets as before), an adaptive solver of ``solvers.SOLVERS``, or
+    ``"paper"`` (forward mode only; its options as in :func:`powerbalance.simulate`).
+    ``Sensitivity.solver`` names the solver differentiated. ``energy0``, ``phase0``: the initial state
     (default at rest with the phases of eq. 66).
     """
     if not isinstance(scene, Scene):
@@ -163,8 +168,8 @@ def sensitivity(
         raise ValueError(f"of: unknown output {of!r}; choose from {', '.join(OUTPUTS)}")
     if not (np.isfinite(t1) and t1 > 0):
         raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
-    if solver != "paper" and solver not in SOLVERS:
-        raise ValueError(f"solver: unknown {solver!r}; choose 'paper' or one of {', '.join(SOLVERS)}")
+    if solver not in ("paper", "auto") and solver not in SOLVERS:
+        raise ValueError(f"solver: unknown {solver!r}; choose 'auto', 'paper' or one of {', '.join(SOLVERS)}")
     if mode not in ("auto", "forward", "reverse"):
         raise ValueError(f"mode: expected 'auto', 'forward' or 'reverse', got {mode!r}")
     for f in wrt:
@@ -175,6 +180,12 @@ def sensitivity(
     n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
     if n_out == 0:
         raise ValueError(f"of: {of} has no entries on a scene of n = {scene.n} oscillator(s) (no pairs)")
+    if solver == "auto":
+        primal = simulate(
+            scene, t1, rtol=rtol, atol=atol, max_steps=max_steps, n_save=2, energy0=energy0, phase0=phase0,
+            regularisation=regularisation, width_check=False,
+        )
+        solver = "rodas5p" if primal.stiff_steps > 0 else "tsit5"
     if mode == "auto":
         # Measured (benchmarks/gradients.py, n = 5 and 50): forward mode costs 0.9-2.4 solves
         # per input, reverse mode 1.9-2.7 per output and compiles about 1.5 s longer, so forward
@@ -195,6 +206,7 @@ def sensitivity(
         "phase_update": phase_update,
         "energy0": None if energy0 is None else jnp.broadcast_to(jnp.asarray(energy0, float), (scene.n,)),
         "phase0": None if phase0 is None else jnp.broadcast_to(jnp.asarray(phase0, float), (scene.n - 1,)),
+        "sparsity": Sparsity(PowerBalance(anonymous(scene)).jacobian_sparsity()) if solver in ("rodas5p", "rodas4") else None,
     }
     params = {f: getattr(scene, f) for f in wrt}
     start = time.perf_counter()

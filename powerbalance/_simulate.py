@@ -2,22 +2,28 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
+import warnings
 from typing import Any
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from solvers import CVODE_METHODS, METHODS, SCIPY_METHODS, solve_adaptive, solve_cvode, solve_paper, solve_scipy
+from solvers import (
+    CVODE_METHODS, METHODS, SCIPY_METHODS, SolveError, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
+)
 
 from ._balance import PowerBalance
 from ._limits import check_memory
 from ._result import Result
-from ._scene import Scene, anonymous
+from ._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
 from ._smooth import Regularisation
 
-__all__ = ["simulate", "DEFAULT_SOLVER"]
+__all__ = ["simulate", "step_budget", "DEFAULT_SOLVER", "STEPS_PER_CYCLE", "WIDTH_TOLERANCE"]
 
 DEFAULT_SOLVER = "auto"
 
@@ -40,6 +46,49 @@ def _check_size(n: int, saved: int, solver: str) -> None:
                      "use the default solver, whose Jacobian is banded")
 
 
+# The default step budget (max_steps) of the adaptive solves. Explicit methods: STEPS_PER_CYCLE
+# steps per cycle of the row's fastest oscillator (t1 * max f_r cycles), rounded up to a power of
+# two (the budget is a compile-time constant: a handful of values keeps compiles shared), at least
+# MIN_STEPS. Measured on the fuzz scenes (benchmarks/robustness.py): explicit solves of scenes
+# that never stiffen took at most 268 steps per cycle (1000 scenes), so a stiff scene stops an
+# explicit method within a few times what it would need if it were not stiff. The default ("auto")
+# and the implicit methods do not stall on a pinned phase; their budget is one constant,
+# IMPLICIT_STEPS, far above the most the default took on any fuzz scene.
+STEPS_PER_CYCLE = 1_000
+MIN_STEPS = 2**13
+IMPLICIT_STEPS = 2**22
+
+
+def step_budget(scene: Scene, t1: float, solver: str) -> int:
+    """The default ``max_steps`` of an adaptive solve of ``scene`` to ``t1`` (see
+    ``STEPS_PER_CYCLE``): small for the explicit methods, so that a stiff scene stops them early
+    with a message naming the stiff pair instead of spending 10⁵ steps first."""
+    if not is_explicit(solver):
+        return IMPLICIT_STEPS
+    f_max = float(np.max(np.sqrt(np.asarray(scene.stiffness) / np.asarray(scene.mass)))) / (2 * np.pi)
+    raw = max(MIN_STEPS, STEPS_PER_CYCLE * t1 * f_max)
+    return int(2 ** min(int(np.ceil(np.log2(raw))), 30))
+
+
+def _diagnosis(model: PowerBalance, error: SolveError, solver: str) -> str:
+    """The solver's message, and, where the solve ran out of steps, which pair's phase held it
+    up (the largest relaxation rate at the state reached) and what to do."""
+    message = str(error)
+    if error.state is None or error.reason != "max_steps" or model.scene.n < 2:
+        return message
+    rate = np.asarray(model.phase_relaxation_rate(error.state))
+    if not np.all(np.isfinite(rate)):
+        return message
+    r = int(np.argmax(rate))
+    omega = float(np.max(np.asarray(model.omega)))
+    if rate[r] < 100 * omega:
+        return message + "; no phase is stiff there: raise max_steps"
+    where = f"the phase of pair {r + 1}-{r + 2} is stiff at t = {error.t_reached:.4g} s (it relaxes at {rate[r]:.3g} /s"
+    if is_explicit(solver):
+        return message + f"; {where}, an explicit step is stable only below {3.5 / rate[r]:.2g} s): use solver='auto' (the default) or 'rodas5p'"
+    return message + f"; {where}): raise max_steps, or widen Regularisation.phase_width"
+
+
 def simulate(
     scene: Scene,
     t1: float = 12.0,
@@ -57,6 +106,7 @@ def simulate(
     rates: str | None = None,
     phase_drift: float | None = None,
     phase_update: str | None = None,
+    width_check: bool | None = None,
     **solver_options: Any,
 ) -> Result:
     """Integrate the power balance of ``scene`` from t = 0 to ``t1`` (s).
@@ -65,7 +115,7 @@ def simulate(
     pinned difference phase makes it stiff, switching as it goes; :mod:`solvers.auto`), a
     diffrax solver by name (``tsit5``, ``dopri5``, ``dopri8``, ``bosh3``, ``kvaerno5``, …) or a
     Rosenbrock method (``rodas5p``, ``rodas4``), all adaptive, with ``rtol``, ``atol``,
-    ``max_steps`` (default 100 000), ``"scipy-<method>"`` (``scipy.integrate.solve_ivp`` with ``RK45``, ``DOP853``,
+    ``max_steps`` (default :func:`step_budget`: per cycle of the fastest oscillator), ``"scipy-<method>"`` (``scipy.integrate.solve_ivp`` with ``RK45``, ``DOP853``,
     ``LSODA``, ``Radau``, ``BDF``, …; ``rtol``, ``atol``), ``"cvode-BDF"`` or ``"cvode-Adams"``
     (SUNDIALS CVODE through scikit-sundae, the ``sundials`` extra; ``rtol``, ``atol``,
     ``max_steps`` between saved times) or ``"paper"``,
@@ -77,7 +127,16 @@ def simulate(
     ``ts``: saved times (default ``n_save`` evenly spaced in [0, t1]). ``energy0``, ``phase0``:
     the initial state (default at rest, with the phases of eq. 66). ``regularisation``: the model's
     widths.
+
+    ``width_check``: solve a second time with ``phase_width`` divided by 10 and report, in
+    ``Result.width_change``, how much the total collision work moves (relative), with a
+    :class:`ValidityWarning` above :data:`WIDTH_TOLERANCE`. ``None`` (default): only where a pinned
+    difference phase was seen (``solver="auto"`` switched to its implicit method), the case in
+    which the paper's phase equation makes the answer depend on the width (``docs/model.md`` § 6);
+    ``True``: always; ``False``: never.
     """
+    if width_check not in (None, True, False):
+        raise ValueError(f"width_check: expected None, True or False, got {width_check!r}")
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
     if not (np.isfinite(t1) and t1 > 0):
@@ -113,6 +172,10 @@ def simulate(
     if (solver.startswith("scipy-") or solver.startswith("cvode-") or solver == "paper") and solver_options:
         raise ValueError(f"{next(iter(solver_options))}: not an option of solver={solver!r}")
     _check_size(scene.n, len(ts), solver)
+    if not isinstance(regularisation, Regularisation):
+        raise TypeError(f"regularisation: expected a powerbalance.Regularisation, got {type(regularisation).__name__}")
+    # The widths as arrays: traced, so that a second width (width_check) reuses the compiled solve.
+    regularisation = jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), regularisation)
     model = PowerBalance(anonymous(scene), regularisation)
     y0 = model.initial_state(energy0, phase0)
     ts = jnp.asarray(ts)
@@ -132,15 +195,19 @@ def simulate(
     elif solver in METHODS:
         if phase_drift not in (None, 1.0):
             model = PowerBalance(anonymous(scene), regularisation, phase_drift=float(phase_drift))
-        sol = solve_adaptive(
-            model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol,
-            max_steps=100_000 if max_steps is None else max_steps, sparsity=model.jacobian_sparsity(), **solver_options,
-        )
+        budget = step_budget(scene, float(ts[-1]), solver) if max_steps is None else max_steps
+        try:
+            sol = solve_adaptive(
+                model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=budget,
+                sparsity=model.jacobian_sparsity(), **solver_options,
+            )
+        except SolveError as error:
+            raise SolveError(_diagnosis(model, error, solver)) from None
     else:
         host_names = ", ".join([f"scipy-{m}" for m in SCIPY_METHODS] + [f"cvode-{m}" for m in CVODE_METHODS])
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(METHODS)}, or {host_names}")
     wall = time.perf_counter() - start
-    return Result(
+    result = Result(
         ts=sol.ts,
         state=sol.ys,
         model=model,
@@ -155,3 +222,44 @@ def simulate(
         stiff_steps=int(sol.stats.get("num_stiff_steps", 0)),
         switches=int(sol.stats.get("num_switches", 0)),
     )
+    if width_check or (width_check is None and result.stiff_steps > 0):
+        finer = eqx.tree_at(lambda r: r.phase_width, regularisation, regularisation.phase_width / 10)
+        options = dict(
+            solver=solver, rtol=rtol, atol=atol, max_steps=max_steps, ts=ts, energy0=energy0, phase0=phase0,
+            regularisation=finer, refinement=refinement, rates=rates, phase_drift=phase_drift,
+            phase_update=phase_update, width_check=False, **solver_options,
+        )
+        result = _with_width_change(result, scene, t1, options)
+    return result
+
+
+# Relative change of the total collision work, when phase_width is divided by 10, above which a
+# result is reported width-dependent (ValidityWarning). docs/model.md § 6 gives the measured
+# distribution of that change on random rows.
+WIDTH_TOLERANCE = 0.1
+
+
+def _with_width_change(result: Result, scene: Scene, t1: float, options: dict) -> Result:
+    """``result`` with ``width_change`` from a second solve at a tenth of the phase width, and a
+    ValidityWarning where it exceeds WIDTH_TOLERANCE (or the second solve fails)."""
+    try:
+        finer = simulate(scene, t1, **options)
+    except SolveError as error:
+        warnings.warn(
+            f"width_check: the solve at phase_width / 10 failed, so the width dependence is unknown ({error})",
+            ValidityWarning, stacklevel=caller_stacklevel(),
+        )
+        return dataclasses.replace(result, width_change=float("nan"))
+    w, w_fine = np.asarray(result.collision_work[-1]), np.asarray(finer.collision_work[-1])
+    total = float(np.sum(w))
+    change = float((np.sum(w_fine) - total) / total) if total > 0 else 0.0
+    out = dataclasses.replace(result, width_change=change)
+    if abs(change) > WIDTH_TOLERANCE:
+        r = int(np.argmax(np.abs(w_fine - w)))
+        warnings.warn(
+            f"the collision work changes by {100 * change:+.3g} % when phase_width is divided by 10 (most on pair "
+            f"{r + 1}-{r + 2}): a pinned difference phase makes the paper's model width-dependent on this row "
+            f"(docs/model.md § 6); compare phase widths before relying on its collision work",
+            ValidityWarning, stacklevel=caller_stacklevel(),
+        )
+    return out

@@ -11,7 +11,15 @@ __all__ = ["Solution", "SolveError", "check_tolerances"]
 
 
 class SolveError(RuntimeError):
-    """A solve did not reach its final time; the message says why and where."""
+    """A solve did not reach its final time; the message says why and where. ``t_reached`` and
+    ``state`` (the state there), where the solver reports them, let a caller say more (which part
+    of the problem held it up); ``reason`` is the solver's own word for why it stopped."""
+
+    def __init__(self, message: str, *, t_reached: float | None = None, state: Any = None, reason: str | None = None):
+        super().__init__(message)
+        self.t_reached = t_reached
+        self.state = state
+        self.reason = reason
 
 
 class Solution(eqx.Module):

@@ -20,7 +20,7 @@ from .auto import solve_auto
 from .mesh_adjoint import explicit_tableau, final_state_mesh_adjoint
 from .rosenbrock import AbstractRosenbrock, Rodas4, Rodas5P
 
-__all__ = ["METHODS", "SOLVERS", "final_state_adaptive", "solve_adaptive"]
+__all__ = ["METHODS", "SOLVERS", "final_state_adaptive", "is_explicit", "solve_adaptive"]
 
 def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
     """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
@@ -49,6 +49,15 @@ SOLVERS: dict[str, type[diffrax.AbstractSolver]] = {**_ode_solvers(), "rodas5p":
 METHODS: tuple[str, ...] = ("auto", *SOLVERS)
 
 
+def is_explicit(method: str) -> bool:
+    """Whether ``method`` (a name of :data:`METHODS`, or any other) is an explicit Runge–Kutta
+    method, whose step is bounded by the fastest mode's stability rather than by accuracy."""
+    cls = SOLVERS.get(method)
+    if cls is None:
+        return False
+    return not (issubclass(cls, AbstractRosenbrock) or issubclass(cls, diffrax.AbstractImplicitSolver))
+
+
 def _solver(method: str, sparsity: Sparsity | None) -> diffrax.AbstractSolver:
     cls = SOLVERS[method]
     return cls(sparsity=sparsity) if issubclass(cls, AbstractRosenbrock) else cls()
@@ -71,18 +80,20 @@ def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
         t1=ts[-1],
         dt0=dt0,
         y0=flat0,
-        saveat=diffrax.SaveAt(ts=ts),
+        saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)]),
         stepsize_controller=controller,
         max_steps=max_steps,
         throw=False,
     )
-    return sol.ts, jax.vmap(unravel)(sol.ys), sol.result, sol.stats
+    stats = {**sol.stats, "t_reached": sol.ts[1][0], "y_reached": unravel(sol.ys[1][0])}
+    return sol.ts[0], jax.vmap(unravel)(sol.ys[0]), sol.result, stats
 
 
 @eqx.filter_jit
 def _auto_solve(vector_field, y0, ts, controller, max_steps, sparsity):
     term, flat0, unravel = _flat(vector_field, y0)
     sol_ts, ys, result, stats = solve_auto(term, flat0, ts, controller, max_steps, sparsity)
+    stats = {**stats, "y_reached": unravel(stats["y_reached"])}
     return sol_ts, jax.vmap(unravel)(ys), result, stats
 
 
@@ -96,6 +107,7 @@ def final_state_adaptive(
     max_steps: int = 100_000,
     mode: str = "reverse",
     adjoint: str = "mesh",
+    sparsity: np.ndarray | Sparsity | None = None,
 ) -> tuple[PyTree, Array]:
     """The state at ``t1`` and whether the solve succeeded, traceable, for differentiation through the
     solve. ``mode="forward"``: ``diffrax.ForwardMode`` (for ``jax.jacfwd``). ``mode="reverse"``
@@ -103,13 +115,16 @@ def final_state_adaptive(
     methods) the pullback is taken along the accepted steps (:mod:`solvers.mesh_adjoint`); with
     ``adjoint="checkpoint"``, or for an implicit method, through diffrax's
     ``RecursiveCheckpointAdjoint``. Both give the same derivative, of the same discrete solve, to
-    round-off. The caller checks the success flag on the primal."""
+    round-off. ``sparsity``: the Jacobian pattern for the Rosenbrock methods (as in
+    :func:`solve_adaptive`). The caller checks the success flag on the primal."""
     if method not in SOLVERS:
         raise ValueError(f"method: unknown solver {method!r}; choose one of {', '.join(SOLVERS)}")
     if mode not in ("forward", "reverse"):
         raise ValueError(f"mode: expected 'forward' or 'reverse', got {mode!r}")
     if adjoint not in ("mesh", "checkpoint"):
         raise ValueError(f"adjoint: expected 'mesh' or 'checkpoint', got {adjoint!r}")
+    if sparsity is not None and not isinstance(sparsity, Sparsity):
+        sparsity = Sparsity(sparsity)
     solver = SOLVERS[method]
     if mode == "reverse" and adjoint == "mesh" and explicit_tableau(solver()) is not None:
         return final_state_mesh_adjoint(vector_field, y0, t1, solver, rtol, atol, max_steps)
@@ -117,7 +132,7 @@ def final_state_adaptive(
     controller = diffrax.PIDController(rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float))
     term, flat0, unravel = _flat(vector_field, y0)
     sol = diffrax.diffeqsolve(
-        term, solver(), t0=0.0, t1=t1, dt0=None, y0=flat0,
+        term, _solver(method, sparsity), t0=0.0, t1=t1, dt0=None, y0=flat0,
         saveat=diffrax.SaveAt(t1=True), stepsize_controller=controller, max_steps=int(max_steps),
         adjoint=adjoint_, throw=False,
     )
@@ -174,6 +189,7 @@ def solve_adaptive(
         solver = _solver(method, sparsity)
         sol_ts, sol_ys, result, sol_stats = _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, int(max_steps))
     ok = result == diffrax.RESULTS.successful
+    t_reached, y_reached = float(sol_stats.pop("t_reached")), sol_stats.pop("y_reached")
     stats = {k: int(v) for k, v in sol_stats.items() if jnp.ndim(v) == 0}
     if not bool(ok):
         reached = np.isfinite(np.asarray(sol_ts))
@@ -186,9 +202,11 @@ def solve_adaptive(
         else:
             where = "at t1"
         raise SolveError(
-            f"{method} stopped before t1 = {float(ts[-1]):.6g} s: {result} "
+            f"{method} stopped at t = {t_reached:.6g} s, before t1 = {float(ts[-1]):.6g} s: {_words(result)} "
             f"({where}; {stats.get('num_accepted_steps', '?')} accepted, "
-            f"{stats.get('num_rejected_steps', '?')} rejected steps, max_steps = {max_steps})"
+            f"{stats.get('num_rejected_steps', '?')} rejected steps, max_steps = {max_steps})",
+            t_reached=t_reached, state=y_reached,
+            reason="max_steps" if result == diffrax.RESULTS.max_steps_reached else _words(result),
         )
     leaves = jax.tree_util.tree_leaves(sol_ys)
     if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
@@ -204,6 +222,12 @@ def solve_adaptive(
         method=method,
         stats=stats,
     )
+
+
+def _words(result: diffrax.RESULTS) -> str:
+    """diffrax's message for a result, without the enumeration's wrapping."""
+    text = str(result)
+    return text[text.index("<") + 1 : text.rindex(">")] if "<" in text and text.endswith(">") else text
 
 
 def _evaluations(method: str, stats: dict, sparsity: Sparsity | None) -> int:

@@ -221,7 +221,8 @@ def solve_auto(
     Tsit5 and Rodas5P (module docstring), saving at ``ts``. Returns the saved times (inf where not
     reached), the saved states, the result, and the step counts (``num_accepted_steps``,
     ``num_rejected_steps``, ``num_steps``; ``num_stiff_steps`` accepted and
-    ``num_stiff_attempted`` attempted by Rodas5P; ``num_switches``). ``max_steps``
+    ``num_stiff_attempted`` attempted by Rodas5P; ``num_switches``; ``t_reached`` and
+    ``y_reached``, where the solve stopped). ``max_steps``
     bounds each stretch and, checked between stretches, the whole solve."""
     explicit = StiffnessAwareTsit5(sparsity=sparsity) if explicit is None else explicit
     implicit = StiffnessAwareRodas5P(sparsity=sparsity) if implicit is None else implicit
@@ -291,5 +292,7 @@ def solve_auto(
         "num_stiff_steps": final.implicit.accepted,
         "num_stiff_attempted": final.stiff_steps,
         "num_switches": final.switches,
+        "t_reached": final.t,
+        "y_reached": final.y,
     }
     return saved_ts, final.ys, final.result, stats

@@ -74,7 +74,10 @@ def solve_cvode(
     solver = CVODE(rhs, method=method, rtol=rtol, atol=atol, jacfn=jac, max_num_steps=int(max_steps))
     with _captured_messages() as said:
         sol = solver.solve(span, problem.y0)
-    if not sol.success or sol.t.size != span.size:
+    # Reaching the last output time as a stop time counts as success (scikit-sundae reports it
+    # as "Reached specified tstop", with success False, when only [0, t1] is asked for).
+    reached_end = sol.t.size == span.size and float(sol.t[-1]) == float(span[-1])
+    if not reached_end:
         reached = float(sol.t[-1]) if sol.t.size else 0.0
         detail = " ".join(said.read().split())
         raise SolveError(

@@ -66,6 +66,11 @@ def hard_cases() -> list[HardCase]:
         HardCase("grazing", ref.replace(gap=GRAZING_GAP, name="grazing"), why="max Ê just reaches Ŝ₀"),
         HardCase("|mu| = 0.3", _row(5, mass=[1.3, 0.7, 1.3, 0.7, 1.3], stiffness=[13.0, 9.8, 15.6, 7.0, 13.0], name="mu 0.3"),
                  step_budget=20_000, why="validity edge of eq. (48); a pinned phase makes it stiff"),
+        HardCase("unequal pair k = [60, 25]", Scene(
+            mass=[1.0, 1.0], stiffness=[60.0, 25.0], loss_factor=np.asarray(ref.loss_factor)[:2], gap=[0.01],
+            contact_stiffness=np.asarray(ref.contact_stiffness)[:1], contact_loss_factor=np.asarray(ref.contact_loss_factor)[:1],
+            psd=ref.psd, band=[1.0, 2.0], wave_speed=ref.wave_speed, name="unequal pair"),
+                 why="no ValidityWarning, yet a pinned phase: the former default (Tsit5) ran out of 10⁵ steps at 11 s"),
         HardCase("frequency ratio 2", _row(5, stiffness=[10.0, 40.0, 10.0, 40.0, 10.0], name="ratio 2"),
                  why="validity edge of §3.1"),
         HardCase("identical oscillators", ref.replace(stiffness=12.0, name="identical"), why="ω̂ = 0: the phase never drifts"),

@@ -46,12 +46,12 @@ def solve_scipy(
         )
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
         # e.g. Radau's LU of a Jacobian gone non-finite: "array must not contain infs or NaNs"
-        raise SolveError(f"solve_ivp {method} failed before t1 = {ts[-1]:.6g} s: {e}") from None
+        raise SolveError(f"scipy-{method} (solve_ivp) failed before t1 = {ts[-1]:.6g} s: {e}") from None
     if sol.status != 0:
         reached = float(sol.t[-1]) if sol.t.size else 0.0
-        raise SolveError(f"solve_ivp {method} stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}")
+        raise SolveError(f"scipy-{method} (solve_ivp) stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}")
     if not np.all(np.isfinite(sol.y)):
-        raise SolveError(f"solve_ivp {method}: the solution holds NaN or infinity")
+        raise SolveError(f"scipy-{method} (solve_ivp): the solution holds NaN or infinity")
     ys = jax.vmap(problem.unravel)(jnp.asarray(sol.y.T))
     return Solution(
         ts=jnp.asarray(sol.t), ys=ys, steps=-1, rejected=-1, nfev=int(sol.nfev), status=0,

@@ -161,3 +161,37 @@ def test_gap_sweep_derivative_matches_the_curve_slope():
                           .total_collision_work[-1]) for d in (h, -h))
         slope = (up - down) / (2 * h)
         assert abs(float(sens.jacobian["gap"][0]) - slope) <= 1e-5 * 2.3 + 1e-5 * abs(slope), (g, sens.jacobian, slope)
+
+
+STIFF_FD = dict(solver="rodas5p", rtol=1e-13, atol=1e-16, max_steps=400_000, width_check=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["unequal pair k = [60, 25]", "|mu| = 0.3"])
+def test_stiff_rows_gradients_match_finite_differences(name):
+    """On rows with a pinned phase the derivative is taken through Rodas5P (sensitivity's
+    solver="auto"): finite, and agreeing with central differences of Rodas5P solves at rtol
+    1e-13 to 1e-6 relative, as on the presets (entries below 1e-3 of the field's largest, to 1e-6
+    of that largest: on |mu| = 0.3 only pair 3-4 collides, and its work does not depend on the
+    other gaps, whose differences are noise of 4e-10)."""
+    c = HARD[name]
+    sens = pb.sensitivity(c.scene, c.t1, wrt=("gap", "contact_stiffness"), mode="forward", **TIGHT)
+    assert sens.solver == "rodas5p"
+
+    def stiff_work(scene):
+        return np.asarray(pb.simulate(scene, c.t1, n_save=2, **STIFF_FD).collision_work[-1])
+
+    for field in ("gap", "contact_stiffness"):
+        x = np.asarray(getattr(c.scene, field))
+        for j in range(c.scene.n - 1):
+            h = 1e-4 * x[j]
+            xp, xm = x.copy(), x.copy()
+            xp[j] += h
+            xm[j] -= h
+            fd = (stiff_work(c.scene.replace(**{field: xp})) - stiff_work(c.scene.replace(**{field: xm}))) / (2 * h)
+            ad = sens.jacobian[field][:, j]
+            assert np.all(np.isfinite(ad))
+            scale = np.max(np.abs(sens.jacobian[field]))  # a column that is zero meets the field's scale
+            big = np.abs(ad) > 1e-3 * scale
+            assert np.all(np.abs(fd - ad)[big] <= 1e-6 * np.abs(ad)[big]), (field, j, fd, ad)
+            assert np.all(np.abs(fd - ad)[~big] <= 1e-6 * scale), (field, j, fd, ad)

@@ -1,0 +1,49 @@
+"""The fuzz set (pb.random_case): a few hundred seeded valid scenes, each solved with the default
+solver, must finish with closed books, non-negative energies and non-decreasing accumulators.
+The full set (10⁴ scenes, with costs) is benchmarks/robustness.py."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import powerbalance as pb
+from benchmarks.robustness import check
+
+# The first 600 seeds, grouped by row length so that each test compiles one solve.
+SEEDS = {}
+for _seed in range(600):
+    SEEDS.setdefault(pb.random_case(_seed).scene.n, []).append(_seed)
+PER_N = 22  # 12 row lengths x 22 = 264 scenes
+
+
+def test_generator_is_seeded_and_valid():
+    a, b = pb.random_case(7), pb.random_case(7)
+    assert a.t1 == b.t1 and np.array_equal(np.asarray(a.scene.gap), np.asarray(b.scene.gap))
+    for seed in range(200):
+        case = pb.random_case(seed)
+        s = case.scene
+        assert 1 <= s.n <= 12 and 5 <= case.t1 <= 100
+        k = np.asarray(s.stiffness)
+        assert np.all(np.maximum(k[1:] / k[:-1], k[:-1] / k[1:]) <= 4 + 1e-12)
+        lo, hi = (float(x) for x in np.asarray(s.band))
+        assert 0 <= lo < hi <= 10
+    assert sorted(SEEDS) == list(range(1, 13))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", range(1, 13))
+def test_fuzz_scenes_solve_with_closed_books(n):
+    """0 failures, nothing non-finite, books within 1e-9 of the input, energies ≥ −1e-12 of the
+    largest, no accumulator falling by more than 1e-12 of the input between saved times (the
+    benchmark's measures, benchmarks.robustness.check)."""
+    bad = []
+    for seed in SEEDS[n][:PER_N]:
+        case = pb.random_case(seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pb.ValidityWarning)
+            r = pb.simulate(case.scene, case.t1, n_save=101, width_check=False)
+        c = check(r)
+        if c["nonfinite"] or c["books"] > 1e-9 or c["min_energy"] < -1e-12 or c["max_decrease"] < -1e-12:
+            bad.append((seed, c))
+    assert not bad, bad

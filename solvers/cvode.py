@@ -70,21 +70,24 @@ def solve_cvode(
 
     ts = np.asarray(ts, dtype=float)
     # CVODE needs at least two output times; a single saved time t1 = 0 is the initial state.
-    span = ts if ts.size >= 2 else np.array([0.0, float(ts[-1])])
+    # With exactly two output times scikit-sundae integrates over the span and returns every step
+    # (as solve_ivp without t_eval), which also puts max_steps out of play: ask for a third, in
+    # the middle, and keep the first and the last.
+    if ts.size >= 3:
+        span, keep = ts, slice(None)
+    else:
+        span, keep = np.array([0.0, 0.5 * float(ts[-1]), float(ts[-1])]), ([0, 2] if ts.size == 2 else [2])
     solver = CVODE(rhs, method=method, rtol=rtol, atol=atol, jacfn=jac, max_num_steps=int(max_steps))
     with _captured_messages() as said:
         sol = solver.solve(span, problem.y0)
-    # Reaching the last output time as a stop time counts as success (scikit-sundae reports it
-    # as "Reached specified tstop", with success False, when only [0, t1] is asked for).
-    reached_end = sol.t.size == span.size and float(sol.t[-1]) == float(span[-1])
-    if not reached_end:
+    if not sol.success or sol.t.size != span.size:
         reached = float(sol.t[-1]) if sol.t.size else 0.0
         detail = " ".join(said.read().split())
         raise SolveError(
             f"CVODE {method} stopped at t = {reached:.6g} s before t1 = {ts[-1]:.6g} s: {sol.message}"
             + (f" ({detail})" if detail else "")
         )
-    y = np.asarray(sol.y)[-ts.size:]
+    y = np.asarray(sol.y)[keep]
     if not np.all(np.isfinite(y)):
         raise SolveError(f"CVODE {method}: the solution holds NaN or infinity")
     ys = jax.vmap(problem.unravel)(jnp.asarray(y))

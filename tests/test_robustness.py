@@ -47,3 +47,26 @@ def test_fuzz_scenes_solve_with_closed_books(n):
         if c["nonfinite"] or c["books"] > 1e-9 or c["min_energy"] < -1e-12 or c["max_decrease"] < -1e-12:
             bad.append((seed, c))
     assert not bad, bad
+
+
+def _worst_dip(case, **options):
+    r = pb.simulate(case.scene, case.t1, width_check=False, **options)
+    w = np.asarray(r.collision_work)
+    return float(np.min(np.diff(w, axis=0))) / float(np.sum(r.input_work[-1]))
+
+
+@pytest.mark.xfail(strict=True, reason="measured -1.84e-9 of the input on fuzz seed 4355 at the default rtol 1e-8: "
+                   "the integration error of the step across a sharp collision onset (37 of 10^4 fuzz scenes "
+                   "beyond 1e-12, benchmarks/results/robustness.csv)")
+def test_collision_work_never_dips_at_the_default_tolerance():
+    assert _worst_dip(pb.random_case(4355)) >= -1e-12
+
+
+def test_the_dip_is_integration_error_and_goes_with_the_tolerance():
+    """The dip of seed 4355 (pair 1-2's collision work, 0 → −4e-11 J at its first collision,
+    0.72 s) scales with rtol, 1.5e-7 of the input at 1e-6 and 1.8e-9 at 1e-8, and is gone at 1e-10:
+    an error of the solve, not of the model, whose collision-work rates are ≥ 0."""
+    case = pb.random_case(4355)
+    coarse, default = _worst_dip(case, rtol=1e-6, atol=1e-10), _worst_dip(case)
+    assert coarse < 10 * default < 0
+    assert _worst_dip(case, rtol=1e-10, atol=1e-14) >= -1e-15

@@ -55,21 +55,23 @@ def timed(scene, t1, repeats, **options):
 def stiff_row(n: int) -> pb.Scene:
     mu = {c.name: c for c in pb.hard_cases()}["|mu| = 0.3"].scene
     rep = lambda field, size: np.resize(np.asarray(getattr(mu, field)), size)
-    return mu.replace(mass=rep("mass", n), stiffness=rep("stiffness", n), loss_factor=rep("loss_factor", n),
-                      gap=rep("gap", n - 1), contact_stiffness=rep("contact_stiffness", n - 1),
-                      contact_loss_factor=rep("contact_loss_factor", n - 1), name=f"stiff row of {n}")
+    return pb.Scene(mass=rep("mass", n), stiffness=rep("stiffness", n), loss_factor=rep("loss_factor", n),
+                    gap=rep("gap", n - 1), contact_stiffness=rep("contact_stiffness", n - 1),
+                    contact_loss_factor=rep("contact_loss_factor", n - 1), psd=mu.psd, band=mu.band,
+                    wave_speed=mu.wave_speed, name=f"stiff row of {n}")
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--sizes", default="50,100,200,500")
+    p.add_argument("--only", choices=["cases", "scaling"], help="run one part only")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore", pb.ValidityWarning)
     RESULTS.mkdir(exist_ok=True)
     cases = {c.name: c for c in pb.hard_cases()}
     rows = []
-    for name in STIFF:
+    for name in STIFF if args.only != "scaling" else []:
         c = cases[name]
         tight = pb.simulate(c.scene, c.t1, solver="rodas5p", rtol=1e-12, atol=1e-15, n_save=2, width_check=False)
         w_ref = float(tight.total_collision_work[-1])
@@ -79,10 +81,13 @@ def main(argv=None) -> int:
             rows.append(dict(scene=name, n=c.scene.n, t1=c.t1, solver=solver, wall_s=wall, compile_s=compile_s,
                              steps=r.steps, stiff_steps=r.stiff_steps, work_error=abs(w - w_ref) / w_ref))
             print(rows[-1], flush=True)
-    with open(RESULTS / "stiff.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    if rows:
+        with open(RESULTS / "stiff.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    if args.only == "cases":
+        return 0
     scaling = []
     for n in (int(s) for s in args.sizes.split(",")):
         wall, r, compile_s = timed(stiff_row(n), 12.0, max(1, args.repeats // 2), n_save=2, width_check=False, **TOL)

@@ -23,7 +23,7 @@ from ._simulate import step_budget as step_budget  # noqa: E402
 from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
 from ._design import Design as Design, design as design  # noqa: E402
 from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402
-from ._random import random_case as random_case, random_scene as random_scene  # noqa: E402
+from ._random import RANGES as RANGES, random_case as random_case, random_scene as random_scene  # noqa: E402
 from ._smooth import Regularisation as Regularisation  # noqa: E402
 from ._direct import DirectResult as DirectResult, mean_and_ci as mean_and_ci  # noqa: E402
 from ._direct import simulate_direct as simulate_direct  # noqa: E402

@@ -181,8 +181,9 @@ def sensitivity(
     if n_out == 0:
         raise ValueError(f"of: {of} has no entries on a scene of n = {scene.n} oscillator(s) (no pairs)")
     if solver == "auto":
+        # Only a detector: the default step budget keeps its compile shared with simulate's.
         primal = simulate(
-            scene, t1, rtol=rtol, atol=atol, max_steps=max_steps, n_save=2, energy0=energy0, phase0=phase0,
+            scene, t1, rtol=rtol, atol=atol, n_save=2, energy0=energy0, phase0=phase0,
             regularisation=regularisation, width_check=False,
         )
         solver = "rodas5p" if primal.stiff_steps > 0 else "tsit5"

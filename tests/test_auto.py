@@ -28,7 +28,8 @@ def test_reference_never_switches():
     assert r.steps < 200  # 164 measured (Tsit5 alone: 163)
 
 
-NOT_STIFF = [name for name in HARD if name not in ("|mu| = 0.3", "random 0", "random 1", "n = 500", "horizon 1e4 s")]
+NOT_STIFF = [name for name in HARD if name not in ("|mu| = 0.3", "random 0", "random 1", "n = 500", "horizon 1e4 s",
+                                                   "unequal pair k = [60, 25]")]  # Tsit5 fails on the last
 
 
 SOFT = "contact stiffness 0.1 N/m"

@@ -63,7 +63,7 @@ wave_speed = 1.0
         (["run", "--preset", "nope"], "unknown name 'nope'"),
         (["run", "--t1", "-1"], "t1"),
         (["run", "--solver", "rk4"], "solver: unknown"),
-        (["run", "--max-steps", "5"], "solve failed: auto stopped at t = "),
+        (["run", "--solver", "tsit5", "--max-steps", "5"], "solve failed: tsit5 stopped at t = "),
     ],
 )
 def test_errors_print_one_line_and_exit_nonzero(argv, message, capsys):

@@ -16,7 +16,8 @@ def solved(name):
     case = CASES[name]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pb.ValidityWarning)
-        return pb.simulate(case.scene, case.t1, energy0=case.energy0, n_save=201, max_steps=case.step_budget)
+        # The default budget (one compile per row length, shared); the case's own is checked below.
+        return pb.simulate(case.scene, case.t1, energy0=case.energy0, n_save=201)
 
 
 @pytest.mark.parametrize("name", list(CASES))

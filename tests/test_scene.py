@@ -168,7 +168,7 @@ def test_scene_is_a_pytree_for_jit_grad_vmap():
 
 
 def test_non_numbers_and_bad_n_are_named():
-    with pytest.raises(ValueError, match="stiffness: expected a number or a list of numbers"):
+    with pytest.raises(ValueError, match=r"stiffness\[0\]: expected a number, got 'a'"):
         pb.Scene(**kwargs(stiffness=["a", "b"]))
     with pytest.raises(ValueError, match="psd: expected a number"):
         pb.Scene(**kwargs(psd="x"))

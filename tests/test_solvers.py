@@ -92,8 +92,8 @@ def test_default_solver_accuracy():
 
 def test_failed_solve_raises_with_reason_and_place():
     with pytest.raises(pb.SolveError, match=r"maximum number of solver steps.*max_steps = 5\)"):
-        pb.simulate(REF, 12.0, max_steps=5, n_save=2)
-    with pytest.raises(pb.SolveError, match=r"auto stopped before t1.*minimum step size.*before 12 s"):
+        pb.simulate(REF, 12.0, solver="tsit5", max_steps=5, n_save=2)
+    with pytest.raises(pb.SolveError, match=r"auto stopped at t = 0 s, before t1 = 12 s: The minimum step size.*before 12 s"):
         pb.simulate(REF, 12.0, rtol=1e-14, atol=1e-16, dtmin=1e-3, n_save=2)
     with pytest.raises(pb.SolveError, match="max_steps = 3"):
         pb.simulate(REF, 12.0, solver="paper", max_steps=3, n_save=2)

@@ -127,3 +127,11 @@ def test_gap_trend_of_section_5_2_agrees_with_direct():
 def test_power_balance_collision_work_within_25_percent_of_direct():
     v = validated("reference", 300, 60.0)
     assert abs(v.work["total_collision_work"].ratio[0] - 1) < 0.25
+
+
+def test_progress_goes_on_after_the_ensemble(capsys):
+    """After the direct ensemble's bar reaches 100 %, the power balance's compile, timed solve and
+    statistics still show as stages (they took seconds with no feedback)."""
+    pb.validate(REF, T1, R, seed=3, progress=True)
+    err = capsys.readouterr().err
+    assert "power balance (compile)" in err and "statistics" in err

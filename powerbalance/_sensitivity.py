@@ -45,6 +45,14 @@ OUTPUTS = {
 }
 
 
+# sensitivity(solver="auto") differentiates through Rodas5P where at least this share of the
+# default's accepted steps were implicit. The hard cases split cleanly: a pinned phase takes 17-56 %
+# of the steps implicit (|mu| = 0.3, random 0 and 1, the unequal pair), a short stiff spell at most
+# 3 % (gap never closes, contact stiffness 1e6, frequency ratio 2, horizon 1e4 s), where Tsit5,
+# the former default, finishes and its derivative is the one of the presets.
+STIFF_SHARE = 0.1
+
+
 def _labels(kind: str | None, n: int, name: str) -> list[str]:
     if kind is None:
         return [name]
@@ -145,9 +153,9 @@ def sensitivity(
     along the accepted steps, :mod:`solvers.mesh_adjoint`) or ``"auto"``: forward up to twice as
     many inputs as outputs (forward costs 0.9–2.4 solves per input, reverse 1.9–2.7 per output
     and about 1.5 s more compile), reverse beyond. ``solver``: ``"auto"`` (default: a first solve
-    with :func:`powerbalance.simulate`'s default tells whether the scene stiffens; if it does, the
-    derivative is taken through Rodas5P, whose steps stay stable on a pinned phase, else through
-    Tsit5, the derivative of the presets as before), an adaptive solver of ``solvers.SOLVERS``, or
+    with :func:`powerbalance.simulate`'s default tells whether the scene stiffens; where at least
+    :data:`STIFF_SHARE` of its steps were implicit the derivative is taken through Rodas5P, whose
+    steps stay stable on a pinned phase, else through Tsit5, the derivative of the presets as before), an adaptive solver of ``solvers.SOLVERS``, or
     ``"paper"`` (forward mode only; its options as in :func:`powerbalance.simulate`).
     ``Sensitivity.solver`` names the solver differentiated. ``energy0``, ``phase0``: the initial state
     (default at rest with the phases of eq. 66).
@@ -186,7 +194,7 @@ def sensitivity(
             scene, t1, rtol=rtol, atol=atol, n_save=2, energy0=energy0, phase0=phase0,
             regularisation=regularisation, width_check=False,
         )
-        solver = "rodas5p" if primal.stiff_steps > 0 else "tsit5"
+        solver = "rodas5p" if primal.stiff_steps >= STIFF_SHARE * primal.steps else "tsit5"
     if mode == "auto":
         # Measured (benchmarks/gradients.py, n = 5 and 50): forward mode costs 0.9-2.4 solves
         # per input, reverse mode 1.9-2.7 per output and compiles about 1.5 s longer, so forward

@@ -169,14 +169,14 @@ STIFF_FD = dict(solver="rodas5p", rtol=1e-13, atol=1e-16, max_steps=400_000, wid
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["unequal pair k = [60, 25]"])  # |mu| = 0.3 measured too: 7.8e-9 (34 s more)
 def test_stiff_rows_gradients_match_finite_differences(name):
-    """On rows with a pinned phase the derivative is taken through Rodas5P (sensitivity's
-    solver="auto"): finite, and agreeing with central differences of Rodas5P solves at rtol
+    """On rows with a pinned phase sensitivity's solver="auto" differentiates through Rodas5P (at
+    rtol 1e-12 the explicit steps are small enough that it keeps Tsit5, so Rodas5P is named here):
+    finite, and agreeing with central differences of Rodas5P solves at rtol
     1e-13 to 1e-6 relative, as on the presets (entries below 1e-3 of the field's largest, to 1e-6
     of that largest: on |mu| = 0.3 only pair 3-4 collides, and its work does not depend on the
     other gaps, whose differences are noise of 4e-10)."""
     c = HARD[name]
-    sens = pb.sensitivity(c.scene, c.t1, wrt=("gap", "contact_stiffness"), mode="forward", **TIGHT)
-    assert sens.solver == "rodas5p"
+    sens = pb.sensitivity(c.scene, c.t1, wrt=("gap", "contact_stiffness"), mode="forward", solver="rodas5p", **TIGHT)
 
     def stiff_work(scene):
         return np.asarray(pb.simulate(scene, c.t1, n_save=2, **STIFF_FD).collision_work[-1])

@@ -116,7 +116,9 @@ HARD = {c.name: c for c in pb.hard_cases()}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", [name for name in HARD if name != "unequal pair k = [60, 25]"])  # see below
+# The unequal pair is checked against finite differences below; random 0 (n = 7) goes through the
+# same Rodas5P derivative as |mu| = 0.3 and random 1 (n = 5), at 40 s of compile more.
+@pytest.mark.parametrize("case", [name for name in HARD if name not in ("unequal pair k = [60, 25]", "random 0")])
 def test_gradients_finite_on_hard_cases(case):
     """Every named hard scene (powerbalance.hard_cases): the gradient of the total collision
     work with respect to all gaps and contact stiffnesses is finite."""

@@ -12,6 +12,7 @@ written out in ``docs/model.md``.
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import equinox as eqx
@@ -264,9 +265,17 @@ class PowerBalance(eqx.Module):
         holds νᵣ (1½); the internal work of oscillator r the same terms as dEᵣ/dt (2); the input
         work depends on nothing. No rate depends on a work accumulator. ``tests/test_balance.py``
         checks the pattern against the Jacobian itself."""
-        n = self.scene.n
-        p = n - 1
-        site = np.concatenate([np.arange(n), np.arange(p) + 0.5, np.arange(p) + 0.5, np.arange(n), np.arange(n)])
-        reach = np.concatenate([np.full(n, 2.0), np.full(p, 2.5), np.full(p, 1.5), np.full(n, 2.0), np.full(n, -1.0)])
-        coupled = np.concatenate([np.ones(n + p, bool), np.zeros(p + 2 * n, bool)])
-        return (np.abs(site[:, None] - site[None, :]) <= reach[:, None]) & coupled[None, :]
+        return row_pattern(self.scene.n)
+
+
+@functools.lru_cache(maxsize=32)
+def row_pattern(n: int) -> np.ndarray:
+    """PowerBalance.jacobian_sparsity for a row of n oscillators (it depends on n alone), built
+    once per n (read-only): at n = 500 it takes a quarter of a second, ten solves of that row."""
+    p = n - 1
+    site = np.concatenate([np.arange(n), np.arange(p) + 0.5, np.arange(p) + 0.5, np.arange(n), np.arange(n)])
+    reach = np.concatenate([np.full(n, 2.0), np.full(p, 2.5), np.full(p, 1.5), np.full(n, 2.0), np.full(n, -1.0)])
+    coupled = np.concatenate([np.ones(n + p, bool), np.zeros(p + 2 * n, bool)])
+    pattern = (np.abs(site[:, None] - site[None, :]) <= reach[:, None]) & coupled[None, :]
+    pattern.setflags(write=False)
+    return pattern

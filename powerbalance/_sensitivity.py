@@ -11,11 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from solvers import SOLVERS, SolveError, Sparsity, final_state_adaptive, final_state_paper
+from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
 
 from ._balance import PowerBalance, State
 from ._scene import Scene, anonymous
-from ._simulate import simulate
+from ._simulate import row_sparsity, simulate
 from ._smooth import Regularisation
 
 __all__ = ["Sensitivity", "sensitivity", "OUTPUTS", "PARAMETERS"]
@@ -215,7 +215,7 @@ def sensitivity(
         "phase_update": phase_update,
         "energy0": None if energy0 is None else jnp.broadcast_to(jnp.asarray(energy0, float), (scene.n,)),
         "phase0": None if phase0 is None else jnp.broadcast_to(jnp.asarray(phase0, float), (scene.n - 1,)),
-        "sparsity": Sparsity(PowerBalance(anonymous(scene)).jacobian_sparsity()) if solver in ("rodas5p", "rodas4") else None,
+        "sparsity": row_sparsity(scene.n) if solver in ("rodas5p", "rodas4") else None,
     }
     params = {f: getattr(scene, f) for f in wrt}
     start = time.perf_counter()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 import warnings
 from typing import Any
@@ -14,10 +15,10 @@ import numpy as np
 from jaxtyping import ArrayLike, Float
 
 from solvers import (
-    CVODE_METHODS, METHODS, SCIPY_METHODS, SolveError, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
+    CVODE_METHODS, METHODS, SCIPY_METHODS, SolveError, Sparsity, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
 )
 
-from ._balance import PowerBalance
+from ._balance import PowerBalance, row_pattern
 from ._limits import check_memory
 from ._result import Result
 from ._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
@@ -57,6 +58,14 @@ def _check_size(n: int, saved: int, solver: str) -> None:
 STEPS_PER_CYCLE = 1_000
 MIN_STEPS = 2**13
 IMPLICIT_STEPS = 2**22
+
+
+@functools.lru_cache(maxsize=32)
+def row_sparsity(n: int) -> Sparsity:
+    """The Jacobian structure of a row of n oscillators (``PowerBalance.jacobian_sparsity``), with
+    its colouring and ordering, built once per row length: every solve of that length shares it
+    (building it took 1.4 ms at n = 5, a quarter of a warm reference solve, and 0.3 s at n = 500)."""
+    return Sparsity(row_pattern(n))
 
 
 def step_budget(scene: Scene, t1: float, solver: str) -> int:
@@ -199,7 +208,7 @@ def simulate(
         try:
             sol = solve_adaptive(
                 model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=budget,
-                sparsity=model.jacobian_sparsity(), **solver_options,
+                sparsity=row_sparsity(scene.n), **solver_options,
             )
         except SolveError as error:
             raise SolveError(_diagnosis(model, error, solver)) from None

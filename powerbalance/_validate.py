@@ -218,7 +218,7 @@ def validate(
     t1 = float(ts[-1])
     stages = _stages(progress)
     stages.set_description("power balance (compile)")
-    simulate(scene, t1, ts=ts, solver=solver)  # warm-up: compile apart from the timed solve
+    simulate(scene, t1, ts=ts, solver=solver, width_check=False)  # warm-up: compile apart from the timed solve
     stages.update()
     stages.set_description("power balance (timed)")
     start = time.perf_counter()

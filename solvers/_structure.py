@@ -75,20 +75,25 @@ class Sparsity:
         """State components some rate depends on: the unknowns of the implicit system, in the
         order of the linear algebra (reverse Cuthill–McKee where the band solve is used, so that
         the block is banded; the state's own order otherwise)."""
-        cols = np.flatnonzero(self.pattern.any(axis=0))
-        if not self.use_band:
-            return cols
-        return cols[self._rcm(cols)]
+        return self._banded_order if self.use_band else self._dependent
 
-    def _rcm(self, cols: np.ndarray) -> np.ndarray:
+    @functools.cached_property
+    def _dependent(self) -> np.ndarray:
+        """State components some rate depends on, in the state's order."""
+        return np.flatnonzero(self.pattern.any(axis=0))
+
+    @functools.cached_property
+    def _banded_order(self) -> np.ndarray:
+        """:attr:`_dependent` in reverse Cuthill–McKee order."""
+        cols = self._dependent
         block = self.pattern[np.ix_(cols, cols)]
         sym = scipy.sparse.csr_matrix(block | block.T)
-        return scipy.sparse.csgraph.reverse_cuthill_mckee(sym, symmetric_mode=True)
+        return cols[scipy.sparse.csgraph.reverse_cuthill_mckee(sym, symmetric_mode=True)]
 
     @functools.cached_property
     def passive(self) -> np.ndarray:
         """State components no rate depends on (work accumulators)."""
-        return np.flatnonzero(~self.pattern.any(axis=0))
+        return np.setdiff1d(np.arange(self.size), self._dependent)
 
     @functools.cached_property
     def contiguous(self) -> bool:
@@ -105,8 +110,7 @@ class Sparsity:
     @functools.cached_property
     def bandwidth(self) -> tuple[int, int]:
         """(lower, upper) bandwidth of the coupled block in reverse Cuthill–McKee order."""
-        cols = np.flatnonzero(self.pattern.any(axis=0))
-        order = cols[self._rcm(cols)]
+        order = self._banded_order
         i, j = np.nonzero(self.pattern[np.ix_(order, order)])
         if i.size == 0:
             return 0, 0
@@ -115,7 +119,7 @@ class Sparsity:
     @functools.cached_property
     def use_band(self) -> bool:
         lo, up = self.bandwidth
-        nc = int(self.pattern.any(axis=0).sum())
+        nc = self._dependent.size
         return nc > DENSE_LIMIT and (lo + up + 1) * 4 < nc
 
     @functools.cached_property
@@ -123,12 +127,11 @@ class Sparsity:
         """A colour for each coupled component: two components of one colour never appear in the
         same row (of any rate, coupled or passive). Greedy in the banded order (at most
         lower + upper + 1 colours for a band); the identity where that is no fewer."""
-        cols = np.flatnonzero(self.pattern.any(axis=0))
         rows = self.pattern[:, self.coupled]
         nc = rows.shape[1]
         greedy = np.full(nc, -1)
         used: list[set[int]] = [set() for _ in range(rows.shape[0])]
-        banded = cols[self._rcm(cols)]
+        banded = self._banded_order
         where = {c: k for k, c in enumerate(self.coupled)}
         for c in banded:
             j = where[c]

@@ -216,7 +216,7 @@ def solve_adaptive(
         ys=sol_ys,
         steps=stats["num_accepted_steps"],
         rejected=stats["num_rejected_steps"],
-        nfev=_evaluations(method, stats, sparsity),
+        nfev=_evaluations(method, stats, sparsity, sum(np.size(x) for x in jax.tree_util.tree_leaves(y0))),
         status=0,
         message="reached t1",
         method=method,
@@ -230,23 +230,23 @@ def _words(result: diffrax.RESULTS) -> str:
     return text[text.index("<") + 1 : text.rindex(">")] if "<" in text and text.endswith(">") else text
 
 
-def _evaluations(method: str, stats: dict, sparsity: Sparsity | None) -> int:
-    """Right-hand-side evaluations of a solve, a Jacobian counted as its forward-mode products
-    (one per colour; a stiffness probe of ``auto`` as one evaluation)."""
-    implicit = SOLVERS.get(method, Rodas5P)
+def _evaluations(method: str, stats: dict, sparsity: Sparsity | None, size: int) -> int:
+    """Right-hand-side evaluations of a solve of a state of ``size`` components, a Jacobian
+    counted as its forward-mode products (one per colour of ``sparsity``, one per component
+    without it; a stiffness probe of ``auto`` as one evaluation)."""
     if method == "auto":
         stiff = stats["num_stiff_attempted"]
         explicit_steps = stats["num_steps"] - stiff
-        return explicit_steps * (_stages(diffrax.Tsit5()) + 1) + stiff * _implicit_cost(Rodas5P, sparsity) + 2
-    if issubclass(implicit, AbstractRosenbrock):
-        return stats["num_steps"] * _implicit_cost(implicit, sparsity)
-    return stats["num_steps"] * _stages(implicit()) + 1
+        return explicit_steps * (_stages(diffrax.Tsit5()) + 1) + stiff * _implicit_cost(Rodas5P, sparsity, size) + 2
+    cls = SOLVERS[method]
+    if issubclass(cls, AbstractRosenbrock):
+        return stats["num_steps"] * _implicit_cost(cls, sparsity, size)
+    return stats["num_steps"] * _stages(cls()) + 1
 
 
-def _implicit_cost(cls: type[AbstractRosenbrock], sparsity: Sparsity | None) -> int:
-    tab = cls.tableau
-    colours = sparsity.n_colours if sparsity is not None else 0  # dense: one product per component
-    return tab.stages + (colours if colours else 1)
+def _implicit_cost(cls: type[AbstractRosenbrock], sparsity: Sparsity | None, size: int) -> int:
+    """Evaluations per Rosenbrock step: one per stage, and the Jacobian's products."""
+    return cls.tableau.stages + (sparsity.n_colours if sparsity is not None else size)
 
 
 def _stages(solver: diffrax.AbstractSolver) -> int:

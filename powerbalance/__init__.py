@@ -24,7 +24,11 @@ from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity
 from ._design import Design as Design, design as design  # noqa: E402
 from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402
 from ._random import RANGES as RANGES, random_case as random_case, random_scene as random_scene  # noqa: E402
+from ._random import VALIDATION_RANGES as VALIDATION_RANGES, validation_scene as validation_scene  # noqa: E402
 from ._smooth import Regularisation as Regularisation  # noqa: E402
+from ._models import AbstractModel as AbstractModel, MODELS as MODELS, MomentModel as MomentModel  # noqa: E402
+from ._models import PaperModel as PaperModel  # noqa: E402
+from ._moments import MomentBalance as MomentBalance, MomentState as MomentState  # noqa: E402
 from ._direct import DirectResult as DirectResult, mean_and_ci as mean_and_ci  # noqa: E402
 from ._direct import simulate_direct as simulate_direct  # noqa: E402
 from ._opensees import simulate_opensees as simulate_opensees  # noqa: E402
@@ -34,6 +38,12 @@ from ._plot import plot_result as plot_result, plot_validation as plot_validatio
 from solvers import SolveError as SolveError  # noqa: E402
 
 __all__ = [
+    "AbstractModel",
+    "MODELS",
+    "MomentBalance",
+    "MomentModel",
+    "MomentState",
+    "PaperModel",
     "Comparison",
     "DEFAULT_SOLVER",
     "DirectResult",
@@ -70,4 +80,6 @@ __all__ = [
     "simulate_opensees",
     "trend",
     "validate",
+    "validation_scene",
+    "VALIDATION_RANGES",
 ]

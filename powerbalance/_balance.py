@@ -134,6 +134,10 @@ class PowerBalance(eqx.Module):
         z = jnp.zeros(n)
         return State(e0, th0, jnp.zeros(n - 1), z, z)
 
+    def energy(self, y: State) -> Float[Array, "... n"]:
+        """Eᵣ (J), a state variable of this model."""
+        return y.energy
+
     def difference_energy(self, energy: Float[Array, "... n"], phase: Float[Array, "... n-1"]) -> Float[Array, "... n-1"]:
         """Ê of every pair (J), eq. (31b)/(63); broadcasts over leading axes."""
         floor = self.regularisation.energy_floor * self.energy_scale

@@ -18,6 +18,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scene", nargs="?", help="scene TOML file")
     run.add_argument("--preset", help="a built-in scene (see `powerbalance presets`)")
     run.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
+    run.add_argument("--model", default="paper", choices=["paper", "moments"],
+                     help="paper (default: the paper's energies and phases) or moments (the second-moment model, docs/model.md § 10)")
     run.add_argument("--solver", default=None, help="auto (default: Tsit5, Rodas5P where stiff), tsit5, rodas5p, dopri5, dopri8, kvaerno5, ..., scipy-LSODA, ..., cvode-BDF, cvode-Adams, or paper")
     run.add_argument("--rtol", type=float, default=None, help="relative tolerance of an adaptive solver")
     run.add_argument("--atol", type=float, default=None, help="absolute tolerance of an adaptive solver")
@@ -32,6 +34,7 @@ def _parser() -> argparse.ArgumentParser:
     sens.add_argument("--of", default="collision_work", help="output: collision_work (default), total_collision_work, internal_work, energy, ...")
     sens.add_argument("--wrt", default="gap,contact_stiffness", help="comma-separated scene fields (default gap,contact_stiffness)")
     sens.add_argument("--mode", default="auto", choices=["auto", "forward", "reverse"])
+    sens.add_argument("--model", default="paper", choices=["paper", "moments"], help="paper (default) or moments")
     sens.add_argument("--solver", default="tsit5", help="adaptive diffrax solver, or paper (forward mode)")
     sens.add_argument("--json", action="store_true", help="print one JSON object")
     des = sub.add_parser("design", help="choose the infill of each gap by gradient (contact stiffness and loss factor)")
@@ -50,6 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--realizations", type=int, default=1000, help="direct simulations (default 1000)")
     val.add_argument("--t1", type=float, default=60.0, help="final time in s (default 60; the second half is the steady state)")
     val.add_argument("--seed", type=int, default=0, help="seed of the ground motions (default 0)")
+    val.add_argument("--model", default="paper", choices=["paper", "moments"], help="paper (default) or moments")
     val.add_argument("--contact-law", default="no_tension", choices=["no_tension", "viscoelastic_gap"])
     val.add_argument("--displacements", default="relative", choices=["relative", "absolute"])
     val.add_argument("--json", action="store_true", help="print one JSON object")
@@ -61,7 +65,9 @@ def _parser() -> argparse.ArgumentParser:
 def _table(summary: dict) -> str:
     n = summary["n"]
     lines = [
-        f"scene {summary['scene']}  n = {n}  t1 = {summary['t1']:g} s  solver {summary['solver']}",
+        f"scene {summary['scene']}  n = {n}  t1 = {summary['t1']:g} s  "
+        + ("" if summary.get("model", "paper") == "paper" else f"model {summary['model']}  ")
+        + f"solver {summary['solver']}",
         "",
         f"{'oscillator':>10} {'final energy (J)':>17} {'internal work (J)':>18}",
     ]
@@ -93,7 +99,8 @@ def _scene(args):
 
 
 def _run(args) -> int:
-    from ._simulate import DEFAULT_SOLVER, simulate
+    from ._models import MODELS
+    from ._simulate import simulate
 
     scene = _scene(args)
     options = {}
@@ -103,7 +110,7 @@ def _run(args) -> int:
         options["atol"] = args.atol
     if args.max_steps is not None:
         options["max_steps"] = args.max_steps
-    solver = args.solver or DEFAULT_SOLVER
+    solver = args.solver or MODELS[args.model].default_solver
     if solver == "paper" and ("rtol" in options or "atol" in options):
         raise ValueError("--rtol/--atol apply to adaptive solvers, not to the paper scheme")
     if args.refinement is not None:
@@ -112,7 +119,7 @@ def _run(args) -> int:
         options["refinement"] = args.refinement
     if solver.startswith("scipy-") and "max_steps" in options:
         raise ValueError(f"--max-steps: scipy.integrate.solve_ivp has no step budget; not an option of {solver}")
-    result = simulate(scene, args.t1, solver=solver, **options)
+    result = simulate(scene, args.t1, model=args.model, solver=solver, **options)
     summary = result.summary()
     print(json.dumps(summary) if args.json else _table(summary))
     if args.plot:
@@ -130,7 +137,8 @@ def _sensitivity(args) -> int:
     from ._sensitivity import sensitivity
 
     scene = _scene(args)
-    sens = sensitivity(scene, args.t1, of=args.of, wrt=args.wrt, mode=args.mode, solver=args.solver)
+    sens = sensitivity(scene, args.t1, of=args.of, wrt=args.wrt, mode=args.mode, solver=args.solver,
+                       model=args.model)
     if args.json:
         out = sens.to_dict()
         out["scene"], out["t1"] = scene.name, args.t1
@@ -187,7 +195,7 @@ def _validate(args) -> int:
     from ._validate import validate
 
     scene = _scene(args)
-    v = validate(scene, args.t1, args.realizations, args.seed, contact_law=args.contact_law,
+    v = validate(scene, args.t1, args.realizations, args.seed, model=args.model, contact_law=args.contact_law,
                  displacements=args.displacements, progress=not args.json and sys.stderr.isatty())
     if args.json:
         print(json.dumps(v.summary()))

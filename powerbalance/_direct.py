@@ -69,6 +69,7 @@ from ._ground_motion import (
     sample_base_acceleration,
     sample_ground_motion,
 )
+from ._contact import contact_damping, contact_damping_ratio, contact_frequency
 from ._scene import Scene, anonymous
 from ._limits import check_memory
 
@@ -103,26 +104,6 @@ def damping_coefficient(scene: Scene) -> Float[Array, " n"]:
     """cᵣ = ηᵣkᵣ/ωᵣ = ηᵣ√(kᵣmᵣ) (N s/m): the viscous damper that dissipates, at resonance, what
     the loss factor ηᵣ does (eq. 3a: ηωE per unit time)."""
     return scene.loss_factor * scene.stiffness / osc.natural_frequency(scene.mass, scene.stiffness)
-
-
-def contact_frequency(scene: Scene) -> Float[Array, " n-1"]:
-    """ω̂_iᵣ = ω_iᵣ√(1 + k_cᵣ/k_iᵣ) (rad/s), eq. (38a) with ω_i, k_i of eq. (12)."""
-    k_i = pair.interaction_stiffness(scene.stiffness)
-    omega_i = pair.interaction_frequency(scene.mass, scene.stiffness)
-    return col.contact_frequency(omega_i, scene.contact_stiffness, k_i)
-
-
-def contact_damping(scene: Scene) -> Float[Array, " n-1"]:
-    """c_cᵣ = η_cᵣk_cᵣ/ω̂_iᵣ (N s/m), the contact loss factor as a dashpot matched at the
-    contact frequency of eq. (38a)."""
-    return scene.contact_loss_factor * scene.contact_stiffness / contact_frequency(scene)
-
-
-def contact_damping_ratio(scene: Scene) -> Float[Array, " n-1"]:
-    """ζᵣ = c_cᵣ/(2√(k_cᵣm_iᵣ)): the damping ratio of the contact alone on the reduced mass
-    m_iᵣ of eq. (12a), which is what a free two-mass impact sees."""
-    m_i = pair.interaction_mass(scene.mass)
-    return contact_damping(scene) / (2 * jnp.sqrt(scene.contact_stiffness * m_i))
 
 
 def dashpot_restitution(zeta: Float[ArrayLike, " p"], contact_law: ContactLaw = "no_tension") -> Float[Array, " p"]:

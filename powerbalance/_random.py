@@ -14,7 +14,7 @@ import numpy as np
 from ._cases import HardCase
 from ._scene import Scene, ValidityWarning
 
-__all__ = ["random_case", "random_scene", "RANGES"]
+__all__ = ["random_case", "random_scene", "RANGES", "VALIDATION_RANGES", "validation_scene"]
 
 # field: (low, high, how drawn); "log" is log-uniform. Stiffness: each neighbour within a factor
 # 4 of the previous one. Band: f_lo is 0 half of the time, else uniform in [0, 3] Hz; f_hi is
@@ -71,3 +71,42 @@ def random_case(seed: int) -> HardCase:
 def random_scene(seed: int) -> Scene:
     """The scene of :func:`random_case` (without its horizon)."""
     return random_case(seed).scene
+
+
+# The validation set of the second-moment model (benchmarks/validation.py): rows of the sizes and
+# properties engineers meet, all within the range where a direct ensemble of 500 realisations of
+# 60 s resolves each pair's collision work. field: (low, high, how drawn).
+VALIDATION_RANGES = {
+    "n": (2, 8, "integer"),
+    "mass": (0.5, 2.0, "log"),
+    "stiffness": (5.0, 30.0, "log"),
+    "loss_factor": (0.05, 0.2, "log"),
+    "gap": (0.005, 0.2, "log"),
+    "contact_stiffness": (10.0, 1e4, "log"),
+    "contact_loss_factor": (0.1, 2.0, "log"),
+    "wave_speed": (0.5, 20.0, "log"),
+}
+
+
+def validation_scene(seed: int) -> Scene:
+    """A row drawn from :data:`VALIDATION_RANGES` with ``numpy.random.default_rng(seed)``: unequal
+    masses and stiffnesses per oscillator (each log-uniform), one gap, contact stiffness, contact
+    loss factor and wave speed per row, and the reference's excitation (G = 0.1 (m/s²)²/Hz over
+    [0, 5] Hz). The same seed gives the same row on every machine."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
+    rng = np.random.default_rng(int(seed))
+    r = VALIDATION_RANGES
+
+    def log(name: str, size=None):
+        lo, hi, _ = r[name]
+        return 10.0 ** rng.uniform(np.log10(lo), np.log10(hi), size)
+
+    n = int(rng.integers(r["n"][0], r["n"][1] + 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ValidityWarning)
+        return Scene(
+            mass=log("mass", n), stiffness=log("stiffness", n), loss_factor=log("loss_factor", n), gap=float(log("gap")),
+            contact_stiffness=float(log("contact_stiffness")), contact_loss_factor=float(log("contact_loss_factor")),
+            psd=0.1, band=[0.0, 5.0], wave_speed=float(log("wave_speed")), name=f"validation {seed}", n=n,
+        )

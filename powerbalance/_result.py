@@ -28,8 +28,8 @@ class Result(eqx.Module):
     """
 
     ts: Float[Array, " T"]
-    state: State
-    model: PowerBalance
+    state: Any  # State (paper model) or MomentState (second-moment model)
+    model: Any  # the bound model: PowerBalance or MomentBalance
     scene: Any  # the scene as given (the model holds an anonymous copy, see `anonymous`)
     steps: int = eqx.field(static=True)
     rejected_steps: int = eqx.field(static=True)
@@ -45,10 +45,15 @@ class Result(eqx.Module):
 
     @property
     def energy(self) -> Float[Array, "T n"]:
-        return self.state.energy
+        """Eᵣ at each saved time (J): the paper model's cycle-averaged energy, the second-moment
+        model's mean energy ½kᵣ⟨uᵣ²⟩ + ½mᵣ⟨u̇ᵣ²⟩."""
+        return self.model.energy(self.state)
 
     @property
     def phase(self) -> Float[Array, "T n-1"]:
+        """θ̂ᵣ (rad), the paper model's difference phases."""
+        if not hasattr(self.state, "phase"):
+            raise AttributeError("phase: the second-moment model has no difference phase (see difference_energy)")
         return self.state.phase
 
     @property
@@ -65,8 +70,11 @@ class Result(eqx.Module):
 
     @property
     def difference_energy(self) -> Float[Array, "T n-1"]:
-        """Ê of each pair at each saved time (J), eq. (31b)/(63)."""
-        return self.model.difference_energy(self.energy, self.phase)
+        """Ê of each pair at each saved time (J), eq. (31b)/(63); for the second-moment model
+        ½m_i⟨ẋ²⟩ + ½k_i⟨x²⟩ of the relative motion."""
+        if hasattr(self.state, "phase"):
+            return self.model.difference_energy(self.energy, self.phase)
+        return self.model.difference_energy(self.state)
 
     @property
     def total_collision_work(self) -> Float[Array, " T"]:
@@ -88,6 +96,7 @@ class Result(eqx.Module):
         return {
             "scene": self.scene.name,
             "solver": self.solver,
+            "model": "moments" if not hasattr(self.state, "phase") else "paper",
             "t1": float(self.ts[-1]),
             "n": self.scene.n,
             "input_work": float(jnp.sum(self.input_work[-1])),

@@ -13,7 +13,7 @@ import numpy as np
 
 from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
 
-from ._balance import PowerBalance, State
+from ._models import AbstractModel, MomentModel, PaperModel, as_model
 from ._scene import Scene, anonymous
 from ._simulate import row_sparsity, simulate
 from ._smooth import Regularisation
@@ -36,10 +36,10 @@ PARAMETERS = {
 OUTPUTS = {
     "collision_work": ("pair", lambda m, y: y.collision_work),
     "internal_work": ("oscillator", lambda m, y: y.internal_work),
-    "energy": ("oscillator", lambda m, y: y.energy),
+    "energy": ("oscillator", lambda m, y: m.energy(y)),
     "input_work": ("oscillator", lambda m, y: y.input_work),
     "phase": ("pair", lambda m, y: y.phase),
-    "difference_energy": ("pair", lambda m, y: m.difference_energy(y.energy, y.phase)),
+    "difference_energy": ("pair", lambda m, y: m.difference_energy(y.energy, y.phase) if hasattr(y, "phase") else m.difference_energy(y)),
     "total_collision_work": (None, lambda m, y: jnp.sum(y.collision_work)),
     "total_internal_work": (None, lambda m, y: jnp.sum(y.internal_work)),
 }
@@ -97,9 +97,9 @@ class Sensitivity:
         }
 
 
-def _output(params, scene, regularisation, wrt, of, solver, options):
+def _output(params, scene, spec, wrt, of, solver, options):
     s = eqx.tree_at(lambda sc: [getattr(sc, f) for f in wrt], scene, [params[f] for f in wrt])
-    model = PowerBalance(s, regularisation)
+    model = spec.bind(s)
     y0 = model.initial_state(options["energy0"], options["phase0"])
     t1 = options["t1"]
     if solver == "paper":
@@ -117,11 +117,11 @@ def _output(params, scene, regularisation, wrt, of, solver, options):
 
 
 @eqx.filter_jit
-def _jacobian(params, scene, regularisation, wrt, of, solver, options):
+def _jacobian(params, scene, spec, wrt, of, solver, options):
     if options["mode"] == "forward":
-        jac, (value, ok) = jax.jacfwd(_output, has_aux=True)(params, scene, regularisation, wrt, of, solver, options)
+        jac, (value, ok) = jax.jacfwd(_output, has_aux=True)(params, scene, spec, wrt, of, solver, options)
     else:
-        jac, (value, ok) = jax.jacrev(_output, has_aux=True)(params, scene, regularisation, wrt, of, solver, options)
+        jac, (value, ok) = jax.jacrev(_output, has_aux=True)(params, scene, spec, wrt, of, solver, options)
     return jac, value, ok
 
 
@@ -132,11 +132,12 @@ def sensitivity(
     wrt: tuple[str, ...] | list[str] | str = ("gap", "contact_stiffness"),
     *,
     mode: str = "auto",
+    model: str | AbstractModel = "paper",
     solver: str = "auto",
     rtol: float = 1e-10,
     atol: float = 1e-13,
     max_steps: int | None = None,
-    regularisation: Regularisation = Regularisation(),
+    regularisation: Regularisation | None = None,
     refinement: int = 1,
     rates: str = "printed",
     phase_drift: float = 2.0,
@@ -158,7 +159,9 @@ def sensitivity(
     steps stay stable on a pinned phase, else through Tsit5, the derivative of the presets as before), an adaptive solver of ``solvers.SOLVERS``, or
     ``"paper"`` (forward mode only; its options as in :func:`powerbalance.simulate`).
     ``Sensitivity.solver`` names the solver differentiated. ``energy0``, ``phase0``: the initial state
-    (default at rest with the phases of eq. 66).
+    (default at rest with the phases of eq. 66). ``model``: ``"paper"`` (default), ``"moments"``
+    or a model object, as in :func:`powerbalance.simulate` (the second-moment model is not
+    stiff: ``solver="auto"`` differentiates it through Tsit5; it has no ``phase`` output).
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
@@ -174,6 +177,14 @@ def sensitivity(
         raise ValueError(f"wrt: a field is named twice in {list(wrt)}")
     if of not in OUTPUTS:
         raise ValueError(f"of: unknown output {of!r}; choose from {', '.join(OUTPUTS)}")
+    spec = as_model(model, regularisation)
+    moments = isinstance(spec, MomentModel)
+    if moments and of == "phase":
+        raise ValueError("of: the second-moment model has no difference phase; choose another output")
+    if moments and solver == "paper":
+        raise ValueError("solver: 'paper' is the paper model's own scheme, not a solver of model='moments'")
+    if moments and (energy0 is not None or phase0 is not None):
+        raise ValueError("energy0/phase0: the second-moment model starts at rest")
     if not (np.isfinite(t1) and t1 > 0):
         raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
     if solver not in ("paper", "auto") and solver not in SOLVERS:
@@ -188,11 +199,13 @@ def sensitivity(
     n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
     if n_out == 0:
         raise ValueError(f"of: {of} has no entries on a scene of n = {scene.n} oscillator(s) (no pairs)")
+    if solver == "auto" and moments:
+        solver = "tsit5"
     if solver == "auto":
         # Only a detector: the default step budget keeps its compile shared with simulate's.
         primal = simulate(
             scene, t1, rtol=rtol, atol=atol, n_save=2, energy0=energy0, phase0=phase0,
-            regularisation=regularisation, width_check=False,
+            model=spec, width_check=False,
         )
         solver = "rodas5p" if primal.stiff_steps >= STIFF_SHARE * primal.steps else "tsit5"
     if mode == "auto":
@@ -215,11 +228,13 @@ def sensitivity(
         "phase_update": phase_update,
         "energy0": None if energy0 is None else jnp.broadcast_to(jnp.asarray(energy0, float), (scene.n,)),
         "phase0": None if phase0 is None else jnp.broadcast_to(jnp.asarray(phase0, float), (scene.n - 1,)),
-        "sparsity": row_sparsity(scene.n) if solver in ("rodas5p", "rodas4") else None,
+        "sparsity": row_sparsity(scene.n) if solver in ("rodas5p", "rodas4") and not moments else None,
     }
     params = {f: getattr(scene, f) for f in wrt}
     start = time.perf_counter()
-    jac, value, ok = _jacobian(params, anonymous(scene), regularisation, wrt, of, solver, options)
+    if isinstance(spec, PaperModel):
+        spec = PaperModel(jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), spec.regularisation), spec.phase_drift)
+    jac, value, ok = _jacobian(params, anonymous(scene), spec, wrt, of, solver, options)
     jac = jax.block_until_ready(jac)
     wall = time.perf_counter() - start
     if not bool(ok):

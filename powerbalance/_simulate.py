@@ -20,6 +20,7 @@ from solvers import (
 
 from ._balance import PowerBalance, row_pattern
 from ._limits import check_memory
+from ._models import AbstractModel, MomentModel, as_model
 from ._result import Result
 from ._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
 from ._smooth import Regularisation
@@ -35,11 +36,20 @@ _DENSE_JACOBIAN = ("kvaerno3", "kvaerno4", "kvaerno5", "impliciteuler", "scipy-R
                    "cvode-BDF", "cvode-Adams")
 
 
-def _check_size(n: int, saved: int, solver: str) -> None:
+def state_size(n: int, model: AbstractModel) -> int:
+    """Values in the state of ``model`` on a row of n: 5n − 2 for the paper model; for the
+    second-moment model 4n(2b + 1) band entries, 2n means and 3n − 1 accumulators."""
+    if isinstance(model, MomentModel):
+        b = n - 1 if model.bandwidth is None else min(model.bandwidth, n - 1)
+        return 4 * n * (2 * b + 1) + 5 * n - 1
+    return 5 * n - 2
+
+
+def _check_size(n: int, saved: int, solver: str, size: int | None = None) -> None:
     """Refuse up front a solve whose histories (and, for a dense implicit solver, Jacobian) cannot
     fit in memory: the saved states, their unravelled copy and the solver's own buffer, 8 bytes
-    per value of the 5n − 2 state values."""
-    size = 5 * n - 2
+    per value of the state (5n − 2 values for the paper model)."""
+    size = 5 * n - 2 if size is None else size
     check_memory(3 * 8.0 * saved * size, f"n = {n} oscillators with {saved} saved times",
                  "save fewer times (n_save or ts) or split the row")
     if solver in _DENSE_JACOBIAN:
@@ -102,7 +112,8 @@ def simulate(
     scene: Scene,
     t1: float = 12.0,
     *,
-    solver: str = DEFAULT_SOLVER,
+    model: str | AbstractModel = "paper",
+    solver: str | None = None,
     rtol: float = 1e-8,
     atol: float = 1e-12,
     max_steps: int | None = None,
@@ -110,7 +121,7 @@ def simulate(
     n_save: int = 241,
     energy0: Float[ArrayLike, " n"] | None = None,
     phase0: Float[ArrayLike, " n-1"] | None = None,
-    regularisation: Regularisation = Regularisation(),
+    regularisation: Regularisation | None = None,
     refinement: int | None = None,
     rates: str | None = None,
     phase_drift: float | None = None,
@@ -119,6 +130,12 @@ def simulate(
     **solver_options: Any,
 ) -> Result:
     """Integrate the power balance of ``scene`` from t = 0 to ``t1`` (s).
+
+    ``model``: ``"paper"`` (the default: the paper's energies and difference phases,
+    :class:`PaperModel`), ``"moments"`` (the second-moment model, :class:`MomentModel`, which
+    agrees with the direct simulation; ``docs/model.md`` § 10), or a model object carrying its
+    options (``pb.PaperModel(regularisation=...)``, ``pb.MomentModel(bandwidth=3)``). Both give
+    the same :class:`Result` (work per pair and oscillator, energies, books).
 
     ``solver``: ``"auto"`` (the default: Tsit5 while the problem is not stiff, Rodas5P while a
     pinned difference phase makes it stiff, switching as it goes; :mod:`solvers.auto`), a
@@ -135,7 +152,10 @@ def simulate(
     ignored.
     ``ts``: saved times (default ``n_save`` evenly spaced in [0, t1]). ``energy0``, ``phase0``:
     the initial state (default at rest, with the phases of eq. 66). ``regularisation``: the model's
-    widths.
+    widths (paper model only; the same as ``model=PaperModel(regularisation)``).
+
+    ``solver`` defaults to the model's own (``"auto"`` for the paper model, ``"tsit5"`` for the
+    second-moment model, which is not stiff).
 
     ``width_check``: solve a second time with ``phase_width`` divided by 10 and report, in
     ``Result.width_change``, how much the total collision work moves (relative), with a
@@ -146,6 +166,23 @@ def simulate(
     """
     if width_check not in (None, True, False):
         raise ValueError(f"width_check: expected None, True or False, got {width_check!r}")
+    if regularisation is not None and not isinstance(regularisation, Regularisation):
+        raise TypeError(f"regularisation: expected a powerbalance.Regularisation, got {type(regularisation).__name__}")
+    spec = as_model(model, regularisation)
+    if solver is None:
+        solver = spec.default_solver
+    if not isinstance(solver, str):
+        raise TypeError(f"solver: expected a solver name, got {type(solver).__name__}")
+    moments = isinstance(spec, MomentModel)
+    if moments:
+        if energy0 is not None or phase0 is not None:
+            raise ValueError(f"{'energy0' if energy0 is not None else 'phase0'}: the second-moment model starts at rest (its state is a covariance); not an option of model='moments'")
+        if solver == "paper":
+            raise ValueError("solver: 'paper' is the paper model's own fixed-step scheme, not a solver of model='moments'")
+        if width_check:
+            raise ValueError("width_check: the phase width is the paper model's; the second-moment model has none")
+        if phase_drift is not None:
+            raise ValueError("phase_drift: an option of the paper model, not of model='moments'")
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
     if not (np.isfinite(t1) and t1 > 0):
@@ -180,12 +217,18 @@ def simulate(
         raise ValueError(f"max_steps: scipy.integrate.solve_ivp has no step budget; not an option of solver={solver!r}")
     if (solver.startswith("scipy-") or solver.startswith("cvode-") or solver == "paper") and solver_options:
         raise ValueError(f"{next(iter(solver_options))}: not an option of solver={solver!r}")
-    _check_size(scene.n, len(ts), solver)
-    if not isinstance(regularisation, Regularisation):
-        raise TypeError(f"regularisation: expected a powerbalance.Regularisation, got {type(regularisation).__name__}")
-    # The widths as arrays: traced, so that a second width (width_check) reuses the compiled solve.
-    regularisation = jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), regularisation)
-    model = PowerBalance(anonymous(scene), regularisation)
+    _check_size(scene.n, len(ts), solver, state_size(scene.n, spec))
+    if moments:
+        regularisation = None
+        model = spec.bind(anonymous(scene))
+        sparsity = None
+    else:
+        # The widths as arrays: traced, so that a second width (width_check) reuses the compiled solve.
+        regularisation = jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), spec.regularisation)
+        if phase_drift is None and spec.phase_drift != 1.0 and solver != "paper":
+            phase_drift = spec.phase_drift
+        model = PowerBalance(anonymous(scene), regularisation)
+        sparsity = row_sparsity(scene.n)
     y0 = model.initial_state(energy0, phase0)
     ts = jnp.asarray(ts)
     start = time.perf_counter()
@@ -202,16 +245,16 @@ def simulate(
         steps = {} if max_steps is None else {"max_steps": max_steps}
         sol = solve_cvode(model.vector_field, y0, ts, method=solver[6:], rtol=rtol, atol=atol, **steps)
     elif solver in METHODS:
-        if phase_drift not in (None, 1.0):
+        if phase_drift not in (None, 1.0) and not moments:
             model = PowerBalance(anonymous(scene), regularisation, phase_drift=float(phase_drift))
         budget = step_budget(scene, float(ts[-1]), solver) if max_steps is None else max_steps
         try:
             sol = solve_adaptive(
                 model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=budget,
-                sparsity=row_sparsity(scene.n), **solver_options,
+                sparsity=sparsity, **solver_options,
             )
         except SolveError as error:
-            raise SolveError(_diagnosis(model, error, solver)) from None
+            raise SolveError(error if moments else _diagnosis(model, error, solver)) from None
     else:
         host_names = ", ".join([f"scipy-{m}" for m in SCIPY_METHODS] + [f"cvode-{m}" for m in CVODE_METHODS])
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(METHODS)}, or {host_names}")
@@ -231,10 +274,10 @@ def simulate(
         stiff_steps=int(sol.stats.get("num_stiff_steps", 0)),
         switches=int(sol.stats.get("num_switches", 0)),
     )
-    if width_check or (width_check is None and result.stiff_steps > 0):
+    if not moments and (width_check or (width_check is None and result.stiff_steps > 0)):
         finer = eqx.tree_at(lambda r: r.phase_width, regularisation, regularisation.phase_width / 10)
         options = dict(
-            solver=solver, rtol=rtol, atol=atol, max_steps=max_steps, ts=ts, energy0=energy0, phase0=phase0,
+            model="paper", solver=solver, rtol=rtol, atol=atol, max_steps=max_steps, ts=ts, energy0=energy0, phase0=phase0,
             regularisation=finer, refinement=refinement, rates=rates, phase_drift=phase_drift,
             phase_update=phase_update, width_check=False, **solver_options,
         )

@@ -30,8 +30,10 @@ import numpy as np
 from . import _collision as col
 from . import _pair as pair
 from ._direct import DirectResult, mean_and_ci, simulate_direct
+from ._models import AbstractModel, as_model
+from ._moments import MomentBalance
 from ._scene import Scene
-from ._simulate import DEFAULT_SOLVER, simulate
+from ._simulate import simulate
 
 __all__ = ["Comparison", "Validation", "validate", "trend"]
 
@@ -76,6 +78,7 @@ class Validation:
     """
 
     scene: Scene
+    model: str  # "paper" or "moments"
     t1: float
     realizations: int
     seed: int
@@ -94,6 +97,7 @@ class Validation:
         """Plain Python numbers (the CLI's ``--json`` payload)."""
         return {
             "scene": self.scene.name,
+            "model": self.model,
             "t1": self.t1,
             "realizations": self.realizations,
             "seed": self.seed,
@@ -134,8 +138,15 @@ def _compare(name: str, unit: str, samples: Any, model: Any) -> Comparison:
 
 def _model_per_collision(result, late: np.ndarray) -> dict[str, np.ndarray]:
     """The model's per-collision quantities of each pair, averaged over the saved times in
-    ``late``: νᵣ, T̂, ε, X, t_c and the contact's share of D̂."""
+    ``late``: νᵣ, T̂, ε, X, t_c and the contact's share of D̂ (paper model); ν, ½m_i⟨V²⟩, ε and
+    the loss per impact (second-moment model, which has no transfer or duration: NaN)."""
     model = result.model
+    if isinstance(model, MomentBalance):
+        states = jax.tree_util.tree_map(lambda a: a[late], result.state)
+        stats = jax.vmap(model.pair_statistics)(states)
+        out = {k: np.asarray(jnp.mean(v, axis=0)) for k, v in stats.items()}
+        nan = np.full(model.scene.n - 1, np.nan)
+        return dict(out, transfer=nan, duration=nan)
     s = model.scene
     terms = jax.vmap(model.pair_terms)(result.energy[late], result.phase[late])
     nu = jax.vmap(model.collision_rate)(terms.half_cycle_time)
@@ -190,19 +201,21 @@ def validate(
     contact_law: str = "no_tension",
     displacements: str = "relative",
     dt: float | None = None,
-    solver: str = DEFAULT_SOLVER,
+    model: str | AbstractModel = "paper",
+    solver: str | None = None,
     progress: bool = True,
 ) -> Validation:
     """Compare the power balance of ``scene`` with ``realizations`` direct time histories (seed
     ``seed``), both from rest over [0, ``t1``] (s).
 
-    ``contact_law``, ``displacements``, ``dt``: options of :func:`simulate_direct`; ``solver``:
-    the power balance's solver. The second half of the run, [t1/2, t1], is taken as the steady
+    ``contact_law``, ``displacements``, ``dt``: options of :func:`simulate_direct`; ``model``
+    and ``solver``: the power balance's (as in :func:`powerbalance.simulate`). The second half of the run, [t1/2, t1], is taken as the steady
     state; choose t1 several times the build-up time 1/(ηω) (3 s on the presets) and long enough
     for contacts to be many (60 s by default).
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
+    spec = as_model(model)
     if scene.n < 2:
         raise ValueError(f"scene: validation compares collisions and needs n >= 2 oscillators, got n = {scene.n}")
     if isinstance(realizations, (int, np.integer)) and not isinstance(realizations, bool) and realizations < 2:
@@ -218,11 +231,11 @@ def validate(
     t1 = float(ts[-1])
     stages = _stages(progress)
     stages.set_description("power balance (compile)")
-    simulate(scene, t1, ts=ts, solver=solver, width_check=False)  # warm-up: compile apart from the timed solve
+    simulate(scene, t1, ts=ts, model=spec, solver=solver, width_check=False)  # warm-up: compile apart from the timed solve
     stages.update()
     stages.set_description("power balance (timed)")
     start = time.perf_counter()
-    result = simulate(scene, t1, ts=ts, solver=solver)
+    result = simulate(scene, t1, ts=ts, model=spec, solver=solver)
     jax.block_until_ready(result.state)
     model_wall = time.perf_counter() - start
     stages.update()
@@ -273,7 +286,7 @@ def validate(
     stages.update()
     stages.close()
     return Validation(
-        scene=scene, t1=t1, realizations=direct.realizations, seed=seed, contact_law=contact_law,
+        scene=scene, model=spec.name, t1=t1, realizations=direct.realizations, seed=seed, contact_law=contact_law,
         displacements=displacements, work=work, steady=steady, diagnostics=diagnostics, direct=direct,
         direct_wall_s=direct.wall_time, direct_compile_s=direct.compile_time, model_wall_s=model_wall,
         books_defect=float(np.max(np.abs(np.asarray(direct.relative_books_defect)))),

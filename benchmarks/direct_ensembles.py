@@ -1,0 +1,92 @@
+"""Direct time-history ensembles of the validation scenes, computed once and kept compact.
+
+    python -m benchmarks.direct_ensembles [--realizations 500] [--t1 60] [--seed 0] [--scenes 24]
+
+The validation benchmark (``benchmarks/validation.py``) compares both power-balance models with
+these ensembles; each takes seconds to minutes (the step is 1/50 of the shortest contact
+period), the models milliseconds, so the ensembles are stored and the models re-run against
+them. For each scene (the four presets at 1000 realisations, ``pb.validation_scene(seed)`` for
+seeds 0 … scenes−1 at ``realizations``) it writes ``benchmarks/results/direct/<scene>.npz``:
+the per-realisation works at t1, the steady (second-half) collision work and contact onsets,
+the steady second moments of the base-relative state z = (u, u̇) over realisations and times,
+the ensemble-mean energy history, and the scene's values (so a stale file is detected).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+import powerbalance as pb
+
+DIRECT = Path(__file__).parent / "results" / "direct"
+PRESETS = ("reference", "narrow_gap", "soft_contact", "low_contact_damping")
+
+
+def scene_values(scene: pb.Scene) -> np.ndarray:
+    """Every number of the scene, flat (to check that a stored ensemble is of this scene)."""
+    return np.concatenate([np.ravel(np.asarray(getattr(scene, f), float)) for f in (
+        "mass", "stiffness", "loss_factor", "gap", "contact_stiffness", "contact_loss_factor", "psd", "band", "wave_speed")])
+
+
+def scenes(count: int) -> dict[str, pb.Scene]:
+    out = {name: pb.preset(name) for name in PRESETS}
+    out.update({f"validation_{s}": pb.validation_scene(s) for s in range(count)})
+    return out
+
+
+def store(key: str, scene: pb.Scene, t1: float, realizations: int, seed: int) -> Path:
+    tic = time.perf_counter()
+    d = pb.simulate_direct(scene, t1, realizations=realizations, seed=seed, progress=False)
+    ts = np.asarray(d.ts)
+    late = ts >= 0.5 * t1
+    u, v = np.asarray(d.displacement)[:, late], np.asarray(d.velocity)[:, late]
+    z = np.concatenate([u, v], axis=-1)  # (R, T', 2n)
+    second_moment = np.einsum("rti,rtj->ij", z, z) / (z.shape[0] * z.shape[1])
+    energy = np.asarray(d.energy)
+    path = DIRECT / f"{key}.npz"
+    np.savez_compressed(
+        path, scene=scene_values(scene), t1=t1, seed=seed, dt=d.dt, ts=ts,
+        collision_work=np.asarray(d.collision_work), internal_work=np.asarray(d.internal_work),
+        input_work=np.asarray(d.input_work), contact_input_work=np.asarray(d.contact_input_work),
+        late_collision_work=np.asarray(d.contacts.late_collision_work), late_onsets=np.asarray(d.contacts.late_onsets),
+        steady_energy=np.mean(energy[:, late], axis=1), mean_energy=energy.mean(axis=0),
+        second_moment=second_moment, books_defect=np.asarray(d.relative_books_defect),
+        wall_time=d.wall_time, compile_time=d.compile_time,
+    )
+    print(f"{key}: n = {scene.n}, dt = {d.dt:.3g} s, {realizations} x {t1:g} s in {time.perf_counter() - tic:.1f} s", flush=True)
+    return path
+
+
+def load(key: str, scene: pb.Scene) -> dict[str, np.ndarray]:
+    """The stored ensemble of ``scene``; an error if it is missing or of another scene."""
+    path = DIRECT / f"{key}.npz"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: run python -m benchmarks.direct_ensembles first")
+    data = dict(np.load(path))
+    if not np.allclose(data["scene"], scene_values(scene), rtol=1e-12, atol=0):
+        raise ValueError(f"{path}: stored for other scene values; rerun python -m benchmarks.direct_ensembles")
+    return data
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--realizations", type=int, default=500)
+    parser.add_argument("--t1", type=float, default=60.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--scenes", type=int, default=24)
+    parser.add_argument("--only", nargs="*", default=None, help="keys to (re)compute")
+    args = parser.parse_args()
+    DIRECT.mkdir(parents=True, exist_ok=True)
+    for key, scene in scenes(args.scenes).items():
+        if args.only is not None and key not in args.only:
+            continue
+        count = 1000 if key in PRESETS else args.realizations
+        store(key, scene, args.t1, count, args.seed)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+"""The two power-balance models, as objects that carry their own options.
+
+``simulate(scene, model=...)`` takes a name (``"paper"``, ``"moments"``) or one of these objects,
+as ``diffrax.diffeqsolve`` takes a solver object with its options; ``model.bind(scene)`` gives the
+right-hand side that the solvers integrate. Both bound models share the scene, the work
+accumulators (collision, internal, input) and the books; their state variables differ.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import equinox as eqx
+
+from ._balance import PowerBalance
+from ._moments import MomentBalance
+from ._scene import Scene
+from ._smooth import Regularisation
+
+__all__ = ["AbstractModel", "PaperModel", "MomentModel", "MODELS", "as_model"]
+
+
+class AbstractModel(eqx.Module):
+    """A power-balance model's options; :meth:`bind` makes its right-hand side for a scene."""
+
+    name: ClassVar[str]
+    default_solver: ClassVar[str]
+
+    def bind(self, scene: Scene):
+        raise NotImplementedError
+
+
+class PaperModel(AbstractModel):
+    """The paper's model: one cycle-averaged energy per oscillator and one difference phase per
+    pair (``docs/model.md`` §§ 2–8). ``regularisation``: its widths; ``phase_drift``: the factor on
+    ω̂ in the phase drift (1 as eq. 33; 2 as printed in eqs. 64–65)."""
+
+    regularisation: Regularisation = Regularisation()
+    phase_drift: float = eqx.field(static=True, default=1.0)
+    name: ClassVar[str] = "paper"
+    default_solver: ClassVar[str] = "auto"
+
+    def bind(self, scene: Scene) -> PowerBalance:
+        return PowerBalance(scene, self.regularisation, phase_drift=float(self.phase_drift))
+
+
+class MomentModel(AbstractModel):
+    """The second-moment model: the covariance of the row's base-relative motion, drained by
+    impacts at Rice's rate (``docs/model.md`` § 10). ``bandwidth``: the neighbour blocks kept
+    (``None``: all, the full covariance)."""
+
+    bandwidth: int | None = eqx.field(static=True, default=None)
+    name: ClassVar[str] = "moments"
+    default_solver: ClassVar[str] = "tsit5"
+
+    def __check_init__(self):
+        b = self.bandwidth
+        if b is not None and (isinstance(b, bool) or not isinstance(b, int) or b < 1):
+            raise ValueError(f"bandwidth: expected None or an integer >= 1, got {b!r}")
+
+    def bind(self, scene: Scene) -> MomentBalance:
+        return MomentBalance(scene, self.bandwidth)
+
+
+MODELS = {"paper": PaperModel, "moments": MomentModel}
+
+
+def as_model(model: str | AbstractModel, regularisation: Regularisation | None = None) -> AbstractModel:
+    """The model object of ``model`` (a name of :data:`MODELS` or an object); ``regularisation``
+    (the former keyword of ``simulate``) sets the paper model's widths."""
+    if isinstance(model, str):
+        if model not in MODELS:
+            raise ValueError(f"model: unknown {model!r}; choose one of {', '.join(repr(m) for m in MODELS)} or a model object")
+        if regularisation is not None:
+            if model != "paper":
+                raise ValueError(f"regularisation: an option of the paper model, not of model={model!r}")
+            return PaperModel(regularisation)
+        return MODELS[model]()
+    if not isinstance(model, AbstractModel):
+        raise TypeError(f"model: expected a name or a powerbalance model object (PaperModel, MomentModel), got {type(model).__name__}")
+    if regularisation is not None:
+        raise ValueError("regularisation: give the widths on the model object (PaperModel(regularisation=...)), not both")
+    return model

@@ -1,0 +1,336 @@
+"""The second-moment model: its contact-free limit, its books, its band storage against a dense
+implementation, the free-impact restitution, smoothness, vmap and gradients."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+import powerbalance as pb
+from powerbalance._contact import contact_damping_ratio, kelvin_voigt_restitution
+from powerbalance._direct import dashpot_restitution
+from powerbalance._moments import MomentBalance, MomentState, flip, stationary_covariance
+from powerbalance._scene import anonymous
+from solvers import final_state_adaptive
+
+from helpers import PRESETS
+
+
+def _row(n=3, **over):
+    values = dict(mass=[1.0, 1.6, 0.7][:n] if n <= 3 else 1.0, stiffness=[10.0, 14.0, 8.0][:n] if n <= 3 else 12.0,
+                  loss_factor=[0.1, 0.06, 0.15][:n] if n <= 3 else 0.1, gap=0.05, contact_stiffness=300.0,
+                  contact_loss_factor=0.8, psd=0.1, band=[0.0, 5.0], wave_speed=2.0, name="row", n=n)
+    values.update(over)
+    return pb.Scene(**values)
+
+
+@functools.lru_cache(maxsize=None)
+def _moments(name: str, t1: float = 12.0) -> pb.Result:
+    return pb.simulate(pb.preset(name), t1, model="moments", n_save=61)
+
+
+def _dense(cov_band: np.ndarray, b: int) -> np.ndarray:
+    """The (2n × 2n) matrix of a band, filled from both halves."""
+    d, n = cov_band.shape[:2]
+    out = np.zeros((2 * n, 2 * n))
+    for k in range(-b, b + 1):
+        for r in range(n):
+            s = r + k
+            if 0 <= s < n:
+                out[2 * r:2 * r + 2, 2 * s:2 * s + 2] = cov_band[b + k, r]
+    return out
+
+
+# -- the contact-free limit ----------------------------------------------------------------------
+def _quad_covariance(scene: pb.Scene) -> np.ndarray:
+    """C_lin by scipy's adaptive quadrature of the same frequency integral (independent nodes)."""
+    m, k, eta = (np.asarray(getattr(scene, f)) for f in ("mass", "stiffness", "loss_factor"))
+    omega = np.sqrt(k / m)
+    rate = eta * k / omega / m
+    delay = np.concatenate([[0.0], np.cumsum(np.asarray(scene.gap))]) / float(scene.wave_speed)
+    lo, hi = 2 * np.pi * np.asarray(scene.band)
+    g = float(scene.psd)
+    n = scene.n
+
+    def h(w, r):
+        base = -np.exp(-1j * w * delay[r]) / (omega[r] ** 2 - w**2 + 1j * w * rate[r])
+        return np.array([base, 1j * w * base])
+
+    out = np.zeros((2 * n, 2 * n))
+    for r in range(n):
+        for s in range(n):
+            for i in range(2):
+                for j in range(2):
+                    f = lambda w: (h(w, r)[i] * np.conj(h(w, s)[j])).real * g / (2 * np.pi)  # noqa: E731
+                    out[2 * r + i, 2 * s + j] = scipy.integrate.quad(
+                        f, lo, hi, points=sorted(set(omega.tolist())), limit=400, epsabs=0, epsrel=1e-12)[0]
+    return out
+
+
+def test_stationary_covariance_matches_adaptive_quadrature():
+    scene = _row(3)
+    ours = _dense(np.asarray(stationary_covariance(anonymous(scene), 2)), 2)
+    ref = _quad_covariance(scene)
+    scale = np.sqrt(np.outer(np.diag(ref), np.diag(ref)))
+    assert np.max(np.abs(ours - ref) / scale) < 1e-8
+
+
+def test_stationary_covariance_is_the_lyapunov_solution_of_white_noise():
+    """Without delays (a wave of 10¹² m/s) and over a band far above the oscillators, C_lin plus
+    the out-of-band tail (quad) is the Lyapunov solution of perfectly correlated white noise of
+    intensity G/2: the closed form of the contact-free row."""
+    scene = _row(3, wave_speed=1e12, band=[0.0, 40.0])
+    m, k, eta = (np.asarray(getattr(scene, f)) for f in ("mass", "stiffness", "loss_factor"))
+    omega = np.sqrt(k / m)
+    a = np.zeros((6, 6))
+    for r in range(3):
+        a[2 * r, 2 * r + 1] = 1.0
+        a[2 * r + 1, 2 * r] = -omega[r] ** 2
+        a[2 * r + 1, 2 * r + 1] = -eta[r] * k[r] / omega[r] / m[r]
+    e_v = np.zeros((6, 1))
+    e_v[1::2] = -1.0
+    lyap = scipy.linalg.solve_continuous_lyapunov(a, -(float(scene.psd) / 2) * e_v @ e_v.T)
+    # The tail: quad up to 10³ Hz, beyond it |h_u̇|² = 1/ω² to 10⁻¹³ (G/(2π)/W on the u̇u̇ entries).
+    tail = _quad_covariance(scene.replace(band=[40.0, 1e3]))
+    tail[1::2, 1::2] += float(scene.psd) / (2 * np.pi) / (2 * np.pi * 1e3)
+    ours = _dense(np.asarray(stationary_covariance(anonymous(scene), 2)), 2)
+    scale = np.sqrt(np.outer(np.diag(lyap), np.diag(lyap)))
+    assert np.max(np.abs(ours + tail - lyap) / scale) < 1e-8
+
+
+def test_without_contacts_the_moments_settle_on_the_stationary_covariance():
+    """Gaps of 10³ m (no impacts): the second moment reaches C_lin, to 1e-8 of its diagonal."""
+    scene = _row(3, gap=1e3, loss_factor=0.3)
+    result = pb.simulate(scene, 150.0, model="moments", rtol=1e-11, atol=1e-16, n_save=2)
+    m = np.asarray(result.state.second_moment[-1])
+    c = np.asarray(result.model.stationary)
+    assert np.max(np.abs(m - c)) < 1e-8 * np.max(np.abs(c))
+    assert np.max(np.abs(np.asarray(result.collision_work[-1]))) == 0.0
+
+
+def test_input_power_is_the_exact_stationary_input():
+    """cᵣ⟨u̇ᵣ²⟩ of the contact-free row, against the paper's mG/4 (eq. 3b, its white-noise limit):
+    within 1 % on the reference, whose band ends well above every resonance."""
+    model = MomentBalance(anonymous(pb.preset("reference")))
+    p = np.asarray(model.input_power())
+    np.testing.assert_allclose(p, 0.025, rtol=1e-2)
+    assert np.all(p < 0.025)  # the band cuts the tail above 5 Hz
+
+
+# -- the books ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", PRESETS)
+def test_books_close(name):
+    r = _moments(name)
+    scale = float(np.sum(np.asarray(r.input_work[-1])))
+    assert np.max(np.abs(np.asarray(r.balance_error))) < 1e-13 * scale
+    assert r.summary()["model"] == "moments"
+
+
+# -- the band storage against a dense implementation ------------------------------------------------
+def _dense_rate(model: MomentBalance, m_full: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same right-hand side written with dense matrices (2n × 2n), for checking the band."""
+    s = model.scene
+    n = s.n
+    mass, k, eta = (np.asarray(getattr(s, f)) for f in ("mass", "stiffness", "loss_factor"))
+    omega = np.sqrt(k / mass)
+    c_d = eta * k / omega
+    a = np.zeros((2 * n, 2 * n))
+    for r in range(n):
+        a[2 * r, 2 * r + 1] = 1.0
+        a[2 * r + 1, 2 * r] = -omega[r] ** 2
+        a[2 * r + 1, 2 * r + 1] = -c_d[r] / mass[r]
+    c_lin = _dense(np.asarray(model.stationary), n - 1)
+    q = -(a @ c_lin + c_lin @ a.T)
+    dm = a @ m_full + m_full @ a.T + q
+    dmu = a @ mu
+    cov = m_full - np.outer(mu, mu)
+    eps = np.asarray(model.restitution)
+    gap = np.asarray(s.gap)
+    loss = np.zeros(n - 1)
+    for p in range(n - 1):
+        e = np.zeros(2 * n)
+        e[2 * p], e[2 * p + 2] = 1.0, -1.0
+        ev = np.roll(e, 1)
+        pm = np.stack([e, ev], 1)  # P = [e_x, e_ẋ]
+        big_s = pm.T @ cov @ pm
+        mean = pm.T @ mu
+        m_i = mass[p] * mass[p + 1] / (mass[p] + mass[p + 1])
+        lam = gap[p] - mean[0]
+        mu_c = mean[1] + big_s[0, 1] / big_s[0, 0] * lam
+        var_c = big_s[1, 1] - big_s[0, 1] ** 2 / big_s[0, 0]
+        dens = np.exp(-0.5 * lam**2 / big_s[0, 0]) / np.sqrt(2 * np.pi * big_s[0, 0])
+        vs = np.linspace(0, mu_c + 12 * np.sqrt(var_c), 200001)[1:]
+        wv = np.exp(-0.5 * (vs - mu_c) ** 2 / var_c) / np.sqrt(2 * np.pi * var_c)
+        integ = lambda f: scipy.integrate.trapezoid(f * wv, vs)  # noqa: E731
+        i2, i3 = integ(vs**2), integ(vs**3)
+        imp = m_i * (1 + eps[p])
+        j1, jv, j2 = dens * imp * i2, dens * imp * (i3 - mean[1] * i2), dens * imp**2 * i3
+        bvec = np.zeros(2 * n)
+        bvec[2 * p + 1], bvec[2 * p + 3] = -1 / mass[p], 1 / mass[p + 1]
+        y = j1 * mu + cov @ pm @ np.linalg.solve(big_s, np.array([j1 * lam, jv]))
+        dm += np.outer(bvec, y) + np.outer(y, bvec) + j2 * np.outer(bvec, bvec)
+        dmu += j1 * bvec
+        loss[p] = dens * 0.5 * m_i * (1 - eps[p] ** 2) * i3
+    return dm, dmu, loss
+
+
+def _random_state(model: MomentBalance, seed: int) -> tuple[MomentState, np.ndarray, np.ndarray]:
+    """A positive-definite second moment of the size the presets reach, with a mean."""
+    n, b = model.scene.n, model.bandwidth
+    rng = np.random.default_rng(seed)
+    c = _dense(np.asarray(model.stationary), b)
+    root = np.linalg.cholesky(c + 1e-6 * np.eye(2 * n))
+    mix = root @ (np.eye(2 * n) + 0.3 * rng.standard_normal((2 * n, 2 * n)))
+    cov = mix @ mix.T
+    mu = 0.2 * np.sqrt(np.diag(cov)) * rng.standard_normal(2 * n)
+    m_full = cov + np.outer(mu, mu)
+    band = np.zeros((2 * b + 1, n, 2, 2))
+    for k in range(-b, b + 1):
+        for r in range(n):
+            if 0 <= r + k < n:
+                band[b + k, r] = m_full[2 * r:2 * r + 2, 2 * (r + k):2 * (r + k) + 2]
+    z = jnp.zeros
+    state = MomentState(jnp.asarray(band), jnp.asarray(mu.reshape(n, 2)), z(n - 1), z(n), z(n))
+    return state, m_full, mu
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_band_storage_matches_a_dense_implementation(n):
+    scene = pb.Scene(mass=np.linspace(0.8, 1.4, n), stiffness=np.linspace(9, 15, n), loss_factor=0.1, gap=0.03,
+                     contact_stiffness=100.0, contact_loss_factor=1.0, psd=0.1, band=[0.0, 5.0], wave_speed=1.0)
+    model = MomentBalance(scene)
+    state, m_full, mu = _random_state(model, seed=n)
+    rate = model.vector_field(0.0, state)
+    dm, dmu, loss = _dense_rate(model, m_full, mu)
+    got = _dense(np.asarray(rate.second_moment), n - 1)
+    scale = np.max(np.abs(dm))
+    assert np.max(np.abs(got - dm)) < 1e-7 * scale  # the dense side integrates ⟨Vʲ⟩ by trapezoid
+    np.testing.assert_allclose(np.asarray(rate.mean).ravel(), dmu, rtol=1e-7, atol=1e-9 * np.max(np.abs(dmu)))
+    np.testing.assert_allclose(np.asarray(rate.collision_work), loss, rtol=1e-7)
+
+
+def test_flip_is_the_transpose():
+    model = MomentBalance(anonymous(_row(3)))
+    state, m_full, _ = _random_state(model, seed=1)
+    assert np.max(np.abs(_dense(np.asarray(flip(state.second_moment, 2)), 2) - m_full.T)) < 1e-15 * np.max(np.abs(m_full))
+
+
+def test_a_narrower_band_is_a_truncation_of_the_full_covariance():
+    """The band keeps |r − s| ≤ b: its stationary blocks are those of the full covariance."""
+    scene = anonymous(pb.preset("reference"))
+    full = np.asarray(stationary_covariance(scene, 4))
+    band = np.asarray(stationary_covariance(scene, 2))
+    np.testing.assert_allclose(band, full[2:7], rtol=1e-13, atol=1e-17)
+
+
+# -- the free impact ------------------------------------------------------------------------------
+def _integrated_restitution(zeta: float) -> float:
+    f = lambda t, y: [y[1], -y[0] - 2 * zeta * y[1]]  # noqa: E731
+    event = lambda t, y: y[0] + 2 * zeta * y[1]  # noqa: E731
+    event.terminal, event.direction = True, -1
+    sol = scipy.integrate.solve_ivp(f, [0, 100], [0.0, 1.0], events=event, rtol=1e-12, atol=1e-14)
+    return -sol.y_events[0][0][1]
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.1, 0.5, 0.95, 0.9995, 1.0, 1.0005, 1.5, 3.0, 10.0])
+def test_kelvin_voigt_restitution_against_integration(zeta):
+    expected = 1.0 if zeta == 0 else _integrated_restitution(zeta)
+    assert float(kelvin_voigt_restitution(zeta)) == pytest.approx(expected, rel=2e-7)
+
+
+def test_restitution_is_the_direct_simulators_below_critical_damping():
+    zeta = contact_damping_ratio(pb.preset("reference"))
+    np.testing.assert_allclose(kelvin_voigt_restitution(zeta), dashpot_restitution(zeta), rtol=1e-14)
+    grad = jax.grad(lambda z: kelvin_voigt_restitution(z))(1.0)
+    assert np.isfinite(float(grad)) and float(grad) < 0
+
+
+# -- smooth, vmap-able, differentiable -------------------------------------------------------------
+def test_the_jacobian_is_finite_at_rest_and_continuous():
+    model = MomentBalance(anonymous(_row(3)))
+    flat0, unravel = jax.flatten_util.ravel_pytree(model.initial_state())
+    jac = jax.jacfwd(lambda f: jax.flatten_util.ravel_pytree(model.vector_field(0.0, unravel(f)))[0])
+    state, _, _ = _random_state(model, seed=3)
+    flat, _ = jax.flatten_util.ravel_pytree(state)
+    j_rest, j = np.asarray(jac(flat0)), np.asarray(jac(flat))
+    assert np.all(np.isfinite(j_rest)) and np.all(np.isfinite(j))
+    direction = np.random.default_rng(0).standard_normal(flat.shape) * np.abs(np.asarray(flat))
+    changes = [np.max(np.abs(np.asarray(jac(flat + h * direction)) - j)) for h in (1e-3, 1e-4)]
+    assert changes[1] < 0.2 * changes[0]  # Lipschitz: a tenth of the step, a tenth of the change
+
+
+def test_vmap_over_scenes_matches_one_by_one():
+    base = anonymous(_row(3))
+    gaps = jnp.asarray([0.02, 0.05, 0.1])
+
+    def final(g):
+        model = MomentBalance(base.replace(gap=g))
+        y, ok = final_state_adaptive(model.vector_field, model.initial_state(), 8.0, "tsit5", 1e-8, 1e-12, 2**14, "forward", "mesh", None)
+        return y.collision_work, ok
+
+    work, ok = jax.vmap(final)(gaps)
+    assert np.all(np.asarray(ok))
+    for i, g in enumerate(gaps):
+        one = pb.simulate(base.replace(gap=float(g)), 8.0, model="moments", n_save=2)
+        np.testing.assert_allclose(np.asarray(work[i]), np.asarray(one.collision_work[-1]), rtol=1e-6)
+
+
+@functools.lru_cache(maxsize=None)
+def _gradient_and_differences() -> tuple[np.ndarray, np.ndarray]:
+    """d(total collision work at 6 s)/d(gap) of an unequal row of three: forward mode through
+    Tsit5 (``pb.sensitivity``) and central differences of tight solves (h = 1e-4; the same to
+    4e-8 at h = 1e-5 and 1e-6)."""
+    scene = _row(3)
+    sens = pb.sensitivity(scene, 6.0, model="moments", of="total_collision_work", wrt=("gap",))
+
+    def total(gap):
+        r = pb.simulate(scene.replace(gap=gap), 6.0, model="moments", rtol=1e-12, atol=1e-16, n_save=2)
+        return float(np.sum(np.asarray(r.collision_work[-1])))
+
+    g, h = np.asarray(scene.gap), 1e-4
+    fd = []
+    for i in range(2):
+        up, down = g.copy(), g.copy()
+        up[i] += h
+        down[i] -= h
+        fd.append((total(up) - total(down)) / (2 * h))
+    return np.asarray(sens.jacobian["gap"]), np.asarray(fd)
+
+
+def test_gradient_matches_central_differences():
+    """Measured: 4e-9 (pair 1) and 2.2e-5 (pair 2) relative. The forward-mode derivative is that
+    of the discrete solution; it is the same at rtol 1e-10 and 1e-12 and with steps capped at
+    1 ms, so the 2e-5 is not the step size; the right-hand side's own derivative matches central
+    differences to 1e-10. On the reference row the two agree to 1e-9."""
+    ad, fd = _gradient_and_differences()
+    np.testing.assert_allclose(ad, fd, rtol=1e-4)
+
+
+@pytest.mark.xfail(strict=True, reason="pair 2: 2.2e-5 relative between forward mode and central differences (measured)")
+def test_gradient_matches_central_differences_to_1e_6():
+    ad, fd = _gradient_and_differences()
+    np.testing.assert_allclose(ad, fd, rtol=1e-6)
+
+
+def test_moment_options_are_refused_by_name():
+    scene = pb.preset("reference")
+    with pytest.raises(ValueError, match="energy0"):
+        pb.simulate(scene, 1.0, model="moments", energy0=1.0)
+    with pytest.raises(ValueError, match="solver: 'paper'"):
+        pb.simulate(scene, 1.0, model="moments", solver="paper")
+    with pytest.raises(ValueError, match="width_check"):
+        pb.simulate(scene, 1.0, model="moments", width_check=True)
+    with pytest.raises(ValueError, match="model: unknown 'moment'"):
+        pb.simulate(scene, 1.0, model="moment")
+    with pytest.raises(ValueError, match="bandwidth"):
+        pb.MomentModel(bandwidth=0)
+    with pytest.raises(ValueError, match="regularisation"):
+        pb.simulate(scene, 1.0, model="moments", regularisation=pb.Regularisation())
+    with pytest.raises(AttributeError, match="phase"):
+        _moments("reference").phase  # noqa: B018

@@ -9,33 +9,33 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from . import _collision as collision  # noqa: E402
-from . import _energy as energy  # noqa: E402
-from . import _oscillator as oscillator  # noqa: E402
-from . import _pair as pair  # noqa: E402
-from ._balance import PairTerms as PairTerms, PowerBalance as PowerBalance, State as State  # noqa: E402
+from ._relations import _collision as collision  # noqa: E402
+from ._relations import _energy as energy  # noqa: E402
+from ._relations import _oscillator as oscillator  # noqa: E402
+from ._relations import _pair as pair  # noqa: E402
+from ._models._paper import PairTerms as PairTerms, PowerBalance as PowerBalance, State as State  # noqa: E402
 from ._io import load_scene as load_scene, parse_scene as parse_scene, preset as preset  # noqa: E402
 from ._io import preset_names as preset_names  # noqa: E402
 from ._result import Result as Result  # noqa: E402
 from ._scene import Scene as Scene, ValidityWarning as ValidityWarning  # noqa: E402
-from ._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, WIDTH_TOLERANCE as WIDTH_TOLERANCE, simulate as simulate  # noqa: E402
-from ._simulate import step_budget as step_budget  # noqa: E402
-from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
-from ._design import Design as Design, design as design  # noqa: E402
+from ._analysis._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, WIDTH_TOLERANCE as WIDTH_TOLERANCE, simulate as simulate  # noqa: E402
+from ._analysis._simulate import step_budget as step_budget  # noqa: E402
+from ._analysis._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
+from ._analysis._design import Design as Design, design as design  # noqa: E402
 from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402
 from ._random import RANGES as RANGES, random_case as random_case, random_scene as random_scene  # noqa: E402
 from ._random import VALIDATION_RANGES as VALIDATION_RANGES, validation_scene as validation_scene  # noqa: E402
-from ._smooth import Regularisation as Regularisation  # noqa: E402
-from ._models import AbstractModel as AbstractModel, MODELS as MODELS, MomentModel as MomentModel  # noqa: E402
-from ._models import PaperModel as PaperModel  # noqa: E402
-from ._moments import MomentBalance as MomentBalance, MomentState as MomentState  # noqa: E402
+from ._relations._smooth import Regularisation as Regularisation  # noqa: E402
+from ._models._base import AbstractModel as AbstractModel, MODELS as MODELS, MomentModel as MomentModel  # noqa: E402
+from ._models._base import PaperModel as PaperModel  # noqa: E402
+from ._models._moments import MomentBalance as MomentBalance, MomentState as MomentState  # noqa: E402
 from ._direct import DirectResult as DirectResult, mean_and_ci as mean_and_ci  # noqa: E402
 from ._direct import simulate_direct as simulate_direct  # noqa: E402
-from ._opensees import simulate_opensees as simulate_opensees  # noqa: E402
-from ._validate import Comparison as Comparison, Validation as Validation, trend as trend  # noqa: E402
-from ._validate import validate as validate  # noqa: E402
+from ._direct._opensees import simulate_opensees as simulate_opensees  # noqa: E402
+from ._analysis._validate import Comparison as Comparison, Validation as Validation, trend as trend  # noqa: E402
+from ._analysis._validate import validate as validate  # noqa: E402
 from ._plot import plot_result as plot_result, plot_validation as plot_validation  # noqa: E402
-from solvers import SolveError as SolveError  # noqa: E402
+from solvers import PaperScheme as PaperScheme, SolveError as SolveError  # noqa: E402
 
 __all__ = [
     "AbstractModel",
@@ -44,6 +44,7 @@ __all__ = [
     "MomentModel",
     "MomentState",
     "PaperModel",
+    "PaperScheme",
     "Comparison",
     "DEFAULT_SOLVER",
     "DirectResult",

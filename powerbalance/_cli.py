@@ -19,7 +19,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--preset", help="a built-in scene (see `powerbalance presets`)")
     run.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
     run.add_argument("--model", default="paper", choices=["paper", "moments"],
-                     help="paper (default: the paper's energies and phases) or moments (the second-moment model, docs/model.md § 10)")
+                     help="paper (default: the paper's energies and phases) or moments (the second-moment model, docs/model.md § 11)")
     run.add_argument("--solver", default=None, help="auto (default: Tsit5, Rodas5P where stiff), tsit5, rodas5p, dopri5, dopri8, kvaerno5, ..., scipy-LSODA, ..., cvode-BDF, cvode-Adams, or paper")
     run.add_argument("--rtol", type=float, default=None, help="relative tolerance of an adaptive solver")
     run.add_argument("--atol", type=float, default=None, help="absolute tolerance of an adaptive solver")
@@ -100,7 +100,7 @@ def _scene(args):
 
 def _run(args) -> int:
     from ._models import MODELS
-    from ._simulate import simulate
+    from ._analysis._simulate import simulate
 
     scene = _scene(args)
     options = {}
@@ -134,7 +134,7 @@ def _run(args) -> int:
 def _sensitivity(args) -> int:
     import numpy as np
 
-    from ._sensitivity import sensitivity
+    from ._analysis._sensitivity import sensitivity
 
     scene = _scene(args)
     sens = sensitivity(scene, args.t1, of=args.of, wrt=args.wrt, mode=args.mode, solver=args.solver,
@@ -170,7 +170,7 @@ def _bounds(text: str, name: str) -> tuple[float, float]:
 
 
 def _design(args) -> int:
-    from ._design import design
+    from ._analysis._design import design
 
     scene = _scene(args)
     bounds = {
@@ -192,7 +192,7 @@ def _design(args) -> int:
 
 
 def _validate(args) -> int:
-    from ._validate import validate
+    from ._analysis._validate import validate
 
     scene = _scene(args)
     v = validate(scene, args.t1, args.realizations, args.seed, model=args.model, contact_law=args.contact_law,

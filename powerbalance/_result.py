@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._balance import PowerBalance, State
 
 __all__ = ["Result"]
 

@@ -42,7 +42,7 @@ def _branch_angle(cos_new: Float[Array, " p"], predicted: Float[Array, " p"]) ->
 
 @eqx.filter_jit
 def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
-    from powerbalance._energy import cos_phase_partials  # eq. (65)'s partial derivatives
+    from powerbalance._relations._energy import cos_phase_partials  # eq. (65)'s partial derivatives
 
     t1 = ts[-1]
     omega_hat = model.omega[:-1] - model.omega[1:]
@@ -197,3 +197,27 @@ def solve_paper(
         method=f"paper(K={refinement}, rates={rates}, drift={phase_drift:g}, phase={phase_update})",
         stats={"refinement": refinement, "rates": rates, "phase_drift": phase_drift, "phase_update": phase_update},
     )
+
+
+class PaperScheme(eqx.Module):
+    """The fixed-step scheme of §4 as a solver object carrying its options, as diffrax hands
+    options to solver objects: ``simulate(scene, solver=PaperScheme(refinement=4))`` is
+    ``simulate(scene, solver="paper", refinement=4)``. ``refinement``: K, steps of dt/K;
+    ``rates``: ``"printed"`` or ``"model"``; ``phase_drift``: 2 as printed, 1 as eq. (33);
+    ``phase_update``: ``"cosine"`` as printed or ``"phase"`` (:func:`solve_paper`)."""
+
+    refinement: int = eqx.field(static=True, default=1)
+    rates: str = eqx.field(static=True, default="printed")
+    phase_drift: float = eqx.field(static=True, default=2.0)
+    phase_update: str = eqx.field(static=True, default="cosine")
+
+    def __check_init__(self):
+        k = self.refinement
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"refinement: must be an integer >= 1, got {k!r}")
+        if self.rates not in ("printed", "model"):
+            raise ValueError(f"rates: expected 'printed' or 'model', got {self.rates!r}")
+        if not (isinstance(self.phase_drift, (int, float)) and np.isfinite(self.phase_drift) and self.phase_drift > 0):
+            raise ValueError(f"phase_drift: must be > 0, got {self.phase_drift!r}")
+        if self.phase_update not in ("cosine", "phase"):
+            raise ValueError(f"phase_update: expected 'cosine' or 'phase', got {self.phase_update!r}")

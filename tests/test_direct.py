@@ -24,7 +24,7 @@ from powerbalance._direct import (
     mean_and_ci,
     simulate_direct,
 )
-from powerbalance._ground_motion import (
+from powerbalance._direct._ground_motion import (
     arrival_delays,
     band_amplitudes,
     realization_key,

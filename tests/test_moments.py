@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
+import scipy.optimize
+import scipy.stats
 
 import powerbalance as pb
-from powerbalance._contact import contact_damping_ratio, kelvin_voigt_restitution
+from powerbalance._relations._contact import contact_damping_ratio, kelvin_voigt_restitution
 from powerbalance._direct import dashpot_restitution
-from powerbalance._moments import MomentBalance, MomentState, flip, stationary_covariance
+from powerbalance._models._moments import MomentBalance, MomentState, flip, stationary_covariance
 from powerbalance._scene import anonymous
 from solvers import final_state_adaptive
 
@@ -164,7 +166,10 @@ def _dense_rate(model: MomentBalance, m_full: np.ndarray, mu: np.ndarray) -> tup
         lam = gap[p] - mean[0]
         mu_c = mean[1] + big_s[0, 1] / big_s[0, 0] * lam
         var_c = big_s[1, 1] - big_s[0, 1] ** 2 / big_s[0, 0]
-        dens = np.exp(-0.5 * lam**2 / big_s[0, 0]) / np.sqrt(2 * np.pi * big_s[0, 0])
+        if model.closure == "gaussian":
+            dens = np.exp(-0.5 * lam**2 / big_s[0, 0]) / np.sqrt(2 * np.pi * big_s[0, 0])
+        else:
+            dens = _truncated_density(lam, big_s[0, 0])
         vs = np.linspace(0, mu_c + 12 * np.sqrt(var_c), 200001)[1:]
         wv = np.exp(-0.5 * (vs - mu_c) ** 2 / var_c) / np.sqrt(2 * np.pi * var_c)
         integ = lambda f: scipy.integrate.trapezoid(f * wv, vs)  # noqa: E731
@@ -178,6 +183,18 @@ def _dense_rate(model: MomentBalance, m_full: np.ndarray, mu: np.ndarray) -> tup
         dmu += j1 * bvec
         loss[p] = dens * 0.5 * m_i * (1 - eps[p] ** 2) * i3
     return dm, dmu, loss
+
+
+def _truncated_density(distance: float, variance: float) -> float:
+    """Density at the gap of the Gaussian truncated there with the given mean distance below the
+    gap and variance (scipy's truncnorm, α by brentq)."""
+    sd = np.sqrt(variance)
+    ratio = lambda a: (scipy.stats.truncnorm(-np.inf, a).mean() * -1 + a) / scipy.stats.truncnorm(-np.inf, a).std()  # noqa: E731
+    target = distance / sd
+    # below h(−8) (a mean within about a standard deviation of the gap) the model holds α = −8
+    alpha = -8.0 if target <= ratio(-8.0) else scipy.optimize.brentq(lambda a: ratio(a) - target, -8.0, 39.0, xtol=1e-14)
+    dist = scipy.stats.truncnorm(-np.inf, alpha)
+    return dist.pdf(alpha - 1e-13) / (sd / dist.std())
 
 
 def _random_state(model: MomentBalance, seed: int) -> tuple[MomentState, np.ndarray, np.ndarray]:
@@ -200,11 +217,11 @@ def _random_state(model: MomentBalance, seed: int) -> tuple[MomentState, np.ndar
     return state, m_full, mu
 
 
-@pytest.mark.parametrize("n", [2, 4])
-def test_band_storage_matches_a_dense_implementation(n):
+@pytest.mark.parametrize("n, closure", [(2, "gaussian"), (4, "gaussian"), (4, "truncated")])
+def test_band_storage_matches_a_dense_implementation(n, closure):
     scene = pb.Scene(mass=np.linspace(0.8, 1.4, n), stiffness=np.linspace(9, 15, n), loss_factor=0.1, gap=0.03,
                      contact_stiffness=100.0, contact_loss_factor=1.0, psd=0.1, band=[0.0, 5.0], wave_speed=1.0)
-    model = MomentBalance(scene)
+    model = MomentBalance(scene, closure=closure)
     state, m_full, mu = _random_state(model, seed=n)
     rate = model.vector_field(0.0, state)
     dm, dmu, loss = _dense_rate(model, m_full, mu)
@@ -213,6 +230,17 @@ def test_band_storage_matches_a_dense_implementation(n):
     assert np.max(np.abs(got - dm)) < 1e-7 * scale  # the dense side integrates ⟨Vʲ⟩ by trapezoid
     np.testing.assert_allclose(np.asarray(rate.mean).ravel(), dmu, rtol=1e-7, atol=1e-9 * np.max(np.abs(dmu)))
     np.testing.assert_allclose(np.asarray(rate.collision_work), loss, rtol=1e-7)
+
+
+def test_truncated_density_limits():
+    """Far from the gap the cut Gaussian is the Gaussian; with its mean at the half-normal's
+    distance, the density is the half-normal's 2φ(0)/s."""
+    from powerbalance._models._moments import truncated_density
+
+    assert float(truncated_density(jnp.asarray(6.0), jnp.asarray(1.0))) == pytest.approx(np.exp(-18) / np.sqrt(2 * np.pi), rel=1e-7)
+    s = 0.7
+    mean_distance, var = s * np.sqrt(2 / np.pi), s * s * (1 - 2 / np.pi)
+    assert float(truncated_density(jnp.asarray(mean_distance), jnp.asarray(var))) == pytest.approx(2 / np.sqrt(2 * np.pi) / s, rel=1e-12)
 
 
 def test_flip_is_the_transpose():

@@ -36,7 +36,7 @@ except (ImportError, RuntimeError) as e:
 
 import powerbalance as pb  # noqa: E402
 from powerbalance._direct import default_time_step, simulate_direct  # noqa: E402
-from powerbalance._opensees import simulate_opensees  # noqa: E402
+from powerbalance._direct._opensees import simulate_opensees  # noqa: E402
 
 T1 = 10.0
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import powerbalance as pb
-from helpers import adaptive, paper
+from helpers import T1, adaptive, paper
 
 
 def approx25(value, target):
@@ -162,3 +162,15 @@ def test_5_4_low_contact_damping_close_to_5_3():
     low, soft = measures("low_contact_damping"), measures("soft_contact")
     assert abs(low["wc"][-1].sum() / soft["wc"][-1].sum() - 1) < 0.1
     assert abs(low["wi"][-1].sum() / soft["wi"][-1].sum() - 1) < 0.1
+
+
+def test_scheme_object_is_the_named_scheme_with_its_options():
+    """``solver=pb.PaperScheme(...)`` carries the options of ``solver="paper"``; options beside
+    the object are refused by name."""
+    by_name = paper("reference", refinement=2)
+    by_object = pb.simulate(pb.preset("reference"), T1, solver=pb.PaperScheme(refinement=2, phase_drift=2.0), n_save=2)
+    np.testing.assert_array_equal(np.asarray(by_object.collision_work), np.asarray(by_name.collision_work))
+    with pytest.raises(ValueError, match="refinement: give it on the scheme object"):
+        pb.simulate(pb.preset("reference"), T1, solver=pb.PaperScheme(), refinement=2)
+    with pytest.raises(ValueError, match="rates: expected"):
+        pb.PaperScheme(rates="exact")

@@ -75,7 +75,7 @@ def test_trend_pairs_realisations_and_reports_no_change():
 
 def test_rice_rate_of_a_gaussian_process_counts_its_crossings():
     """The diagnostic's Rice rate against up-crossings counted on a synthetic Gaussian x."""
-    from powerbalance._validate import _difference_motion
+    from powerbalance._analysis._validate import _difference_motion
 
     rng = np.random.default_rng(1)
     t = np.arange(0, 400.0, 0.01)

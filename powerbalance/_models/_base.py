@@ -12,10 +12,10 @@ from typing import ClassVar
 
 import equinox as eqx
 
-from ._balance import PowerBalance
-from ._moments import MomentBalance
-from ._scene import Scene
-from ._smooth import Regularisation
+from ._paper import PowerBalance
+from ._moments import CLOSURES, MomentBalance
+from .._scene import Scene
+from .._relations._smooth import Regularisation
 
 __all__ = ["AbstractModel", "PaperModel", "MomentModel", "MODELS", "as_model"]
 
@@ -46,10 +46,14 @@ class PaperModel(AbstractModel):
 
 class MomentModel(AbstractModel):
     """The second-moment model: the covariance of the row's base-relative motion, drained by
-    impacts at Rice's rate (``docs/model.md`` § 10). ``bandwidth``: the neighbour blocks kept
-    (``None``: all, the full covariance)."""
+    impacts at Rice's rate (``docs/model.md`` § 11). ``bandwidth``: the neighbour blocks kept
+    (``None``: all, the full covariance). ``closure``: the distribution of each pair's relative
+    displacement behind the impact rate, ``"truncated"`` (default: a Gaussian cut at the gap, the
+    invariant measure of an elastic impact oscillator) or ``"gaussian"`` (uncut); the validation
+    benchmark measured the typical per-pair factor 1.40 against 1.72 (``docs/model.md`` § 11.5)."""
 
     bandwidth: int | None = eqx.field(static=True, default=None)
+    closure: str = eqx.field(static=True, default="truncated")
     name: ClassVar[str] = "moments"
     default_solver: ClassVar[str] = "tsit5"
 
@@ -57,9 +61,11 @@ class MomentModel(AbstractModel):
         b = self.bandwidth
         if b is not None and (isinstance(b, bool) or not isinstance(b, int) or b < 1):
             raise ValueError(f"bandwidth: expected None or an integer >= 1, got {b!r}")
+        if self.closure not in CLOSURES:
+            raise ValueError(f"closure: expected one of {', '.join(repr(c) for c in CLOSURES)}, got {self.closure!r}")
 
     def bind(self, scene: Scene) -> MomentBalance:
-        return MomentBalance(scene, self.bandwidth)
+        return MomentBalance(scene, self.bandwidth, closure=self.closure)
 
 
 MODELS = {"paper": PaperModel, "moments": MomentModel}

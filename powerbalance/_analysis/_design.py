@@ -15,8 +15,8 @@ import optimistix as optx
 
 from solvers import SolveError, final_state_adaptive
 
-from ._balance import PowerBalance, State
-from ._scene import Scene, anonymous
+from .._models._paper import PowerBalance, State
+from .._scene import Scene, anonymous
 
 __all__ = ["Design", "design"]
 

@@ -11,12 +11,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
+from solvers import SOLVERS, PaperScheme, SolveError, final_state_adaptive, final_state_paper
 
-from ._models import AbstractModel, MomentModel, PaperModel, as_model
-from ._scene import Scene, anonymous
+from .._models._base import AbstractModel, MomentModel, PaperModel, as_model
+from .._scene import Scene, anonymous
 from ._simulate import row_sparsity, simulate
-from ._smooth import Regularisation
+from .._relations._smooth import Regularisation
 
 __all__ = ["Sensitivity", "sensitivity", "OUTPUTS", "PARAMETERS"]
 
@@ -157,7 +157,8 @@ def sensitivity(
     with :func:`powerbalance.simulate`'s default tells whether the scene stiffens; where at least
     :data:`STIFF_SHARE` of its steps were implicit the derivative is taken through Rodas5P, whose
     steps stay stable on a pinned phase, else through Tsit5, the derivative of the presets as before), an adaptive solver of ``solvers.SOLVERS``, or
-    ``"paper"`` (forward mode only; its options as in :func:`powerbalance.simulate`).
+    ``"paper"`` or a :class:`PaperScheme` (forward mode only; its options as in
+    :func:`powerbalance.simulate`).
     ``Sensitivity.solver`` names the solver differentiated. ``energy0``, ``phase0``: the initial state
     (default at rest with the phases of eq. 66). ``model``: ``"paper"`` (default), ``"moments"``
     or a model object, as in :func:`powerbalance.simulate` (the second-moment model is not
@@ -165,6 +166,9 @@ def sensitivity(
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
+    if isinstance(solver, PaperScheme):
+        refinement, rates, phase_drift, phase_update = solver.refinement, solver.rates, solver.phase_drift, solver.phase_update
+        solver = "paper"
     if isinstance(wrt, str):
         wrt = tuple(w.strip() for w in wrt.split(",") if w.strip())
     wrt = tuple(wrt)

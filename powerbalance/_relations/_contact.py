@@ -2,7 +2,7 @@
 
 Contact r is a spring k_cᵣ with a dashpot c_cᵣ in parallel, cut at zero force (no tension). These
 relations are written once: the direct simulator integrates the contact step by step, the
-second-moment model (:mod:`powerbalance._moments`) uses its free impact in closed form.
+second-moment model (:mod:`powerbalance._models._moments`) uses its free impact in closed form.
 """
 
 from __future__ import annotations

@@ -27,12 +27,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _collision as col
-from . import _pair as pair
-from ._direct import DirectResult, mean_and_ci, simulate_direct
-from ._models import AbstractModel, as_model
-from ._moments import MomentBalance
-from ._scene import Scene
+from .._relations import _collision as col
+from .._relations import _pair as pair
+from .._direct import DirectResult, mean_and_ci, simulate_direct
+from .._models._base import AbstractModel, as_model
+from .._models._moments import MomentBalance
+from .._scene import Scene
 from ._simulate import simulate
 
 __all__ = ["Comparison", "Validation", "validate", "trend"]

@@ -11,7 +11,7 @@ input through each oscillator's receptance), its fixed point. An impact of pair 
 instantaneous, momentum-conserving velocity jump of restitution ε; impacts arrive at Rice's
 rate of up-crossings of the gap by the relative displacement xᵣ = uᵣ − uᵣ₊₁, with the
 Gaussian closure for the crossing speed. Every relation, choice and its evidence:
-``docs/model.md`` § 10.
+``docs/model.md`` § 11.
 
 The books close as a linear invariant: the stored energy Σ ½(kᵣMᵤᵤ + mᵣMᵥᵥ) is linear in M, and
 each joule that leaves it is booked in the internal work (cᵣ⟨u̇ᵣ²⟩), the collision work (the
@@ -26,14 +26,14 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.special import ndtr
+from jax.scipy.special import log_ndtr, ndtr
 from jaxtyping import Array, Float
 
-from . import _oscillator as osc
-from . import _pair as pair
-from ._contact import contact_damping_ratio, kelvin_voigt_restitution
-from ._ground_motion import arrival_delays
-from ._scene import Scene
+from .._relations import _oscillator as osc
+from .._relations import _pair as pair
+from .._relations._contact import contact_damping_ratio, kelvin_voigt_restitution
+from .._direct._ground_motion import arrival_delays
+from .._scene import Scene
 
 __all__ = ["MomentState", "MomentBalance", "stationary_covariance", "QUADRATURE"]
 
@@ -155,19 +155,25 @@ def _outer_v(left: Array, right: Array) -> Array:
 
 
 class MomentBalance(eqx.Module):
-    """The second-moment model of ``scene`` (module docstring; ``docs/model.md`` § 10).
+    """The second-moment model of ``scene`` (module docstring; ``docs/model.md`` § 11).
 
     ``bandwidth``: the blocks Mᵣₛ kept, |r − s| ≤ b (``None``: all, b = n − 1, the full
     covariance; a band keeps the cost linear in n, its error measured in
-    ``benchmarks/moments.py``). ``restitution``: ``"free_impact"`` (the Kelvin–Voigt contact's
-    restitution of a free two-mass impact, :func:`kelvin_voigt_restitution`).
+    ``benchmarks/moments.py``). ``closure``: ``"truncated"`` (the relative displacement a Gaussian
+    cut at the gap, :func:`truncated_density`) or ``"gaussian"``. The restitution is that of a
+    free two-mass impact on the Kelvin–Voigt contact (:func:`kelvin_voigt_restitution`).
     """
 
     scene: Scene
     stationary: Float[Array, "d n 2 2"]  # C_lin, the stationary covariance without contacts
     bandwidth: int = eqx.field(static=True)
+    closure: str = eqx.field(static=True)
 
-    def __init__(self, scene: Scene, bandwidth: int | None = None, stationary: Array | None = None):
+    def __init__(self, scene: Scene, bandwidth: int | None = None, stationary: Array | None = None,
+                 closure: str = "truncated"):
+        if closure not in CLOSURES:
+            raise ValueError(f"closure: expected one of {', '.join(repr(c) for c in CLOSURES)}, got {closure!r}")
+        self.closure = closure
         n = scene.n
         b = n - 1 if bandwidth is None else int(bandwidth)
         if b < 0:
@@ -269,7 +275,10 @@ class MomentBalance(eqx.Module):
         mu_c = mean[:, 1] + sxv / sxx * level  # E[ẋ | x = Δ]
         var_c = jnp.maximum(svv - sxv * sxv / sxx, _CONDITIONAL_FLOOR * svv)  # Var[ẋ | x = Δ]
         sd_c = jnp.sqrt(var_c)
-        density = jnp.exp(-0.5 * level * level / sxx) / jnp.sqrt(2 * jnp.pi * sxx)  # p_x(Δ)
+        if self.closure == "truncated":
+            density = truncated_density(level, sxx)
+        else:
+            density = jnp.exp(-0.5 * level * level / sxx) / jnp.sqrt(2 * jnp.pi * sxx)  # p_x(Δ)
         a = mu_c / sd_c
         big_phi, small_phi = ndtr(a), jnp.exp(-0.5 * a * a) / jnp.sqrt(2 * jnp.pi)
         # ∫₀^∞ Vʲ N(V; μ_c, s_c²) dV, j = 1, 2, 3 (truncated-normal moments)
@@ -349,6 +358,55 @@ class MomentBalance(eqx.Module):
     def jacobian_sparsity(self) -> None:
         """No pattern: the Rosenbrock methods take the Jacobian dense (the model is not stiff)."""
         return None
+
+
+CLOSURES = ("gaussian", "truncated")
+
+# The truncated-Gaussian closure: x ~ N(m, s²) cut at the gap, x ≤ Δ. α = (Δ − m)/s is found from
+# the state's ratio (Δ − μ_x)/σ_x = h(α): a first guess by interpolation in a table of h over
+# [_ALPHA_LO, _ALPHA_HI] (h is increasing, from 1 as α → −∞ to ∞), two Newton steps, and one more
+# outside a stop_gradient that gives the derivative dα/dρ = 1/h'(α).
+_ALPHA_LO, _ALPHA_HI, _TABLE = -8.0, 40.0, 2049
+
+
+def _mills(alpha):
+    """λ(α) = φ(α)/Φ(α), the inverse Mills ratio of the upper truncation."""
+    return jnp.exp(-0.5 * alpha * alpha - 0.5 * jnp.log(2 * jnp.pi) - log_ndtr(alpha))
+
+
+def _distance_ratio(alpha):
+    """h(α) = (α + λ)/√(1 − αλ − λ²): (Δ − mean)/std of N(m, s²) truncated to x ≤ Δ."""
+    lam = _mills(alpha)
+    return (alpha + lam) / jnp.sqrt(1 - alpha * lam - lam * lam)
+
+
+@functools.lru_cache(maxsize=1)
+def _ratio_table() -> tuple[np.ndarray, np.ndarray]:
+    alpha = np.linspace(_ALPHA_LO, _ALPHA_HI, _TABLE)
+    with jax.ensure_compile_time_eval():
+        return np.asarray(_distance_ratio(jnp.asarray(alpha))), alpha
+
+
+def _newton(alpha, target):
+    value, slope = jax.jvp(_distance_ratio, (alpha,), (jnp.ones_like(alpha),))
+    return alpha - (value - target) / slope
+
+
+def truncated_density(distance: Array, variance: Array) -> Array:
+    """The density at the gap of the Gaussian truncated at the gap whose mean lies ``distance``
+    (Δ − μ_x) below it with ``variance`` σ_x²: λ(α)/s, s² = σ_x²/(1 − αλ − λ²). It is the
+    invariant density of the elastic impact oscillator (the Gibbs measure restricted to x ≤ Δ);
+    for a gap far beyond σ_x it is the Gaussian's φ(λ/σ)/σ, at a gap at the mean it is 2.9 times
+    that. A ratio below h(−8) (a mean at or beyond the gap) is held at α = −8."""
+    sd = jnp.sqrt(variance)
+    ratios, alphas = _ratio_table()
+    target = jnp.clip(distance / sd, ratios[0], ratios[-1])
+    t = jax.lax.stop_gradient(target)
+    alpha = jnp.interp(t, ratios, alphas)
+    alpha = jax.lax.stop_gradient(_newton(_newton(alpha, t), t))
+    alpha = _newton(alpha, target)
+    lam = _mills(alpha)
+    return lam * jnp.sqrt(jnp.maximum(1 - alpha * lam - lam * lam, 0.0)) / sd
 
 
 # Floors that keep the closure finite at rest (M = 0): the relative variances are floored at

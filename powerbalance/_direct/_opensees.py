@@ -12,7 +12,7 @@ The model, in one dimension (one degree of freedom per node):
   with ``simulate_direct(..., contact_law="viscoelastic_gap")``;
 - ``displacements="absolute"`` (default): a ``MultipleSupport`` pattern, each base carrying its
   own delayed ``groundMotion`` (displacement, velocity and acceleration ``Path`` series of the
-  same realisation as :func:`powerbalance._ground_motion.sample_ground_motion`, on the same
+  same realisation as :func:`powerbalance._direct._ground_motion.sample_ground_motion`, on the same
   grid) through ``imposedMotion``; the nodes hold absolute displacements, so the contact acts on
   them (the direct simulator's ``displacements="absolute"``). The nodes start at the base's
   position and velocity at t = 0, at rest relative to it;
@@ -39,18 +39,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._direct import (
-    DISPLACEMENTS,
-    _check_choice,
-    _check_int,
-    _check_positive,
-    contact_damping,
-    damping_coefficient,
-    default_time_step,
-    time_grid,
-)
+from .._relations._contact import contact_damping
+from ._constants import DISPLACEMENTS, damping_coefficient, default_time_step, time_grid
 from ._ground_motion import arrival_delays, realization_key, record_length, sample_ground_motion
-from ._scene import Scene, anonymous
+from .._scene import Scene, anonymous
+from ._simulate import _check_choice, _check_int, _check_positive
 
 __all__ = ["OpenSeesResult", "simulate_opensees"]
 

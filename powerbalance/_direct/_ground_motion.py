@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._scene import Scene
+from .._scene import Scene
 
 __all__ = [
     "GroundMotion",

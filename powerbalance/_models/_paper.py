@@ -21,12 +21,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from . import _collision as col
-from . import _energy as en
-from . import _oscillator as osc
-from . import _pair as pair
-from ._scene import Scene
-from ._smooth import Regularisation, smooth_positive_part
+from .._relations import _collision as col
+from .._relations import _energy as en
+from .._relations import _oscillator as osc
+from .._relations import _pair as pair
+from .._scene import Scene
+from .._relations._smooth import Regularisation, smooth_positive_part
 
 __all__ = ["State", "PowerBalance", "PairTerms", "Rates"]
 

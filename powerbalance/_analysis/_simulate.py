@@ -15,15 +15,15 @@ import numpy as np
 from jaxtyping import ArrayLike, Float
 
 from solvers import (
-    CVODE_METHODS, METHODS, SCIPY_METHODS, SolveError, Sparsity, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
+    CVODE_METHODS, METHODS, SCIPY_METHODS, PaperScheme, SolveError, Sparsity, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
 )
 
-from ._balance import PowerBalance, row_pattern
-from ._limits import check_memory
-from ._models import AbstractModel, MomentModel, as_model
-from ._result import Result
-from ._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
-from ._smooth import Regularisation
+from .._models._paper import PowerBalance, row_pattern
+from .._limits import check_memory
+from .._models._base import AbstractModel, MomentModel, as_model
+from .._result import Result
+from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
+from .._relations._smooth import Regularisation
 
 __all__ = ["simulate", "step_budget", "DEFAULT_SOLVER", "STEPS_PER_CYCLE", "WIDTH_TOLERANCE"]
 
@@ -133,7 +133,7 @@ def simulate(
 
     ``model``: ``"paper"`` (the default: the paper's energies and difference phases,
     :class:`PaperModel`), ``"moments"`` (the second-moment model, :class:`MomentModel`, which
-    agrees with the direct simulation; ``docs/model.md`` § 10), or a model object carrying its
+    agrees with the direct simulation; ``docs/model.md`` § 11), or a model object carrying its
     options (``pb.PaperModel(regularisation=...)``, ``pb.MomentModel(bandwidth=3)``). Both give
     the same :class:`Result` (work per pair and oscillator, energies, books).
 
@@ -144,7 +144,8 @@ def simulate(
     ``max_steps`` (default :func:`step_budget`: per cycle of the fastest oscillator), ``"scipy-<method>"`` (``scipy.integrate.solve_ivp`` with ``RK45``, ``DOP853``,
     ``LSODA``, ``Radau``, ``BDF``, …; ``rtol``, ``atol``), ``"cvode-BDF"`` or ``"cvode-Adams"``
     (SUNDIALS CVODE through scikit-sundae, the ``sundials`` extra; ``rtol``, ``atol``,
-    ``max_steps`` between saved times) or ``"paper"``,
+    ``max_steps`` between saved times) or ``"paper"`` (or a :class:`PaperScheme` object with its
+    options: ``solver=pb.PaperScheme(refinement=4)``),
     the fixed-step scheme of §4 (``refinement`` K, default 1; ``rates`` ``"printed"`` (default)
     or ``"model"``; ``phase_drift`` 2 as printed (default) or 1 as eq. 33; ``phase_update``
     ``"cosine"`` as printed (default) or ``"phase"``). An option that the chosen solver does not
@@ -171,8 +172,14 @@ def simulate(
     spec = as_model(model, regularisation)
     if solver is None:
         solver = spec.default_solver
+    if isinstance(solver, PaperScheme):
+        given = [k for k, v in (("refinement", refinement), ("rates", rates), ("phase_drift", phase_drift), ("phase_update", phase_update)) if v is not None]
+        if given:
+            raise ValueError(f"{given[0]}: give it on the scheme object (PaperScheme({given[0]}=...)), not beside it")
+        refinement, rates, phase_drift, phase_update = solver.refinement, solver.rates, solver.phase_drift, solver.phase_update
+        solver = "paper"
     if not isinstance(solver, str):
-        raise TypeError(f"solver: expected a solver name, got {type(solver).__name__}")
+        raise TypeError(f"solver: expected a solver name or a powerbalance.PaperScheme, got {type(solver).__name__}")
     moments = isinstance(spec, MomentModel)
     if moments:
         if energy0 is not None or phase0 is not None:

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 import powerbalance as pb
-from powerbalance._sensitivity import _jacobian
+from powerbalance._analysis._sensitivity import _jacobian
 from solvers import final_state_adaptive, solve_adaptive
 
 RESULTS = Path(__file__).parent / "results"

@@ -92,7 +92,9 @@ def compare_models(count: int, t1: float, seed: int, realizations: int, models=M
             result, wall = model_run(scene, float(d["t1"]), d["ts"], name)
             w = np.asarray(result.collision_work[-1])
             entry["models"][name] = {
-                "collision_work": w.tolist(), "ratio": (w / mean).tolist(), "total": float(w.sum()),
+                # no ratio (None) on a pair the direct ensemble never saw collide
+                "collision_work": w.tolist(), "total": float(w.sum()),
+                "ratio": [float(a / b) if b > 0 else None for a, b in zip(w, mean)],
                 "total_ratio": float(w.sum() / entry["direct_total"]),
                 "internal_ratio": float(np.sum(np.asarray(result.internal_work[-1])) / entry["direct_internal"]),
                 "steps": result.steps, "wall_s": wall,
@@ -106,7 +108,7 @@ def summarise(rows: dict, models=MODELS) -> dict:
     share within 20 % and 2×, totals and internal work ranges, and the three trends."""
     out = {}
     for name in models:
-        ratios = np.concatenate([r["models"][name]["ratio"] for r in rows.values()])
+        ratios = np.concatenate([np.asarray(r["models"][name]["ratio"], dtype=float) for r in rows.values()])
         resolved = np.concatenate([r["resolved"] for r in rows.values()])
         direct = np.concatenate([r["direct_collision_work"] for r in rows.values()])
         # Pairs without a single direct collision have no ratio; counted apart ("no_direct").
@@ -165,7 +167,7 @@ def scene_table(rows: dict) -> str:
     lines = ["| scene | n | direct total (J) | paper: total ratio | moments: total ratio | moments: per-pair ratios | internal (moments) |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for key, r in rows.items():
-        pairs = ", ".join(f"{x:.2f}" + ("" if ok else "*") for x, ok in zip(r["models"]["moments"]["ratio"], r["resolved"]))
+        pairs = ", ".join(("—" if x is None else f"{x:.2f}") + ("" if ok else "*") for x, ok in zip(r["models"]["moments"]["ratio"], r["resolved"]))
         lines.append(f"| {key} | {r['n']} | {r['direct_total']:.3g} | {r['models']['paper']['total_ratio']:.2f} | "
                      f"{r['models']['moments']['total_ratio']:.2f} | {pairs} | {r['models']['moments']['internal_ratio']:.3f} |")
     return "\n".join(lines)
@@ -181,7 +183,7 @@ def plot_models(rows: dict, path: Path) -> None:
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 3.8), constrained_layout=True, gridspec_kw={"width_ratios": [3, 1]})
     for i, (key, r) in enumerate(rows.items()):
         for name, colour, dx in (("paper", "C0", -0.15), ("moments", "C3", 0.15)):
-            ratio = np.asarray(r["models"][name]["ratio"])
+            ratio = np.asarray(r["models"][name]["ratio"], dtype=float)
             ax.plot(np.full(ratio.size, i + dx), ratio, "o", ms=3.5, color=colour, alpha=0.8,
                     label=("paper model" if name == "paper" else "second-moment model") if i == 0 else None)
     ax.axhspan(1 / 1.25, 1.25, color="0.85", zorder=0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -283,7 +284,7 @@ def test_restitution_is_the_direct_simulators_below_critical_damping():
 def test_the_jacobian_is_finite_at_rest_and_continuous():
     model = MomentBalance(anonymous(_row(3)))
     flat0, unravel = jax.flatten_util.ravel_pytree(model.initial_state())
-    jac = jax.jacfwd(lambda f: jax.flatten_util.ravel_pytree(model.vector_field(0.0, unravel(f)))[0])
+    jac = jax.jit(jax.jacfwd(lambda f: jax.flatten_util.ravel_pytree(model.vector_field(0.0, unravel(f)))[0]))
     state, _, _ = _random_state(model, seed=3)
     flat, _ = jax.flatten_util.ravel_pytree(state)
     j_rest, j = np.asarray(jac(flat0)), np.asarray(jac(flat))
@@ -362,3 +363,23 @@ def test_moment_options_are_refused_by_name():
         pb.simulate(scene, 1.0, model="moments", regularisation=pb.Regularisation())
     with pytest.raises(AttributeError, match="phase"):
         _moments("reference").phase  # noqa: B018
+
+
+# Fuzz scenes (pb.random_case) of three row lengths, four each: every one solves with the default
+# step budget, finite, books closed. benchmarks/moments.py runs the first 300 of every length.
+FUZZ_SEEDS = (11, 14, 30, 35, 38, 60, 65, 74, 24, 36, 51, 56)
+
+
+@pytest.mark.parametrize("seed", FUZZ_SEEDS)
+def test_fuzz_scenes_solve_with_closed_books(seed):
+    import warnings
+
+    case = pb.random_case(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pb.ValidityWarning)
+        r = pb.simulate(case.scene, case.t1, model="moments", n_save=2)
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(r.state)]
+    assert all(np.all(np.isfinite(x)) for x in leaves)
+    put_in = float(np.sum(np.asarray(r.input_work[-1])))
+    assert abs(float(r.balance_error[-1])) <= 1e-12 * put_in
+    assert np.all(np.asarray(r.collision_work[-1]) >= 0)

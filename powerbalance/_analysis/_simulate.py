@@ -108,6 +108,35 @@ def _diagnosis(model: PowerBalance, error: SolveError, solver: str) -> str:
     return message + f"; {where}): raise max_steps, or widen Regularisation.phase_width"
 
 
+# The second moment must stay positive semi-definite; a variance below -DOMAIN_TOLERANCE of the
+# largest of its kind means the model has left its domain (docs/model.md § 11.7), and the solve
+# is refused rather than returned.
+DOMAIN_TOLERANCE = 1e-8
+
+
+def _domain_message(model, y, t: float | None) -> str | None:
+    worst, where = model.negative_variance(y)
+    if worst >= -DOMAIN_TOLERANCE:
+        return None
+    when = "" if t is None else f" by t = {t:.4g} s"
+    return (f"the second-moment model left its domain{when}: {where} is negative ({worst:.2g} of the largest); "
+            f"its input term is not positive on this scene's band, or a pair sticks (docs/model.md § 11.7)")
+
+
+def _check_domain(model, sol) -> None:
+    message = _domain_message(model, sol.ys, float(sol.ts[-1]))
+    if message is not None:
+        raise SolveError(message, reason="domain")
+
+
+def _moment_diagnosis(model, error: SolveError) -> str:
+    if error.state is not None:
+        message = _domain_message(model, error.state, error.t_reached)
+        if message is not None:
+            return f"{error}; {message}"
+    return str(error)
+
+
 def simulate(
     scene: Scene,
     t1: float = 12.0,
@@ -261,11 +290,13 @@ def simulate(
                 sparsity=sparsity, **solver_options,
             )
         except SolveError as error:
-            raise SolveError(error if moments else _diagnosis(model, error, solver)) from None
+            raise SolveError(_moment_diagnosis(model, error) if moments else _diagnosis(model, error, solver)) from None
     else:
         host_names = ", ".join([f"scipy-{m}" for m in SCIPY_METHODS] + [f"cvode-{m}" for m in CVODE_METHODS])
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(METHODS)}, or {host_names}")
     wall = time.perf_counter() - start
+    if moments:
+        _check_domain(model, sol)
     result = Result(
         ts=sol.ts,
         state=sol.ys,

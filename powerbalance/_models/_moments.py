@@ -355,6 +355,30 @@ class MomentBalance(eqx.Module):
         dmu = dmu.at[:, 1].add(kick)
         return MomentState(dm, dmu, imp["loss"], d_internal, d_input)
 
+    def negative_variance(self, y: MomentState) -> tuple[float, str]:
+        """The most negative variance of the state(s) ``y`` (an oscillator's ⟨u²⟩ or ⟨u̇²⟩, a pair's
+        ⟨x²⟩ or ⟨ẋ²⟩), relative to the largest of its kind, and which one it is: a second moment must
+        be positive semi-definite, and one that is not has left the model's domain."""
+        b = self.bandwidth
+        diag = np.asarray(y.second_moment[..., b, :, :, :])
+        worst, where = 0.0, ""
+        for i, kind in ((0, "displacement"), (1, "velocity")):
+            values = diag[..., i, i]
+            scale = float(np.max(np.abs(values))) or 1.0
+            k = int(np.argmin(values.min(axis=tuple(range(values.ndim - 1))) if values.ndim > 1 else values))
+            v = float(np.min(values)) / scale
+            if v < worst:
+                worst, where = v, f"oscillator {k + 1}'s {kind} variance"
+        if self.scene.n > 1 and b >= 1:
+            for value, kind in zip(self.relative_moments(y), ("relative displacement", "relative velocity")):
+                value = np.asarray(value)
+                scale = float(np.max(np.abs(value))) or 1.0
+                k = int(np.argmin(value.min(axis=tuple(range(value.ndim - 1))) if value.ndim > 1 else value))
+                v = float(np.min(value)) / scale
+                if v < worst:
+                    worst, where = v, f"pair {k + 1}-{k + 2}'s {kind} variance"
+        return worst, where
+
     def jacobian_sparsity(self) -> None:
         """No pattern: the Rosenbrock methods take the Jacobian dense (the model is not stiff)."""
         return None

@@ -83,10 +83,16 @@ def band(repeats: int) -> list[dict]:
             full = pb.simulate(scene, 30.0, model=pb.MomentModel(), n_save=2)
             w_full = np.asarray(full.collision_work[-1])
             for b in (1, 2, 3, 4, 6):
-                r = pb.simulate(scene, 30.0, model=pb.MomentModel(bandwidth=b), n_save=2)
+                try:
+                    r = pb.simulate(scene, 30.0, model=pb.MomentModel(bandwidth=b), n_save=2)
+                except pb.SolveError as error:
+                    out.append({"n": n, "gap": gap, "bandwidth": b, "max_pair_error": float("nan"), "total_error": float("nan"),
+                                "failed": str(error)[-160:]})
+                    print(out[-1], flush=True)
+                    continue
                 w = np.asarray(r.collision_work[-1])
                 out.append({"n": n, "gap": gap, "bandwidth": b, "max_pair_error": float(np.max(np.abs(w / w_full - 1))),
-                            "total_error": float(w.sum() / w_full.sum() - 1)})
+                            "total_error": float(w.sum() / w_full.sum() - 1), "failed": ""})
                 print(out[-1], flush=True)
     return out
 
@@ -96,7 +102,11 @@ def scaling(repeats: int) -> list[dict]:
     for n in (5, 10, 20, 50, 100, 200, 500):
         scene = row(n, seed=1)
         for b in ([None, 3] if n <= 50 else [3]):
-            cold, warm, r = timed(scene, 12.0, pb.MomentModel(bandwidth=b), repeats if n <= 100 else max(1, repeats // 2))
+            try:
+                cold, warm, r = timed(scene, 12.0, pb.MomentModel(bandwidth=b), repeats if n <= 100 else max(1, repeats // 2))
+            except pb.SolveError as error:
+                print({"n": n, "bandwidth": b, "failed": str(error)[-200:]}, flush=True)
+                continue
             out.append({"n": n, "bandwidth": "full" if b is None else b, "steps": r.steps, "first_call_s": cold, "warm_s": warm,
                         "per_oscillator_step_us": 1e6 * warm / (n * r.steps)})
             print(out[-1], flush=True)

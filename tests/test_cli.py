@@ -20,6 +20,19 @@ def test_run_json_has_the_documented_keys(capsys):
     assert abs(closing) < 1e-12 and abs(out["balance_error"]) < 1e-12
 
 
+def test_run_with_the_moment_model_has_the_same_keys(capsys):
+    assert main(["run", "--preset", "reference", "--json", "--t1", "12"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert main(["run", "--preset", "reference", "--json", "--t1", "12", "--model", "moments"]) == 0
+    moments = json.loads(capsys.readouterr().out)
+    assert set(moments) == set(paper)
+    assert paper["model"] == "paper" and moments["model"] == "moments" and moments["solver"].startswith("tsit5")
+    closing = moments["input_work"] - sum(moments["final_energy"]) - sum(moments["internal_work"]) - sum(moments["collision_work"])
+    assert abs(closing) < 1e-12 * moments["input_work"]
+    assert main(["run", "--preset", "reference", "--t1", "12", "--model", "moments"]) == 0
+    assert "model moments" in capsys.readouterr().out
+
+
 def test_default_run_prints_a_table(capsys):
     assert main([]) == 0
     out = capsys.readouterr().out

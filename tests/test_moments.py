@@ -365,9 +365,10 @@ def test_moment_options_are_refused_by_name():
         _moments("reference").phase  # noqa: B018
 
 
-# Fuzz scenes (pb.random_case) of three row lengths, four each: every one solves with the default
-# step budget, finite, books closed. benchmarks/moments.py runs the first 300 of every length.
-FUZZ_SEEDS = (11, 14, 30, 35, 38, 60, 65, 74, 24, 36, 51, 56)
+# Fuzz scenes (pb.random_case) of two row lengths, three each, with one step budget (one compile
+# per length): each solves, finite, books closed. benchmarks/moments.py runs the fuzz set itself
+# (and counts the scenes the model refuses, § 11.7).
+FUZZ_SEEDS = (11, 14, 35, 38, 60, 65)
 
 
 @pytest.mark.parametrize("seed", FUZZ_SEEDS)
@@ -377,9 +378,24 @@ def test_fuzz_scenes_solve_with_closed_books(seed):
     case = pb.random_case(seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pb.ValidityWarning)
-        r = pb.simulate(case.scene, case.t1, model="moments", n_save=2)
+        r = pb.simulate(case.scene, case.t1, model="moments", n_save=2, max_steps=2**17)
     leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(r.state)]
     assert all(np.all(np.isfinite(x)) for x in leaves)
     put_in = float(np.sum(np.asarray(r.input_work[-1])))
     assert abs(float(r.balance_error[-1])) <= 1e-12 * put_in
     assert np.all(np.asarray(r.collision_work[-1]) >= 0)
+
+
+def test_a_second_moment_gone_indefinite_is_refused():
+    """Fuzz scene 42: a band of 2.28–8.35 Hz above both resonances (1.24 and 0.43 Hz) and light
+    damping (η = 0.009). The input term Q = −(A C_lin + C_lin Aᵀ) is indefinite there; the
+    Lyapunov transient from rest drives ⟨u₂²⟩ below zero, it has not recovered by t1 = 9.9 s
+    (impacts or not: the same with gaps of 1 km), and the solve is refused, naming the variance,
+    instead of returned (docs/model.md § 11.7)."""
+    import warnings
+
+    case = pb.random_case(42)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pb.ValidityWarning)
+        with pytest.raises(pb.SolveError, match="left its domain at t = 9.877 s: oscillator 2's displacement variance is negative"):
+            pb.simulate(case.scene, case.t1, model="moments", n_save=2)

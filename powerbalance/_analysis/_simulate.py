@@ -118,13 +118,17 @@ def _domain_message(model, y, t: float | None) -> str | None:
     worst, where = model.negative_variance(y)
     if worst >= -DOMAIN_TOLERANCE:
         return None
-    when = "" if t is None else f" by t = {t:.4g} s"
+    when = "" if t is None else f" at t = {t:.4g} s"
     return (f"the second-moment model left its domain{when}: {where} is negative ({worst:.2g} of the largest); "
             f"its input term is not positive on this scene's band, or a pair sticks (docs/model.md § 11.7)")
 
 
 def _check_domain(model, sol) -> None:
-    message = _domain_message(model, sol.ys, float(sol.ts[-1]))
+    """The final state only: the Lyapunov transient from rest under an input term that is not
+    positive can dip below zero early and recover (docs/model.md § 11.7); a final second moment
+    that is not positive is not a result."""
+    final = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+    message = _domain_message(model, final, float(sol.ts[-1]))
     if message is not None:
         raise SolveError(message, reason="domain")
 

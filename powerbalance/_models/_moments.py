@@ -279,6 +279,13 @@ class MomentBalance(eqx.Module):
             density = truncated_density(level, sxx)
         else:
             density = jnp.exp(-0.5 * level * level / sxx) / jnp.sqrt(2 * jnp.pi * sxx)  # p_x(Δ)
+        # The closure is a distribution only where S is positive definite: 1 − ρ² = det S/(S_xx S_ẋẋ)
+        # > 0. Below _DEFINITE (a correlation of x and ẋ beyond 0.995, far from any state of a
+        # row from rest, where 1 − ρ² ≥ 1/4) the impacts are switched off by a C¹ ramp, and the
+        # free row relaxes the pair back towards its positive stationary covariance.
+        definite = (cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]) / (sxx * svv)
+        ramp = jnp.clip(definite / _DEFINITE, 0.0, 1.0)
+        density = density * ramp * ramp * (3 - 2 * ramp)
         a = mu_c / sd_c
         big_phi, small_phi = ndtr(a), jnp.exp(-0.5 * a * a) / jnp.sqrt(2 * jnp.pi)
         # ∫₀^∞ Vʲ N(V; μ_c, s_c²) dV, j = 1, 2, 3 (truncated-normal moments)
@@ -438,3 +445,4 @@ def truncated_density(distance: Array, variance: Array) -> Array:
 # crossing speed at 10⁻¹² of the relative velocity's (it vanishes only for a degenerate S).
 _FLOOR = 1e-20
 _CONDITIONAL_FLOOR = 1e-12
+_DEFINITE = 1e-2

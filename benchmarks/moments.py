@@ -13,7 +13,7 @@ n, and the robustness fuzz set.
    non-finite values, books.
 
 Writes ``benchmarks/results/moments_cost.csv``, ``moments_band.csv``, ``moments_scaling.csv``,
-``moments_fuzz.json`` and ``moments_machine.txt``.
+``moments_fuzz.csv`` / ``.json`` and ``moments_machine.txt``.
 """
 
 from __future__ import annotations
@@ -116,18 +116,32 @@ def scaling(repeats: int) -> list[dict]:
     return out
 
 
-def fuzz(count: int) -> dict:
+def fuzz(count: int, budget_s: float = float("inf")) -> dict:
+    """The first ``count`` fuzz scenes (or as many as ``budget_s`` seconds allow), one line each
+    to ``moments_fuzz.csv`` as they finish."""
     failures, non_finite, worst_books, steps = [], [], 0.0, []
     start = time.perf_counter()
+    log = open(RESULTS / "moments_fuzz.csv", "w", newline="")
+    out = csv.writer(log)
+    out.writerow(["seed", "n", "t1", "outcome", "steps", "wall_s", "message"])
+    done = 0
     for seed in range(count):
+        if time.perf_counter() - start > budget_s:
+            break
+        done += 1
         case = pb.random_case(seed)
+        tic = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
                 r = pb.simulate(case.scene, case.t1, model="moments", n_save=2)
             except pb.SolveError as error:
-                failures.append({"seed": seed, "error": str(error)[:200]})
+                failures.append({"seed": seed, "error": str(error)[-220:]})
+                out.writerow([seed, case.scene.n, case.t1, "refused" if "domain" in str(error) else "failed", "", time.perf_counter() - tic, str(error)[-220:]])
+                log.flush()
                 continue
+        out.writerow([seed, case.scene.n, case.t1, "ok", r.steps, time.perf_counter() - tic, ""])
+        log.flush()
         final = np.concatenate([np.ravel(np.asarray(x)) for x in jax.tree_util.tree_leaves(r.state)])
         if not np.all(np.isfinite(final)):
             non_finite.append(seed)
@@ -135,7 +149,8 @@ def fuzz(count: int) -> dict:
         put_in = float(np.sum(np.asarray(r.input_work[-1])))
         worst_books = max(worst_books, abs(float(r.balance_error[-1])) / max(put_in, 1e-300))
         steps.append(r.steps)
-    return {"scenes": count, "failures": failures, "non_finite": non_finite, "worst_relative_books": worst_books,
+    log.close()
+    return {"scenes": done, "failures": failures, "non_finite": non_finite, "worst_relative_books": worst_books,
             "steps_p50_p90_p99": [float(np.percentile(steps, q)) for q in (50, 90, 99)], "wall_s": time.perf_counter() - start}
 
 
@@ -150,6 +165,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--fuzz", type=int, default=300)
+    parser.add_argument("--fuzz-budget", type=float, default=float("inf"), help="seconds for the fuzz set")
     parser.add_argument("--only", nargs="*", default=["cost", "band", "scaling", "fuzz"])
     args = parser.parse_args()
     RESULTS.mkdir(exist_ok=True)
@@ -162,7 +178,7 @@ def main() -> None:
     if "scaling" in args.only:
         _write("moments_scaling.csv", scaling(args.repeats))
     if "fuzz" in args.only:
-        result = fuzz(args.fuzz)
+        result = fuzz(args.fuzz, args.fuzz_budget)
         (RESULTS / "moments_fuzz.json").write_text(json.dumps(result, indent=1))
         print(json.dumps(result, indent=1))
 

@@ -2,7 +2,9 @@
 
 A collision-averaged power balance (one oscillator per building; the oscillator energies and the
 difference phases of neighbouring pairs as the only dynamic variables), after "Energy dissipation
-prediction in a line of colliding oscillators". Equations: ``docs/model.md``.
+prediction in a line of colliding oscillators" (``model="paper"``, the default), and a second
+model, the row's second moment drained by impacts (``model="moments"``), much closer to direct
+time histories (``docs/model.md`` § 11.5). Equations: ``docs/model.md``.
 """
 
 import jax as _jax

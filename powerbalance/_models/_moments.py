@@ -9,8 +9,9 @@ impacts M follows the Lyapunov equation of the row with the input term Q that ma
 stationary covariance of the contact-free row, C_lin (the frequency integral of the delayed
 input through each oscillator's receptance), its fixed point. An impact of pair r is an
 instantaneous, momentum-conserving velocity jump of restitution ε; impacts arrive at Rice's
-rate of up-crossings of the gap by the relative displacement xᵣ = uᵣ − uᵣ₊₁, with the
-Gaussian closure for the crossing speed. Every relation, choice and its evidence:
+rate of up-crossings of the gap by the relative displacement xᵣ = uᵣ − uᵣ₊₁, its density at
+the gap that of a Gaussian cut at the gap (``closure="truncated"``) or uncut (``"gaussian"``),
+the crossing speed conditionally Gaussian. Every relation, choice and its evidence:
 ``docs/model.md`` § 11.
 
 The books close as a linear invariant: the stored energy Σ ½(kᵣMᵤᵤ + mᵣMᵥᵥ) is linear in M, and

@@ -181,14 +181,20 @@ def plot_models(rows: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 3.8), constrained_layout=True, gridspec_kw={"width_ratios": [3, 1]})
+    lo, hi = 1e-2, 1e3  # ratios beyond are drawn at the edge as triangles
     for i, (key, r) in enumerate(rows.items()):
         for name, colour, dx in (("paper", "C0", -0.15), ("moments", "C3", 0.15)):
             ratio = np.asarray(r["models"][name]["ratio"], dtype=float)
-            ax.plot(np.full(ratio.size, i + dx), ratio, "o", ms=3.5, color=colour, alpha=0.8,
+            inside = (ratio >= lo) & (ratio <= hi)
+            ax.plot(np.full(int(inside.sum()), i + dx), ratio[inside], "o", ms=3.5, color=colour, alpha=0.8,
                     label=("paper model" if name == "paper" else "second-moment model") if i == 0 else None)
+            for edge, marker in ((lo, "v"), (hi, "^")):
+                out = (ratio < lo) if edge == lo else (ratio > hi)
+                ax.plot(np.full(int(out.sum()), i + dx), np.full(int(out.sum()), edge), marker, ms=5, color=colour)
     ax.axhspan(1 / 1.25, 1.25, color="0.85", zorder=0)
     ax.axhline(1.0, color="0.4", lw=0.8)
     ax.set_yscale("log")
+    ax.set_ylim(lo / 1.5, hi * 1.5)
     ax.set_xticks(range(len(rows)))
     ax.set_xticklabels([k.replace("validation_", "v") for k in rows], rotation=90, fontsize=7)
     ax.set_ylabel("collision work per pair, model / direct")

@@ -24,7 +24,7 @@ DISPLACEMENTS = ("relative", "absolute")
 def damping_coefficient(scene: Scene) -> Float[Array, " n"]:
     """cᵣ = ηᵣkᵣ/ωᵣ = ηᵣ√(kᵣmᵣ) (N s/m): the viscous damper that dissipates, at resonance, what
     the loss factor ηᵣ does (eq. 3a: ηωE per unit time)."""
-    return scene.loss_factor * scene.stiffness / osc.natural_frequency(scene.mass, scene.stiffness)
+    return osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor)
 
 
 def dashpot_restitution(zeta: Float[ArrayLike, " p"], contact_law: ContactLaw = "no_tension") -> Float[Array, " p"]:

@@ -56,8 +56,8 @@ class MomentState(eqx.Module):
 
 # Gauss–Legendre quadrature of the stationary covariance: GL_NODES nodes on each panel between
 # breakpoints at ωᵣ(1 ± ζᵣ4ʲ), j < PEAK_LEVELS, of both oscillators of a block, and UNIFORM_PANELS
-# equal panels over the band (for the delay factor's oscillation). Converged to 1e-12 relative on
-# the presets and the validation rows (tests/test_moments.py doubles every count).
+# equal panels over the band (for the delay factor's oscillation). tests/test_moments.py checks it
+# against scipy's adaptive quad, and against the closed-form Lyapunov solution, to 1e-8.
 QUADRATURE = {"GL_NODES": 16, "PEAK_LEVELS": 10, "UNIFORM_PANELS": 32}
 
 
@@ -88,7 +88,7 @@ def stationary_covariance(scene: Scene, bandwidth: int, quadrature: dict | None 
     n, b = scene.n, bandwidth
     x, w = _gauss_legendre(q["GL_NODES"])
     omega = osc.natural_frequency(scene.mass, scene.stiffness)
-    rate = (scene.loss_factor * scene.stiffness / omega) / scene.mass  # cᵣ/mᵣ
+    rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass  # cᵣ/mᵣ
     zeta = 0.5 * rate / omega
     delay = arrival_delays(scene)
     lo, hi = 2 * jnp.pi * scene.band[0], 2 * jnp.pi * scene.band[1]
@@ -135,9 +135,9 @@ def flip(m: Float[Array, "d n 2 2"], b: int) -> Float[Array, "d n 2 2"]:
 
 @functools.lru_cache(maxsize=64)
 def _pair_index(n: int, b: int) -> tuple[np.ndarray, ...]:
-    """Gather indices into the padded band of C for G[j, p] = Cov(z_{p+j}, z_p − z_{p+1}),
-    j = −b … b + 1: the blocks (p + j, p) and (p + j, p + 1), at k = −j and k = 1 − j, and the
-    masks of the entries inside the row and the band."""
+    """Gather indices into the band of C for G[j, p] = Cov(z_{p+j}, z_p − z_{p+1}), j = −b … b + 1:
+    the band rows of the blocks (p + j, p) and (p + j, p + 1) (k = −j and k = 1 − j) with the masks
+    of those inside the band, the mask of p + j inside the row, and p + j clipped to it."""
     j = np.arange(-b, b + 2)[:, None]
     p = np.arange(n - 1)[None, :]
     s = p + j
@@ -145,8 +145,7 @@ def _pair_index(n: int, b: int) -> tuple[np.ndarray, ...]:
     k1, k2 = -j + 0 * p, 1 - j + 0 * p
     ok1 = inside & (np.abs(k1) <= b)
     ok2 = inside & (np.abs(k2) <= b)
-    clip_s = np.clip(s, 0, n - 1)
-    return (np.clip(k1 + b, 0, 2 * b), clip_s, ok1, np.clip(k2 + b, 0, 2 * b), clip_s, ok2, inside, clip_s)
+    return np.clip(k1 + b, 0, 2 * b), ok1, np.clip(k2 + b, 0, 2 * b), ok2, inside, np.clip(s, 0, n - 1)
 
 
 def _outer_v(left: Array, right: Array) -> Array:
@@ -167,6 +166,7 @@ class MomentBalance(eqx.Module):
 
     scene: Scene
     stationary: Float[Array, "d n 2 2"]  # C_lin, the stationary covariance without contacts
+    input_term: Float[Array, "d n 2 2"]  # Q = −(A C_lin + C_lin Aᵀ), once per model (every rate uses it)
     bandwidth: int = eqx.field(static=True)
     closure: str = eqx.field(static=True)
 
@@ -183,6 +183,8 @@ class MomentBalance(eqx.Module):
         self.scene = scene
         self.bandwidth = b
         self.stationary = stationary_covariance(scene, b) if stationary is None else stationary
+        # the input that makes C_lin the fixed point of the free row
+        self.input_term = -self._free_rate(self.stationary)
 
     # -- constants ----------------------------------------------------------------------------------
     @property
@@ -193,7 +195,7 @@ class MomentBalance(eqx.Module):
     def damping(self) -> Float[Array, " n"]:
         """cᵣ = ηᵣkᵣ/ωᵣ (N s/m), the direct simulator's dashpot."""
         s = self.scene
-        return s.loss_factor * s.stiffness / self.omega
+        return osc.viscous_damping(s.mass, s.stiffness, s.loss_factor)
 
     @property
     def drift(self) -> Float[Array, " n 2 2"]:
@@ -207,11 +209,6 @@ class MomentBalance(eqx.Module):
         b, a = self.bandwidth, self.drift
         a_t = jnp.swapaxes(a, -1, -2)
         return jnp.stack([a @ m[b + k] + m[b + k] @ shift(a_t, k) for k in range(-b, b + 1)])
-
-    @property
-    def input_term(self) -> Float[Array, "d n 2 2"]:
-        """Q = −(A C_lin + C_lin Aᵀ): the input that makes C_lin the fixed point of the free row."""
-        return -self._free_rate(self.stationary)
 
     @property
     def restitution(self) -> Float[Array, " n-1"]:
@@ -239,10 +236,9 @@ class MomentBalance(eqx.Module):
     def relative_moments(self, y: MomentState) -> tuple[Array, Array]:
         """⟨xᵣ²⟩ and ⟨ẋᵣ²⟩ (raw second moments) of each pair's relative motion."""
         b = self.bandwidth
-        m = y.second_moment
-        d0, d1 = m[..., b, :, :, :], m[..., b + 1, :-1, :, :] if b >= 1 else None
-        if d1 is None:
+        if b < 1:
             raise ValueError("relative_moments: needs bandwidth >= 1")
+        d0, d1 = y.second_moment[..., b, :, :, :], y.second_moment[..., b + 1, :-1, :, :]
         rel = d0[..., :-1, :, :] + d0[..., 1:, :, :] - d1 - jnp.swapaxes(d1, -1, -2)
         return rel[..., 0, 0], rel[..., 1, 1]
 
@@ -263,9 +259,9 @@ class MomentBalance(eqx.Module):
         m_i = pair.interaction_mass(s.mass)
         mu_shift = jnp.stack([shift(mu, k) for k in range(-b, b + 1)])  # [b + k, r] = μ_{r+k}
         c = m - mu[None, :, :, None] * mu_shift[:, :, None, :]  # centred blocks
-        k1, s1, ok1, k2, s2, ok2, inside, s_idx = _pair_index(n, b)
+        k1, ok1, k2, ok2, inside, s_idx = _pair_index(n, b)
         # G[j, r] = Cov(z_{r+j}, (x_r, ẋ_r)) = C(r+j, r) − C(r+j, r+1), j = −b … b + 1.
-        g = jnp.where(ok1[..., None, None], c[k1, s1], 0.0) - jnp.where(ok2[..., None, None], c[k2, s2], 0.0)
+        g = jnp.where(ok1[..., None, None], c[k1, s_idx], 0.0) - jnp.where(ok2[..., None, None], c[k2, s_idx], 0.0)
         cov = g[b] - g[b + 1]  # S = Cov((x, ẋ)), from the same numbers as G (the books use it)
         mean = mu[:-1] - mu[1:]  # (μ_x, μ_ẋ)
         scale = s.gap * s.gap
@@ -334,9 +330,9 @@ class MomentBalance(eqx.Module):
         s, b, n = self.scene, self.bandwidth, self.scene.n
         m = 0.5 * (y.second_moment + flip(y.second_moment, b))
         mu = y.mean
-        dm = self._free_rate(m) + self.input_term
-        dmu = jnp.einsum("rij,rj->ri", self.drift, mu)
         q = self.input_term
+        dm = self._free_rate(m) + q
+        dmu = jnp.einsum("rij,rj->ri", self.drift, mu)
         d_input = 0.5 * (s.stiffness * q[b, :, 0, 0] + s.mass * q[b, :, 1, 1])
         d_internal = self.damping * m[b, :, 1, 1]
         if n == 1:

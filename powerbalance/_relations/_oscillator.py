@@ -31,6 +31,15 @@ def input_power(
     return jnp.where(inside, mass * psd / 4, 0.0)
 
 
+def viscous_damping(
+    mass: Float[Array, " n"], stiffness: Float[Array, " n"], loss_factor: Float[Array, " n"]
+) -> Float[Array, " n"]:
+    """cᵣ = ηᵣkᵣ/ωᵣ = ηᵣ√(kᵣmᵣ) (N s/m): the viscous damper that dissipates, at resonance, what
+    the loss factor ηᵣ does (eq. 3a: ηωE per unit time). The direct simulator's dashpot and the
+    second-moment model's."""
+    return loss_factor * stiffness / natural_frequency(mass, stiffness)
+
+
 def free_dissipation(
     loss_factor: Float[Array, " n"], omega: Float[Array, " n"], energy: Float[Array, " n"]
 ) -> Float[Array, " n"]:

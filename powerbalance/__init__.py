@@ -22,6 +22,7 @@ from ._result import Result as Result  # noqa: E402
 from ._scene import Scene as Scene, ValidityWarning as ValidityWarning  # noqa: E402
 from ._analysis._simulate import DEFAULT_SOLVER as DEFAULT_SOLVER, WIDTH_TOLERANCE as WIDTH_TOLERANCE, simulate as simulate  # noqa: E402
 from ._analysis._simulate import step_budget as step_budget  # noqa: E402
+from ._analysis._sweep import sweep as sweep  # noqa: E402
 from ._analysis._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity  # noqa: E402
 from ._analysis._design import Design as Design, design as design  # noqa: E402
 from ._cases import HardCase as HardCase, hard_cases as hard_cases  # noqa: E402
@@ -79,6 +80,7 @@ __all__ = [
     "random_scene",
     "sensitivity",
     "simulate",
+    "sweep",
     "simulate_direct",
     "simulate_opensees",
     "trend",

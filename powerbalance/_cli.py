@@ -1,10 +1,11 @@
-"""Command line: ``powerbalance run``, ``sensitivity``, ``design``, ``validate`` and ``presets``."""
+"""Command line: ``powerbalance run``, ``sweep``, ``sensitivity``, ``design``, ``validate`` and ``presets``."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import sys
 import warnings
 
@@ -27,6 +28,22 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--refinement", type=int, default=None, help="paper scheme: K, steps of dt/K (default 1)")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     run.add_argument("--plot", metavar="FILE.png", help="write the paper's Figs. 7-9 as one PNG")
+    sw = sub.add_parser("sweep", help="solve a grid of scenes (vmapped chunks), write a labelled Dataset")
+    sw.add_argument("scene", nargs="?", help="scene TOML file (the base of the grid)")
+    sw.add_argument("--preset", help="a built-in scene (default: reference)")
+    sw.add_argument("--vary", action="append", default=[], metavar="FIELD=SPEC",
+                    help="a swept field: FIELD=start:stop:count (linear), FIELD=start:stop:count:log, or FIELD=v1,v2,...; "
+                         "repeat for a Cartesian grid (e.g. --vary gap=0.005:0.3:64 --vary contact_stiffness=10:1e4:32:log)")
+    sw.add_argument("--t1", type=float, default=12.0, help="final time in s (default 12)")
+    sw.add_argument("--model", default="paper", choices=["paper", "moments"], help="paper (default) or moments")
+    sw.add_argument("--solver", default=None, help="an adaptive solver (default: the model's own)")
+    sw.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance (default 1e-8)")
+    sw.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
+    sw.add_argument("--chunk-size", type=int, default=64, help="scenes per vmapped solve (default 64)")
+    sw.add_argument("--order", default="pilot", help="pilot (default: ranked by a coarse solve's steps), given, or a scene field")
+    sw.add_argument("--output", metavar="FILE", help="write the Dataset: FILE.nc (netCDF), FILE.zarr (streamed) or FILE.csv")
+    sw.add_argument("--plot", metavar="FILE.png", help="collision work per pair: a heatmap (two axes) or lines (one axis)")
+    sw.add_argument("--json", action="store_true", help="print one JSON object")
     sens = sub.add_parser("sensitivity", help="Jacobian of the work at t1 with respect to scene fields")
     sens.add_argument("scene", nargs="?", help="scene TOML file")
     sens.add_argument("--preset", help="a built-in scene (default: reference)")
@@ -59,7 +76,50 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--json", action="store_true", help="print one JSON object")
     val.add_argument("--plot", metavar="FILE.png", help="collision work per pair, direct against the model")
     sub.add_parser("presets", help="list the built-in scenes")
+    for command in sub.choices.values():
+        command.add_argument("--no-cache", action="store_true",
+                             help="do not use the persistent compilation cache (see POWERBALANCE_CACHE)")
     return p
+
+
+# The persistent compilation cache of the command line: a second `powerbalance run` in a new
+# process loads its compiled solve from disk instead of compiling it again. Location:
+# $POWERBALANCE_CACHE, else $XDG_CACHE_HOME/powerbalance/jax, else ~/.cache/powerbalance/jax;
+# POWERBALANCE_CACHE=off (or --no-cache) turns it off.
+CACHE_OFF = ("off", "0", "no", "none", "false")
+
+
+def cache_dir() -> str | None:
+    """Where the command line keeps compiled solves (None: off)."""
+    value = os.environ.get("POWERBALANCE_CACHE")
+    if value is not None:
+        return None if value.strip().lower() in CACHE_OFF or not value.strip() else os.path.expanduser(value)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "powerbalance", "jax")
+
+
+def _use_cache(off: bool) -> None:
+    path = None if off else cache_dir()
+    if path is None:
+        return
+    import jax
+
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    # JAX keeps no program with a host callback in the cache, and equinox's runtime checks are
+    # host callbacks unless EQX_ON_ERROR says otherwise. The only ones traced into a solve are
+    # diffrax's checks of the saved times, which the command line's inputs pass by construction
+    # (simulate and sweep check them before anything is traced); under "nan" a failed check would
+    # give NaN, which the device-side finiteness check of every solve turns into a SolveError.
+    # An EQX_ON_ERROR set by the user is left as it is.
+    if "EQX_ON_ERROR" not in os.environ:
+        import equinox._errors as errors
+
+        if getattr(errors, "EQX_ON_ERROR", None) == "raise":
+            errors.EQX_ON_ERROR = "nan"
+    # every compile is worth keeping: the solves compile in seconds, each cached entry loads in milliseconds
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def _table(summary: dict) -> str:
@@ -126,6 +186,83 @@ def _run(args) -> int:
         from ._plot import plot_result
 
         plot_result(result, args.plot)
+        if not args.json:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
+def _spec(text: str):
+    """The values of one ``--vary FIELD=SPEC``."""
+    import numpy as np
+
+    field, sep, spec = text.partition("=")
+    field = field.strip().replace("-", "_")
+    if not sep or not field or not spec:
+        raise ValueError(f"--vary: expected FIELD=start:stop:count[:log] or FIELD=v1,v2,..., got {text!r}")
+    try:
+        if ":" in spec:
+            parts = spec.split(":")
+            if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] not in ("log", "lin")):
+                raise ValueError
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+            if count < 1:
+                raise ValueError
+            if len(parts) == 4 and parts[3] == "log":
+                if start <= 0 or stop <= 0:
+                    raise ValueError(f"--vary {field}: a log axis needs start and stop > 0, got {spec!r}")
+                return field, np.geomspace(start, stop, count)
+            return field, np.linspace(start, stop, count)
+        return field, np.array([float(v) for v in spec.split(",")])
+    except ValueError as error:
+        if str(error).startswith("--vary"):
+            raise
+        raise ValueError(f"--vary {field}: expected start:stop:count[:log] or v1,v2,..., got {spec!r}") from None
+
+
+def _sweep(args) -> int:
+    import numpy as np
+
+    from ._analysis._sweep import sweep
+
+    scene = _scene(args)
+    if not args.vary:
+        raise ValueError("--vary: give at least one swept field, e.g. --vary gap=0.005:0.3:64")
+    axes = dict(_spec(v) for v in args.vary)
+    if len(axes) != len(args.vary):
+        raise ValueError("--vary: each field once")
+    ds = sweep(scene, args.t1, model=args.model, solver=args.solver, rtol=args.rtol, atol=args.atol,
+               chunk_size=args.chunk_size, order=args.order, output=args.output,
+               progress=not args.json and sys.stderr.isatty(), **axes)
+    status = np.asarray(ds["status"].values).ravel()
+    total = np.asarray(ds["total_collision_work"].values).ravel()
+    attrs = ds.attrs
+    summary = {
+        "scene": scene.name, "model": attrs["model"], "solver": attrs["solver"], "t1": args.t1,
+        "axes": {k: [float(np.min(v)), float(np.max(v)), int(len(v))] for k, v in axes.items()},
+        "scenes": int(status.size), "failed": int(np.sum(status != 0)),
+        "status_counts": {str(k): int(np.sum(status == k)) for k in np.unique(status)},
+        "total_collision_work_range": [float(np.nanmin(total)), float(np.nanmax(total))] if np.any(np.isfinite(total)) else None,
+        "wall_time_s": float(attrs["wall_time_s"]), "scenes_per_s": float(attrs["scenes_per_s"]),
+        "imbalance": float(attrs["imbalance"]), "chunks": int(attrs["chunks"]), "output": args.output,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"scene {scene.name}  t1 = {args.t1:g} s  model {attrs['model']}  solver {attrs['solver']}")
+        for k, (lo, hi, count) in summary["axes"].items():
+            print(f"  {k:<20} {count} values, {lo:g} ... {hi:g}")
+        print(f"\nscenes              {summary['scenes']} ({summary['failed']} failed)")
+        if summary["total_collision_work_range"]:
+            lo, hi = summary["total_collision_work_range"]
+            print(f"total collision work {lo:.6g} ... {hi:.6g} J")
+        print(f"wall time           {summary['wall_time_s']:.3g} s ({summary['scenes_per_s']:.4g} scenes/s, including compilation)")
+        print(f"chunks              {summary['chunks']} (imbalance {summary['imbalance']:.3g})")
+        if args.output:
+            print(f"Dataset written to {args.output}")
+    if args.plot:
+        from ._plot import plot_sweep
+
+        plot_sweep(ds, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
     return 0
@@ -221,8 +358,11 @@ def main(argv: list[str] | None = None) -> int:
     if command == "run" and args.command is None:
         args = _parser().parse_args(["run"])
     try:
+        _use_cache(getattr(args, "no_cache", False))
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            if command == "sweep":
+                return _sweep(args)
             if command == "presets":
                 from ._io import preset, preset_names
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from ._result import Result
 
-__all__ = ["plot_result", "plot_validation"]
+__all__ = ["plot_result", "plot_sweep", "plot_validation"]
 
 
 def plot_result(result: Result, path: str | Path) -> Path:
@@ -78,3 +78,64 @@ def plot_validation(validations, path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def plot_sweep(ds, path: str | Path) -> Path:
+    """The collision work of each pair over a sweep (``pb.sweep``'s Dataset): a heatmap per pair
+    over two swept axes, or one line per pair over one axis (log scales where the axis spans more
+    than a decade). Failed scenes are blank."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lane_dims = [d for d in ds["collision_work"].dims if d not in ("pair", "time")]
+    if len(lane_dims) not in (1, 2) or "time" in ds["collision_work"].dims:
+        raise ValueError(f"plot: draws a sweep over one or two axes without histories, got axes {lane_dims}")
+    work = ds["collision_work"].where(ds["status"] == 0)
+    pairs = ds["pair"].values
+    span = lambda v: np.all(v > 0) and np.max(v) / np.min(v) > 10  # noqa: E731
+    if len(lane_dims) == 1:
+        x = np.asarray(ds[lane_dims[0]].values, float)
+        fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+        for p in pairs:
+            ax.plot(x, work.sel(pair=p).values, marker="o", ms=3, label=f"pair {p}-{p + 1}")
+        ax.plot(x, work.sum("pair", min_count=1).values, color="k", lw=2, label="row")
+        ax.set_xlabel(_axis_label(ds, lane_dims[0]))
+        ax.set_ylabel(f"collision work at t1 (J)")
+        if span(x):
+            ax.set_xscale("log")
+        ax.legend(fontsize=8)
+        ax.set_title(f"{ds.attrs.get('model', '')} model, {len(x)} scenes")
+    else:
+        ydim, xdim = lane_dims
+        x, y = np.asarray(ds[xdim].values, float), np.asarray(ds[ydim].values, float)
+        cols = min(len(pairs), 3)
+        rows = int(np.ceil(len(pairs) / cols))
+        fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
+        values = work.transpose(ydim, xdim, "pair").values
+        finite = values[np.isfinite(values) & (values > 0)]
+        norm = matplotlib.colors.LogNorm(finite.min(), finite.max()) if finite.size and finite.max() / finite.min() > 100 else None
+        for k, p in enumerate(pairs):
+            ax = axes[k // cols][k % cols]
+            mesh = ax.pcolormesh(x, y, values[:, :, k], shading="nearest", norm=norm, cmap="viridis")
+            ax.set_title(f"pair {p}-{p + 1}", fontsize=10)
+            ax.set_xlabel(_axis_label(ds, xdim))
+            ax.set_ylabel(_axis_label(ds, ydim))
+            if span(x):
+                ax.set_xscale("log")
+            if span(y):
+                ax.set_yscale("log")
+            fig.colorbar(mesh, ax=ax, label="collision work (J)")
+        for k in range(len(pairs), rows * cols):
+            axes[k // cols][k % cols].axis("off")
+        fig.suptitle(f"collision work at t1, {ds.attrs.get('model', '')} model, {len(x)} × {len(y)} scenes")
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _axis_label(ds, dim: str) -> str:
+    units = ds[dim].attrs.get("units", "")
+    return f"{dim} ({units})" if units and units != "1" else dim

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+import jax
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, PyTree
 
@@ -21,4 +22,8 @@ def flat_field(
     def field(t, y, args):
         return ravel_pytree(vector_field(t, unravel(y), args))[0]
 
-    return field
+    # Jitted, so that the dozens of places a solve evaluates it (every stage of both methods of
+    # solver="auto", the Jacobian's products, the stiffness probe) trace it once: tracing the
+    # paper model's rates took 0.14 s each time, 38 times in one solve, 5 of its 11 s of tracing.
+    # The compiled program is the same (XLA inlines the call).
+    return jax.jit(field)

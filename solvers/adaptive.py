@@ -20,7 +20,7 @@ from .auto import solve_auto
 from .mesh_adjoint import explicit_tableau, final_state_mesh_adjoint
 from .rosenbrock import AbstractRosenbrock, Rodas4, Rodas5P
 
-__all__ = ["METHODS", "SOLVERS", "final_state_adaptive", "is_explicit", "solve_adaptive"]
+__all__ = ["METHODS", "SOLVERS", "controller", "final_state_adaptive", "integrate", "is_explicit", "solve_adaptive", "stop_error", "evaluations"]
 
 def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
     """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
@@ -70,7 +70,6 @@ def _flat(vector_field, y0):
     return diffrax.ODETerm(flat_field(vector_field, unravel)), flat0, unravel
 
 
-@eqx.filter_jit
 def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
     term, flat0, unravel = _flat(vector_field, y0)
     sol = diffrax.diffeqsolve(
@@ -89,12 +88,36 @@ def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
     return sol.ts[0], jax.vmap(unravel)(sol.ys[0]), sol.result, stats
 
 
-@eqx.filter_jit
 def _auto_solve(vector_field, y0, ts, controller, max_steps, sparsity):
     term, flat0, unravel = _flat(vector_field, y0)
     sol_ts, ys, result, stats = solve_auto(term, flat0, ts, controller, max_steps, sparsity)
     stats = {**stats, "y_reached": unravel(stats["y_reached"])}
     return sol_ts, jax.vmap(unravel)(ys), result, stats
+
+
+def controller(rtol, atol, pcoeff=0.0, icoeff=1.0, dcoeff=0.0, dtmin=None) -> diffrax.PIDController:
+    """diffrax's PID step-size controller with every coefficient an array: traced, so that one
+    compile serves every value (and a vmapped solve can take one per lane)."""
+    return diffrax.PIDController(
+        rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float), pcoeff=jnp.asarray(pcoeff, float),
+        icoeff=jnp.asarray(icoeff, float), dcoeff=jnp.asarray(dcoeff, float),
+        dtmin=None if dtmin is None else jnp.asarray(dtmin, float),
+        force_dtmin=False,
+    )
+
+
+def integrate(vector_field, y0, ts, method: str, controller: diffrax.PIDController, max_steps: int,
+              sparsity: Sparsity | None = None, dt0: float | None = None):
+    """The traceable adaptive solve behind :func:`solve_adaptive` (no checks, no host transfer):
+    the saved times (inf where not reached), the saved states, diffrax's result and the step
+    statistics with ``t_reached`` and ``y_reached``. It can be jitted and vmapped as a whole
+    (``powerbalance``'s compiled scene solves and sweeps do both)."""
+    if method == "auto":
+        return _auto_solve(vector_field, y0, ts, controller, int(max_steps), sparsity)
+    return _diffeqsolve(vector_field, y0, ts, _solver(method, sparsity), controller, dt0, int(max_steps))
+
+
+_integrate = eqx.filter_jit(integrate)
 
 
 def final_state_adaptive(
@@ -176,38 +199,13 @@ def solve_adaptive(
     ts = jnp.asarray(ts, dtype=float)
     if sparsity is not None and not isinstance(sparsity, Sparsity):
         sparsity = Sparsity(sparsity)
-    # Tolerances and coefficients as arrays: traced, so that one compile serves every value.
-    controller = diffrax.PIDController(
-        rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float), pcoeff=jnp.asarray(pcoeff, float),
-        icoeff=jnp.asarray(icoeff, float), dcoeff=jnp.asarray(dcoeff, float),
-        dtmin=None if dtmin is None else jnp.asarray(dtmin, float),
-        force_dtmin=False,
-    )
-    if method == "auto":
-        sol_ts, sol_ys, result, sol_stats = _auto_solve(vector_field, y0, ts, controller, int(max_steps), sparsity)
-    else:
-        solver = _solver(method, sparsity)
-        sol_ts, sol_ys, result, sol_stats = _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, int(max_steps))
+    ctrl = controller(rtol, atol, pcoeff, icoeff, dcoeff, dtmin)
+    sol_ts, sol_ys, result, sol_stats = _integrate(vector_field, y0, ts, method, ctrl, int(max_steps), sparsity, dt0)
     ok = result == diffrax.RESULTS.successful
     t_reached, y_reached = float(sol_stats.pop("t_reached")), sol_stats.pop("y_reached")
     stats = {k: int(v) for k, v in sol_stats.items() if jnp.ndim(v) == 0}
     if not bool(ok):
-        reached = np.isfinite(np.asarray(sol_ts))
-        wanted = np.asarray(ts)
-        k = int(reached.sum())
-        if k == 0:
-            where = f"before {wanted[min(1, wanted.size - 1)]:.6g} s, nothing saved"
-        elif k < wanted.size:
-            where = f"between the saved times {wanted[k - 1]:.6g} s and {wanted[k]:.6g} s"
-        else:
-            where = "at t1"
-        raise SolveError(
-            f"{method} stopped at t = {t_reached:.6g} s, before t1 = {float(ts[-1]):.6g} s: {_words(result)} "
-            f"({where}; {stats.get('num_accepted_steps', '?')} accepted, "
-            f"{stats.get('num_rejected_steps', '?')} rejected steps, max_steps = {max_steps})",
-            t_reached=t_reached, state=y_reached,
-            reason="max_steps" if result == diffrax.RESULTS.max_steps_reached else _words(result),
-        )
+        raise stop_error(method, result, np.asarray(sol_ts), np.asarray(ts), t_reached, y_reached, stats, max_steps)
     leaves = jax.tree_util.tree_leaves(sol_ys)
     if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
         raise SolveError(f"{method}: the solution holds NaN or infinity although the solver reported success")
@@ -216,11 +214,31 @@ def solve_adaptive(
         ys=sol_ys,
         steps=stats["num_accepted_steps"],
         rejected=stats["num_rejected_steps"],
-        nfev=_evaluations(method, stats, sparsity, sum(np.size(x) for x in jax.tree_util.tree_leaves(y0))),
+        nfev=evaluations(method, stats, sparsity, sum(np.size(x) for x in jax.tree_util.tree_leaves(y0))),
         status=0,
         message="reached t1",
         method=method,
         stats=stats,
+    )
+
+
+def stop_error(method: str, result: diffrax.RESULTS, saved: np.ndarray, wanted: np.ndarray, t_reached: float,
+               y_reached: Any, stats: dict, max_steps: int) -> SolveError:
+    """The :class:`SolveError` of a solve that stopped before t1: why (diffrax's words), when,
+    between which saved times, and how many steps it took."""
+    k = int(np.isfinite(saved).sum())
+    if k == 0:
+        where = f"before {wanted[min(1, wanted.size - 1)]:.6g} s, nothing saved"
+    elif k < wanted.size:
+        where = f"between the saved times {wanted[k - 1]:.6g} s and {wanted[k]:.6g} s"
+    else:
+        where = "at t1"
+    return SolveError(
+        f"{method} stopped at t = {t_reached:.6g} s, before t1 = {float(wanted[-1]):.6g} s: {_words(result)} "
+        f"({where}; {stats.get('num_accepted_steps', '?')} accepted, "
+        f"{stats.get('num_rejected_steps', '?')} rejected steps, max_steps = {max_steps})",
+        t_reached=t_reached, state=y_reached,
+        reason="max_steps" if result == diffrax.RESULTS.max_steps_reached else _words(result),
     )
 
 
@@ -230,7 +248,7 @@ def _words(result: diffrax.RESULTS) -> str:
     return text[text.index("<") + 1 : text.rindex(">")] if "<" in text and text.endswith(">") else text
 
 
-def _evaluations(method: str, stats: dict, sparsity: Sparsity | None, size: int) -> int:
+def evaluations(method: str, stats: dict, sparsity: Sparsity | None, size: int) -> int:
     """Right-hand-side evaluations of a solve of a state of ``size`` components, a Jacobian
     counted as its forward-mode products (one per colour of ``sparsity``, one per component
     without it; a stiffness probe of ``auto`` as one evaluation)."""

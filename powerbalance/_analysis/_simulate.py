@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 import warnings
 from typing import Any
@@ -15,15 +14,19 @@ import numpy as np
 from jaxtyping import ArrayLike, Float
 
 from solvers import (
-    CVODE_METHODS, METHODS, SCIPY_METHODS, PaperScheme, SolveError, Sparsity, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
+    CVODE_METHODS, METHODS, SCIPY_METHODS, PaperScheme, SolveError, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
 )
 
-from .._models._paper import PowerBalance, row_pattern
+from solvers._solution import Solution, check_tolerances
+from solvers.adaptive import evaluations, stop_error
+
+from .._models._paper import PowerBalance
 from .._limits import check_memory
 from .._models._base import AbstractModel, MomentModel, as_model
 from .._result import Result
 from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
 from .._relations._smooth import Regularisation
+from ._program import config_of, row_sparsity, scene_values, solve_scene, widths_of
 
 __all__ = ["simulate", "step_budget", "DEFAULT_SOLVER", "STEPS_PER_CYCLE", "WIDTH_TOLERANCE"]
 
@@ -68,14 +71,6 @@ def _check_size(n: int, saved: int, solver: str, size: int | None = None) -> Non
 STEPS_PER_CYCLE = 1_000
 MIN_STEPS = 2**13
 IMPLICIT_STEPS = 2**22
-
-
-@functools.lru_cache(maxsize=32)
-def row_sparsity(n: int) -> Sparsity:
-    """The Jacobian structure of a row of n oscillators (``PowerBalance.jacobian_sparsity``), with
-    its colouring and ordering, built once per row length: every solve of that length shares it
-    (building it took 1.4 ms at n = 5, a quarter of a warm reference solve, and 0.3 s at n = 500)."""
-    return Sparsity(row_pattern(n))
 
 
 def step_budget(scene: Scene, t1: float, solver: str) -> int:
@@ -258,17 +253,106 @@ def simulate(
     if (solver.startswith("scipy-") or solver.startswith("cvode-") or solver == "paper") and solver_options:
         raise ValueError(f"{next(iter(solver_options))}: not an option of solver={solver!r}")
     _check_size(scene.n, len(ts), solver, state_size(scene.n, spec))
-    if moments:
-        regularisation = None
-        model = spec.bind(anonymous(scene))
-        sparsity = None
+    if phase_drift is None and not moments and spec.phase_drift != 1.0 and solver != "paper":
+        phase_drift = spec.phase_drift
+    if solver in METHODS:
+        budget = step_budget(scene, float(ts[-1]), solver) if max_steps is None else max_steps
+        if not (isinstance(budget, (int, np.integer)) and budget > 0):
+            raise ValueError(f"max_steps: must be a positive integer, got {budget!r}")
+        check_tolerances(rtol, atol)
+        if solver_options:
+            sol, model = _solve_adaptive_options(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift, solver_options)
+        else:
+            sol, model = _solve_compiled(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift)
     else:
-        # The widths as arrays: traced, so that a second width (width_check) reuses the compiled solve.
-        regularisation = jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), spec.regularisation)
-        if phase_drift is None and spec.phase_drift != 1.0 and solver != "paper":
-            phase_drift = spec.phase_drift
-        model = PowerBalance(anonymous(scene), regularisation)
-        sparsity = row_sparsity(scene.n)
+        sol, model = _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0, refinement, rates, phase_drift, phase_update)
+    if moments:
+        _check_domain(model, sol)
+    result = Result(
+        ts=sol.ts,
+        state=sol.ys,
+        model=model,
+        scene=scene,
+        steps=sol.steps,
+        rejected_steps=sol.rejected,
+        rhs_evaluations=sol.nfev,
+        status=sol.status,
+        message=sol.message,
+        solver=sol.method,
+        wall_time=sol.stats.get("wall_time", float("nan")),
+        stiff_steps=int(sol.stats.get("num_stiff_steps", 0)),
+        switches=int(sol.stats.get("num_switches", 0)),
+    )
+    if not moments and (width_check or (width_check is None and result.stiff_steps > 0)):
+        widths = widths_of(spec)
+        finer = eqx.tree_at(lambda r: r.phase_width, widths, widths.phase_width / 10)
+        options = dict(
+            model="paper", solver=solver, rtol=rtol, atol=atol, max_steps=max_steps, ts=ts, energy0=energy0, phase0=phase0,
+            regularisation=finer, refinement=refinement, rates=rates, phase_drift=phase_drift,
+            phase_update=phase_update, width_check=False, **solver_options,
+        )
+        result = _with_width_change(result, scene, t1, options)
+    return result
+
+
+def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, phase_drift):
+    """The adaptive solve through the compiled program (:mod:`._program`): one dispatch, the
+    checks on the device, one transfer of the flags."""
+    config = config_of(spec, scene.n, method, budget, phase_drift)
+    e0 = None if energy0 is None else np.broadcast_to(np.asarray(energy0, float), (scene.n,))
+    p0 = None if phase0 is None else np.broadcast_to(np.asarray(phase0, float), (scene.n - 1,))
+    start = time.perf_counter()
+    model, out = solve_scene(scene_values(scene), widths_of(spec), np.asarray(ts, float), np.float64(rtol), np.float64(atol), e0, p0, config=config)
+    code, stats, finite, margin, t_reached = jax.device_get((out.result._value, out.stats, out.finite, out.margin, out.t_reached))
+    wall = time.perf_counter() - start
+    stats = {k: int(v) for k, v in stats.items()}
+    if int(code) != 0:
+        error = stop_error(method, out.result, np.asarray(out.ts), np.asarray(ts), float(t_reached), out.y_reached, stats, budget)
+        if config.model == "moments":
+            raise SolveError(_moment_diagnosis(model, error)) from None
+        raise SolveError(_diagnosis(model, error, method)) from None
+    if not bool(finite):
+        raise SolveError(f"{method}: the solution holds NaN or infinity although the solver reported success")
+    if float(margin) < -DOMAIN_TOLERANCE:
+        raise SolveError(_domain_message(model, jax.tree_util.tree_map(lambda a: a[-1], out.ys), float(ts[-1])), reason="domain")
+    sol = Solution(
+        ts=out.ts, ys=out.ys, steps=stats["num_accepted_steps"], rejected=stats["num_rejected_steps"],
+        nfev=evaluations(method, stats, row_sparsity(scene.n) if config.model == "paper" else None, state_size(scene.n, spec)),
+        status=0, message="reached t1", method=method, stats={**stats, "wall_time": wall},
+    )
+    return sol, model
+
+
+def _bound(scene, spec, phase_drift):
+    if isinstance(spec, MomentModel):
+        return spec.bind(anonymous(scene))
+    regularisation = widths_of(spec)
+    drift = 1.0 if phase_drift is None or phase_drift == 1.0 else float(phase_drift)
+    return PowerBalance(anonymous(scene), regularisation, phase_drift=drift)
+
+
+def _solve_adaptive_options(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, phase_drift, options):
+    """An adaptive solve with controller options (``pcoeff``, ``dtmin``, …): through
+    :func:`solvers.solve_adaptive`, which takes them."""
+    model = _bound(scene, spec, phase_drift)
+    y0 = model.initial_state(energy0, phase0)
+    sparsity = row_sparsity(scene.n) if not isinstance(spec, MomentModel) else None
+    start = time.perf_counter()
+    try:
+        sol = solve_adaptive(model.vector_field, y0, ts, method=method, rtol=rtol, atol=atol, max_steps=budget,
+                             sparsity=sparsity, **options)
+    except SolveError as error:
+        moments = isinstance(spec, MomentModel)
+        raise SolveError(_moment_diagnosis(model, error) if moments else _diagnosis(model, error, method)) from None
+    sol = dataclasses.replace(sol, stats={**sol.stats, "wall_time": time.perf_counter() - start})
+    if isinstance(spec, MomentModel):
+        _check_domain(model, sol)
+    return sol, model
+
+
+def _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0, refinement, rates, phase_drift, phase_update):
+    """The paper's fixed-step scheme and the host solvers (SciPy, CVODE)."""
+    model = _bound(scene, spec, None if solver == "paper" else phase_drift)
     y0 = model.initial_state(energy0, phase0)
     ts = jnp.asarray(ts)
     start = time.perf_counter()
@@ -284,47 +368,10 @@ def simulate(
     elif solver.startswith("cvode-") and solver[6:] in CVODE_METHODS:
         steps = {} if max_steps is None else {"max_steps": max_steps}
         sol = solve_cvode(model.vector_field, y0, ts, method=solver[6:], rtol=rtol, atol=atol, **steps)
-    elif solver in METHODS:
-        if phase_drift not in (None, 1.0) and not moments:
-            model = PowerBalance(anonymous(scene), regularisation, phase_drift=float(phase_drift))
-        budget = step_budget(scene, float(ts[-1]), solver) if max_steps is None else max_steps
-        try:
-            sol = solve_adaptive(
-                model.vector_field, y0, ts, method=solver, rtol=rtol, atol=atol, max_steps=budget,
-                sparsity=sparsity, **solver_options,
-            )
-        except SolveError as error:
-            raise SolveError(_moment_diagnosis(model, error) if moments else _diagnosis(model, error, solver)) from None
     else:
         host_names = ", ".join([f"scipy-{m}" for m in SCIPY_METHODS] + [f"cvode-{m}" for m in CVODE_METHODS])
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(METHODS)}, or {host_names}")
-    wall = time.perf_counter() - start
-    if moments:
-        _check_domain(model, sol)
-    result = Result(
-        ts=sol.ts,
-        state=sol.ys,
-        model=model,
-        scene=scene,
-        steps=sol.steps,
-        rejected_steps=sol.rejected,
-        rhs_evaluations=sol.nfev,
-        status=sol.status,
-        message=sol.message,
-        solver=sol.method,
-        wall_time=wall,
-        stiff_steps=int(sol.stats.get("num_stiff_steps", 0)),
-        switches=int(sol.stats.get("num_switches", 0)),
-    )
-    if not moments and (width_check or (width_check is None and result.stiff_steps > 0)):
-        finer = eqx.tree_at(lambda r: r.phase_width, regularisation, regularisation.phase_width / 10)
-        options = dict(
-            model="paper", solver=solver, rtol=rtol, atol=atol, max_steps=max_steps, ts=ts, energy0=energy0, phase0=phase0,
-            regularisation=finer, refinement=refinement, rates=rates, phase_drift=phase_drift,
-            phase_update=phase_update, width_check=False, **solver_options,
-        )
-        result = _with_width_change(result, scene, t1, options)
-    return result
+    return dataclasses.replace(sol, stats={**sol.stats, "wall_time": time.perf_counter() - start}), model
 
 
 # Relative change of the total collision work, when phase_width is divided by 10, above which a

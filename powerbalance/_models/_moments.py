@@ -383,6 +383,21 @@ class MomentBalance(eqx.Module):
                     worst, where = v, f"pair {k + 1}-{k + 2}'s {kind} variance"
         return worst, where
 
+    def domain_margin(self, y: MomentState) -> Float[Array, ""]:
+        """The most negative variance of the single state ``y``, relative to the largest of its
+        kind, as :meth:`negative_variance` (0 where every variance is ≥ 0), but traceable: the
+        compiled solves check the domain on the device."""
+        b = self.bandwidth
+        diag = y.second_moment[b]
+        values = [diag[:, 0, 0], diag[:, 1, 1]]
+        if self.scene.n > 1 and b >= 1:
+            values += list(self.relative_moments(y))
+        worst = jnp.asarray(0.0)
+        for v in values:
+            scale = jnp.max(jnp.abs(v))
+            worst = jnp.minimum(worst, jnp.min(v) / jnp.where(scale > 0, scale, 1.0))
+        return worst
+
     def jacobian_sparsity(self) -> None:
         """No pattern: the Rosenbrock methods take the Jacobian dense (the model is not stiff)."""
         return None

@@ -1,0 +1,126 @@
+"""A chunk of a sweep: the compiled solve of one scene (:mod:`._program`), vmapped over lanes.
+
+Each lane's solve runs to its own end (a lane that stops early, or whose values are not finite,
+is marked in ``status`` and its values set to NaN; the other lanes go on). A vmapped while loop
+runs until its slowest lane is done, so the sweep puts lanes of alike cost in one chunk.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from solvers import final_state_adaptive
+
+from ._program import Config, bind, row_sparsity, solve_traced, trace_scene
+
+__all__ = ["STATUS", "run_chunk", "solve_chunk", "gradient_chunk", "run_gradient_chunk"]
+
+# status of a lane -> its meaning (the Dataset's `status` variable, CF flag_values/flag_meanings)
+STATUS = {
+    0: "reached_t1",
+    1: "step_budget_spent",
+    2: "solver_failed",
+    3: "not_finite",
+    4: "left_domain",
+}
+# the moments model's domain tolerance (as simulate's DOMAIN_TOLERANCE)
+DOMAIN_TOLERANCE = 1e-8
+
+
+def _lane(values, widths, ts, rtol, atol, config: Config) -> dict[str, Any]:
+    model, out = solve_traced(values, widths, ts, rtol, atol, None, None, config)
+    ys = out.ys
+    energy = model.energy(ys)
+    balance = (
+        jnp.sum(ys.input_work, -1) - jnp.sum(energy - energy[0], -1)
+        - jnp.sum(ys.internal_work, -1) - jnp.sum(ys.collision_work, -1)
+    )
+    ok = out.result == diffrax.RESULTS.successful
+    budget = out.result == diffrax.RESULTS.max_steps_reached
+    status = jnp.where(
+        ok,
+        jnp.where(out.finite, jnp.where(out.margin >= -DOMAIN_TOLERANCE, 0, 4), 3),
+        jnp.where(budget, 1, 2),
+    )
+    return {
+        "collision_work": ys.collision_work,
+        "internal_work": ys.internal_work,
+        "input_work": ys.input_work,
+        "energy": energy,
+        "balance_error": balance,
+        "steps": out.stats["num_accepted_steps"],
+        "rejected_steps": out.stats["num_rejected_steps"],
+        "attempted_steps": out.stats["num_steps"],
+        "stiff_steps": out.stats.get("num_stiff_steps", jnp.asarray(0)),
+        "t_reached": out.t_reached,
+        "status": status,
+    }
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def solve_chunk(values, widths, ts, rtol, atol, config: Config) -> dict[str, Any]:
+    """Every lane of ``values`` (scene fields, leading axis: lane) with its saved times ``ts``
+    (lane, T); one compile per Config and chunk size."""
+    return jax.vmap(lambda v, t: _lane(v, widths, t, rtol, atol, config))(values, ts)
+
+
+def run_chunk(values: dict[str, np.ndarray], widths, ts: np.ndarray, rtol: float, atol: float, config: Config,
+              gradients: tuple[str, tuple[str, ...]] | None = None) -> dict[str, np.ndarray]:
+    """:func:`solve_chunk` on host arrays, back as NumPy arrays, failed lanes' values NaN; with
+    ``gradients = (method, fields)`` also :func:`gradient_chunk`'s derivatives, as
+    ``grad_<field>``. A plain function of plain arguments: what a Dask worker runs."""
+    out = jax.device_get(solve_chunk(values, widths, np.asarray(ts, float), np.float64(rtol), np.float64(atol), config=config))
+    out = {k: np.asarray(v) for k, v in out.items()}
+    bad = out["status"] != 0
+    if bad.any():
+        for k in ("collision_work", "internal_work", "input_work", "energy", "balance_error"):
+            v = out[k].astype(float)
+            v[bad] = np.nan
+            out[k] = v
+    if gradients is not None:
+        method, wrt = gradients
+        grads = run_gradient_chunk(values, widths, np.asarray(ts, float)[:, -1], rtol, atol, config, method, wrt)
+        for f, g in grads.items():
+            g[bad] = np.nan
+            out[f"grad_{f}"] = g
+    return out
+
+
+def _total_collision_work(wrt_values, values, widths, t1, rtol, atol, config: Config, method: str):
+    scene = trace_scene({**values, **wrt_values}, config.n)
+    model = bind(config, widths, scene)
+    sparsity = row_sparsity(config.n) if config.model == "paper" else None
+    y, ok = final_state_adaptive(model.vector_field, model.initial_state(), t1, method, rtol, atol, config.max_steps,
+                                 "reverse", "mesh", sparsity)
+    return jnp.sum(y.collision_work), ok
+
+
+@functools.partial(jax.jit, static_argnames=("config", "method", "wrt"))
+def gradient_chunk(values, widths, t1, rtol, atol, config: Config, method: str, wrt: tuple[str, ...]):
+    """d(total collision work at t1)/d(field) for each field of ``wrt``, every lane (reverse mode
+    through the solve, as :func:`sensitivity`), and whether each lane's solve succeeded."""
+
+    def one(v, t):
+        grad, ok = jax.grad(_total_collision_work, has_aux=True)({f: v[f] for f in wrt}, v, widths, t, rtol, atol, config, method)
+        return grad, ok
+
+    return jax.vmap(one)(values, t1)
+
+
+def run_gradient_chunk(values, widths, t1, rtol, atol, config: Config, method: str, wrt: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """:func:`gradient_chunk` on host arrays; a lane whose solve failed gets NaN."""
+    grad, ok = jax.device_get(gradient_chunk(values, widths, np.asarray(t1, float), np.float64(rtol), np.float64(atol),
+                                             config=config, method=method, wrt=tuple(wrt)))
+    ok = np.asarray(ok)
+    out = {}
+    for f, g in grad.items():
+        g = np.array(g, dtype=float)
+        g[~ok] = np.nan
+        out[f] = g
+    return out

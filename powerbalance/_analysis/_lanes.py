@@ -1,0 +1,153 @@
+"""The scenes of a sweep as lanes: a Cartesian grid of scene-field values over a base scene, or a
+list of scenes, each lane's values made on demand (a grid of 10⁶ scenes is never built whole).
+
+Each swept value is checked once, by building the base scene with it (the checks of
+:class:`~powerbalance.Scene`, with their messages); every field is checked element by element,
+so a grid of checked values holds only valid scenes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from typing import Any, Sequence
+
+import numpy as np
+
+from .._scene import Scene, ValidityWarning, caller_stacklevel
+from ._program import SCENE_FIELDS
+
+__all__ = ["Axis", "Grid", "SceneList", "lanes_of"]
+
+# scene field -> the dimension its per-element values run over (None: a scalar field)
+FIELD_DIMS = {
+    "mass": "oscillator", "stiffness": "oscillator", "loss_factor": "oscillator",
+    "gap": "pair", "contact_stiffness": "pair", "contact_loss_factor": "pair",
+    "psd": None, "wave_speed": None, "band": "band_edge",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """One swept field: its values (k,) for one value per lane broadcast over the field, or
+    (k, size) for a whole per-oscillator or per-pair (or band) vector per lane."""
+
+    field: str
+    values: np.ndarray
+
+    @property
+    def per_element(self) -> bool:
+        return self.values.ndim == 2
+
+
+def _axis(field: str, values: Any, base: Scene) -> Axis:
+    if field not in FIELD_DIMS:
+        raise ValueError(f"{field}: not a scene field to sweep; choose among {', '.join(FIELD_DIMS)}")
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: expected a list of values to sweep, got {values!r}") from None
+    size = {"oscillator": base.n, "pair": base.n - 1, "band_edge": 2, None: 1}[FIELD_DIMS[field]]
+    if field == "band" and arr.ndim == 1 and arr.shape[0] != 0:
+        raise ValueError(f"band: sweep a list of [f_lo, f_hi] pairs, got {arr.tolist()!r}")
+    if arr.ndim == 0 or arr.shape[0] == 0 or arr.ndim > 2 or (arr.ndim == 2 and arr.shape[1] != size):
+        raise ValueError(f"{field}: expected a non-empty list of values (or of lists of {size} values), got shape {arr.shape}")
+    if arr.ndim == 2 and FIELD_DIMS[field] is None:
+        raise ValueError(f"{field}: a scalar field; sweep a flat list of values, got shape {arr.shape}")
+    return Axis(field, arr)
+
+
+def _check(base: Scene, axes: Sequence[Axis]) -> None:
+    """Build the base scene with every swept value (each value's own checks and messages);
+    ValidityWarnings are gathered into one."""
+    said: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ValidityWarning)
+        for axis in axes:
+            for i, value in enumerate(axis.values):
+                try:
+                    base.replace(**{axis.field: value if axis.per_element else float(value)})
+                except ValueError as error:
+                    raise ValueError(f"{axis.field}[{i}] of the sweep: {error}") from None
+    said = sorted({str(w.message) for w in caught if issubclass(w.category, ValidityWarning)})
+    if said:
+        warnings.warn(f"{len(said)} swept value(s) lie outside the paper's ranges, e.g. {said[0]}", ValidityWarning,
+                      stacklevel=caller_stacklevel())
+
+
+class Grid:
+    """The Cartesian grid of ``axes`` over ``base``: lane i is the grid point of flat index i
+    (C order, the first axis slowest)."""
+
+    def __init__(self, base: Scene, axes: dict[str, Any]):
+        if not isinstance(base, Scene):
+            raise TypeError(f"scene: expected a powerbalance.Scene or a list of them, got {type(base).__name__}")
+        self.base = base
+        self.axes = [_axis(f, v, base) for f, v in axes.items()]
+        _check(base, self.axes)
+        self.shape = tuple(len(a.values) for a in self.axes)
+        self.size = int(np.prod(self.shape, dtype=np.int64)) if self.axes else 1
+        self.n = base.n
+        self._base = {f: np.asarray(getattr(base, f)) for f in SCENE_FIELDS}
+
+    def groups(self) -> list[tuple[int, np.ndarray]]:
+        """(n, lanes) for each row length: one here."""
+        return [(self.n, np.arange(self.size))]
+
+    def index(self, lanes: np.ndarray) -> tuple[np.ndarray, ...]:
+        return np.unravel_index(lanes, self.shape) if self.axes else ()
+
+    def values(self, lanes: np.ndarray) -> dict[str, np.ndarray]:
+        """Every scene field of ``lanes``, stacked (leading axis: lane)."""
+        b = len(lanes)
+        out = {f: np.broadcast_to(v, (b,) + v.shape).copy() for f, v in self._base.items()}
+        for axis, i in zip(self.axes, self.index(lanes)):
+            chosen = axis.values[i]
+            out[axis.field][:] = chosen if axis.per_element or out[axis.field].ndim == 1 else chosen[:, None]
+        return out
+
+    def f_max(self, lanes: np.ndarray) -> np.ndarray:
+        v = self.values(lanes)
+        return np.max(np.sqrt(v["stiffness"] / v["mass"]), axis=-1) / (2 * np.pi)
+
+
+class SceneList:
+    """Given scenes, lane i the i-th; lanes of one row length are solved together."""
+
+    def __init__(self, scenes: Sequence[Scene]):
+        scenes = list(scenes)
+        if not scenes:
+            raise ValueError("scene: the list of scenes is empty")
+        for i, s in enumerate(scenes):
+            if not isinstance(s, Scene):
+                raise TypeError(f"scene[{i}]: expected a powerbalance.Scene, got {type(s).__name__}")
+        self.scenes = scenes
+        self.axes: list[Axis] = []
+        self.shape = (len(scenes),)
+        self.size = len(scenes)
+        self.n = max(s.n for s in scenes)
+        self._values = {f: [np.asarray(getattr(s, f)) for s in scenes] for f in SCENE_FIELDS}
+        self._n = np.array([s.n for s in scenes])
+
+    def groups(self) -> list[tuple[int, np.ndarray]]:
+        return [(int(n), np.flatnonzero(self._n == n)) for n in np.unique(self._n)]
+
+    def index(self, lanes: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (np.asarray(lanes),)
+
+    def values(self, lanes: np.ndarray) -> dict[str, np.ndarray]:
+        return {f: np.stack([v[i] for i in lanes]) for f, v in self._values.items()}
+
+    def f_max(self, lanes: np.ndarray) -> np.ndarray:
+        v = self.values(lanes)
+        return np.max(np.sqrt(v["stiffness"] / v["mass"]), axis=-1) / (2 * np.pi)
+
+
+def lanes_of(scene: Scene | Sequence[Scene], axes: dict[str, Any]) -> Grid | SceneList:
+    if isinstance(scene, Scene):
+        return Grid(scene, axes)
+    if axes:
+        raise ValueError(f"{next(iter(axes))}: sweep axes apply to one base scene, not to a list of scenes")
+    if isinstance(scene, (str, bytes)) or not isinstance(scene, Sequence):
+        raise TypeError(f"scene: expected a powerbalance.Scene or a list of them, got {type(scene).__name__}")
+    return SceneList(scene)

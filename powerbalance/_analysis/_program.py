@@ -1,0 +1,124 @@
+"""The compiled solve of one scene shape: scene values in, saved histories and flags out.
+
+One function is compiled per row length, model, adaptive method and step budget; every scene of
+that shape, every tolerance and every regularisation width reuses it, because they enter as
+arrays. Everything a solve needs that used to run eagerly in Python around the jitted integrator
+(building the bound model, its initial state, the controller, the finiteness and domain checks)
+is traced into it, so that a warm ``simulate`` pays one dispatch and one small transfer
+(``benchmarks/sweeps.py`` measures the overhead). ``sweep`` vmaps the same traced function over
+chunks of scenes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from solvers import Sparsity
+from solvers.adaptive import controller, integrate
+
+from .._models._base import AbstractModel, MomentModel, PaperModel
+from .._models._paper import PowerBalance, row_pattern
+from .._models._moments import MomentBalance
+from .._relations._smooth import Regularisation
+from .._scene import Scene
+
+__all__ = ["SCENE_FIELDS", "Config", "Outcome", "config_of", "scene_values", "solve_scene", "trace_scene", "widths_of"]
+
+# The array fields of a Scene, in the order of its constructor.
+SCENE_FIELDS = ("mass", "stiffness", "loss_factor", "gap", "contact_stiffness", "contact_loss_factor", "psd", "band", "wave_speed")
+
+
+@functools.lru_cache(maxsize=32)
+def row_sparsity(n: int) -> Sparsity:
+    """The Jacobian structure of a row of n oscillators (``PowerBalance.jacobian_sparsity``), with
+    its colouring and ordering, built once per row length: every solve of that length shares it
+    (building it took 1.4 ms at n = 5, a quarter of a warm reference solve, and 0.3 s at n = 500)."""
+    return Sparsity(row_pattern(n))
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """What a compiled solve is specialised on (hashable: a static argument of the jit)."""
+
+    n: int
+    model: str  # "paper" or "moments"
+    method: str  # a name of solvers.METHODS
+    max_steps: int
+    phase_drift: float = 1.0  # paper model
+    bandwidth: int | None = None  # moments model
+    closure: str = "truncated"  # moments model
+
+
+def config_of(spec: AbstractModel, n: int, method: str, max_steps: int, phase_drift: float | None = None) -> Config:
+    if isinstance(spec, MomentModel):
+        return Config(n, "moments", method, int(max_steps), bandwidth=spec.bandwidth, closure=spec.closure)
+    drift = spec.phase_drift if phase_drift is None else phase_drift
+    return Config(n, "paper", method, int(max_steps), phase_drift=float(drift))
+
+
+def widths_of(spec: AbstractModel) -> Regularisation | None:
+    """The paper model's regularisation widths as float64 scalars, traced by the jit (a second
+    width, as in ``simulate``'s width check, reuses the compiled solve; NumPy scalars cost no
+    device dispatch to make); ``None`` for the moments model."""
+    if isinstance(spec, PaperModel):
+        return jax.tree_util.tree_map(lambda w: np.float64(w), spec.regularisation)
+    return None
+
+
+def scene_values(scene: Scene) -> dict[str, Array]:
+    return {f: getattr(scene, f) for f in SCENE_FIELDS}
+
+
+def trace_scene(values: dict[str, Any], n: int) -> Scene:
+    """A Scene of traced values (inside jit or vmap; checked where the values were made)."""
+    return Scene(**values, n=n)
+
+
+def bind(config: Config, widths: Regularisation | None, scene: Scene) -> PowerBalance | MomentBalance:
+    if config.model == "moments":
+        return MomentBalance(scene, config.bandwidth, closure=config.closure)
+    return PowerBalance(scene, widths, phase_drift=config.phase_drift)
+
+
+class Outcome(eqx.Module):
+    """What one compiled solve returns: the saved times (inf where not reached) and states,
+    diffrax's result, the step counts, where it stopped, and the device-side checks."""
+
+    ts: Float[Array, " T"]
+    ys: Any
+    result: Any  # diffrax.RESULTS item
+    stats: dict
+    t_reached: Float[Array, ""]
+    y_reached: Any
+    finite: Array  # every saved value finite
+    margin: Float[Array, ""]  # moments: the most negative relative variance at t1 (0: in the domain)
+
+
+def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config):
+    """The bound model and the :class:`Outcome` of one scene, traceable (jit, vmap)."""
+    model = bind(config, widths, trace_scene(values, config.n))
+    y0 = model.initial_state(energy0, phase0)
+    sparsity = row_sparsity(config.n) if config.model == "paper" else None
+    sol_ts, ys, result, stats = integrate(
+        model.vector_field, y0, ts, config.method, controller(rtol, atol), config.max_steps, sparsity
+    )
+    t_reached, y_reached = stats.pop("t_reached"), stats.pop("y_reached")
+    stats = {k: v for k, v in stats.items() if jnp.ndim(v) == 0}
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(ys)]))
+    if config.model == "moments":
+        margin = model.domain_margin(jax.tree_util.tree_map(lambda a: a[-1], ys))
+    else:
+        margin = jnp.asarray(0.0)
+    return model, Outcome(sol_ts, ys, result, stats, t_reached, y_reached, finite, margin)
+
+
+solve_scene = jax.jit(solve_traced, static_argnames="config")
+solve_scene.__doc__ = "`solve_traced`, compiled once per Config (row length, model, method, budget)."

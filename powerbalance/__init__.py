@@ -37,7 +37,7 @@ from ._direct import simulate_direct as simulate_direct  # noqa: E402
 from ._direct._opensees import simulate_opensees as simulate_opensees  # noqa: E402
 from ._analysis._validate import Comparison as Comparison, Validation as Validation, trend as trend  # noqa: E402
 from ._analysis._validate import validate as validate  # noqa: E402
-from ._plot import plot_result as plot_result, plot_validation as plot_validation  # noqa: E402
+from ._plot import plot_result as plot_result, plot_sweep as plot_sweep, plot_validation as plot_validation  # noqa: E402
 from solvers import PaperScheme as PaperScheme, SolveError as SolveError  # noqa: E402
 
 __all__ = [
@@ -73,6 +73,7 @@ __all__ = [
     "pair",
     "parse_scene",
     "plot_result",
+    "plot_sweep",
     "plot_validation",
     "preset",
     "preset_names",

@@ -40,17 +40,25 @@ DENSE_LIMIT = 100
 
 class Sparsity:
     """``pattern[i, j]``: rate i may depend on state component j (a superset of the true pattern
-    is safe; a missing entry makes the Jacobian wrong). Hashable, so that it can be a static
-    option of a solver. Everything derived from it (colouring, ordering, index arrays) is plain
-    NumPy, computed once per pattern."""
+    is safe; a missing entry makes the Jacobian wrong), a dense boolean matrix or a SciPy sparse
+    one (held sparse: a row of 10⁴ oscillators has a 5·10⁴-square pattern with 10⁶ entries).
+    Hashable, so that it can be a static option of a solver. Everything derived from it
+    (colouring, ordering, index arrays) is plain NumPy, computed once per pattern."""
 
-    def __init__(self, pattern: np.ndarray):
-        p = np.array(pattern, dtype=bool)
+    def __init__(self, pattern):
+        if scipy.sparse.issparse(pattern):
+            p = scipy.sparse.csr_array(pattern, dtype=bool)
+        else:
+            dense = np.array(pattern, dtype=bool)
+            if dense.ndim != 2:
+                raise ValueError(f"sparsity: expected a square boolean pattern, got shape {dense.shape}")
+            p = scipy.sparse.csr_array(dense)
         if p.ndim != 2 or p.shape[0] != p.shape[1]:
             raise ValueError(f"sparsity: expected a square boolean pattern, got shape {p.shape}")
-        p.setflags(write=False)
+        p.eliminate_zeros()
+        p.sort_indices()
         self.pattern = p
-        self._key = (p.shape, p.tobytes())
+        self._key = (p.shape, p.indptr.tobytes(), p.indices.tobytes())
 
     @classmethod
     def dense(cls, size: int) -> "Sparsity":
@@ -80,14 +88,17 @@ class Sparsity:
     @functools.cached_property
     def _dependent(self) -> np.ndarray:
         """State components some rate depends on, in the state's order."""
-        return np.flatnonzero(self.pattern.any(axis=0))
+        return np.flatnonzero(np.bincount(self.pattern.indices, minlength=self.size) > 0)
+
+    def _sub(self, rows: np.ndarray, cols: np.ndarray):
+        return self.pattern[rows][:, cols]
 
     @functools.cached_property
     def _banded_order(self) -> np.ndarray:
         """:attr:`_dependent` in reverse Cuthill–McKee order."""
         cols = self._dependent
-        block = self.pattern[np.ix_(cols, cols)]
-        sym = scipy.sparse.csr_matrix(block | block.T)
+        block = scipy.sparse.csr_matrix(self._sub(cols, cols))
+        sym = (block + block.T).astype(bool).tocsr()
         return cols[scipy.sparse.csgraph.reverse_cuthill_mckee(sym, symmetric_mode=True)]
 
     @functools.cached_property
@@ -104,17 +115,38 @@ class Sparsity:
 
     @functools.cached_property
     def block(self) -> np.ndarray:
-        """The pattern of the coupled block, in the order of :attr:`coupled`."""
-        return self.pattern[np.ix_(self.coupled, self.coupled)]
+        """The pattern of the coupled block, in the order of :attr:`coupled`, dense (the dense
+        solve's small blocks only)."""
+        return self._sub(self.coupled, self.coupled).toarray()
+
+    @functools.cached_property
+    def passive_pattern(self) -> np.ndarray:
+        """Which passive rows depend on which coupled columns, dense (the dense solve only)."""
+        return self._sub(self.passive, self.coupled).toarray()
+
+    @functools.cached_property
+    def _banded_entries(self) -> tuple[np.ndarray, np.ndarray]:
+        order = self._banded_order
+        coo = self._sub(order, order).tocoo()
+        return np.asarray(coo.row), np.asarray(coo.col)
 
     @functools.cached_property
     def bandwidth(self) -> tuple[int, int]:
         """(lower, upper) bandwidth of the coupled block in reverse Cuthill–McKee order."""
-        order = self._banded_order
-        i, j = np.nonzero(self.pattern[np.ix_(order, order)])
+        i, j = self._banded_entries
         if i.size == 0:
             return 0, 0
         return int(max(0, (i - j).max())), int(max(0, (j - i).max()))
+
+    @functools.cached_property
+    def band_mask(self) -> np.ndarray:
+        """(coupled, lower + upper + 1): ``mask[q, d + lower]`` where the coupled block (banded
+        order) has an entry (q, q + d)."""
+        lo, up = self.bandwidth
+        i, j = self._banded_entries
+        mask = np.zeros((self._banded_order.size, lo + up + 1), dtype=bool)
+        mask[i, j - i + lo] = True
+        return mask
 
     @functools.cached_property
     def use_band(self) -> bool:
@@ -123,19 +155,23 @@ class Sparsity:
         return nc > DENSE_LIMIT and (lo + up + 1) * 4 < nc
 
     @functools.cached_property
+    def _rows_of_coupled(self):
+        """The pattern's columns of :attr:`coupled`, column-major: which rows each depends on."""
+        return scipy.sparse.csc_matrix(self.pattern[:, self.coupled])
+
+    @functools.cached_property
     def colours(self) -> np.ndarray:
         """A colour for each coupled component: two components of one colour never appear in the
         same row (of any rate, coupled or passive). Greedy in the banded order (at most
         lower + upper + 1 colours for a band); the identity where that is no fewer."""
-        rows = self.pattern[:, self.coupled]
-        nc = rows.shape[1]
+        cols = self._rows_of_coupled
+        nc = cols.shape[1]
         greedy = np.full(nc, -1)
-        used: list[set[int]] = [set() for _ in range(rows.shape[0])]
-        banded = self._banded_order
+        used: list[set[int]] = [set() for _ in range(cols.shape[0])]
         where = {c: k for k, c in enumerate(self.coupled)}
-        for c in banded:
+        for c in self._banded_order:
             j = where[c]
-            touched = np.flatnonzero(rows[:, j])
+            touched = cols.indices[cols.indptr[j] : cols.indptr[j + 1]]
             taken = set().union(*(used[i] for i in touched)) if touched.size else set()
             colour = 0
             while colour in taken:
@@ -167,10 +203,9 @@ class Sparsity:
         """For every row i and colour c, the position (in :attr:`coupled`) of the one coupled
         column of colour c that row i depends on (0 where there is none; the compressed entry is
         then exactly zero)."""
-        rows = self.pattern[:, self.coupled]
+        coo = self._rows_of_coupled.tocoo()
         idx = np.zeros((self.size, self.n_colours), dtype=int)
-        i, j = np.nonzero(rows)
-        idx[i, self.colours[j]] = j
+        idx[np.asarray(coo.row), self.colours[np.asarray(coo.col)]] = np.asarray(coo.col)
         return idx
 
 
@@ -208,7 +243,7 @@ class Linearisation(eqx.Module):
         rows = self.passive_rows(self.values)
         if sp.identity_colouring:
             return rows
-        return jnp.where(sp.pattern[np.ix_(sp.passive, sp.coupled)], rows[:, sp.colours], 0.0)
+        return jnp.where(sp.passive_pattern, rows[:, sp.colours], 0.0)
 
     def coupled_band(self) -> Float[Array, "nc w"]:
         """J_cc in band storage: ``band[q, d + lower] = J_cc[q, q + d]``."""
@@ -218,8 +253,7 @@ class Linearisation(eqx.Module):
         q = np.arange(nc)[:, None]
         j = q + np.arange(-lo, up + 1)[None, :]
         jc = np.clip(j, 0, nc - 1)
-        mask = (j >= 0) & (j < nc) & sp.block[q, jc]
-        return jnp.where(mask, self.values[sp.coupled[q], sp.colours[jc]], 0.0)
+        return jnp.where(sp.band_mask, self.values[sp.coupled[q], sp.colours[jc]], 0.0)
 
     def coupled_times(self, x: Float[Array, " nc"]) -> Float[Array, " nc"]:
         """J_cc x, from the compressed entries."""

@@ -139,6 +139,8 @@ def test_paper_scheme_cosine_update_gradient_is_finite():
         assert all(np.all(np.isfinite(sens.jacobian[f])) for f in sens.wrt)
 
 
+# slow: 34-61 s each on the 2-core machine (the suite must stay under ten minutes)
+@pytest.mark.slow
 @pytest.mark.parametrize("phase", [0.0, np.pi])
 def test_gradients_finite_from_onset_and_phase_poles(phase):
     """From energies at the onset (Ê = Ŝ₀ for pair 1) and from phases at 0 and π."""
@@ -151,6 +153,7 @@ def test_gradients_finite_from_onset_and_phase_poles(phase):
         assert all(np.all(np.isfinite(sens.jacobian[f])) for f in sens.wrt)
 
 
+@pytest.mark.slow  # 82 s on the 2-core machine
 def test_gap_sweep_derivative_matches_the_curve_slope():
     """Gap of pair 1 from 0.005 to 0.3 m (docs/gap_sweep.png): the autodiff derivative of the
     total collision work equals the local slope of the curve, including past the gap (0.21 m)

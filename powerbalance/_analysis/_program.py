@@ -25,7 +25,7 @@ from solvers import Sparsity
 from solvers.adaptive import controller, integrate
 
 from .._models._base import AbstractModel, MomentModel, PaperModel
-from .._models._paper import PowerBalance, row_pattern
+from .._models._paper import PowerBalance, row_pattern_sparse
 from .._models._moments import MomentBalance
 from .._relations._smooth import Regularisation
 from .._scene import Scene
@@ -41,7 +41,7 @@ def row_sparsity(n: int) -> Sparsity:
     """The Jacobian structure of a row of n oscillators (``PowerBalance.jacobian_sparsity``), with
     its colouring and ordering, built once per row length: every solve of that length shares it
     (building it took 1.4 ms at n = 5, a quarter of a warm reference solve, and 0.3 s at n = 500)."""
-    return Sparsity(row_pattern(n))
+    return Sparsity(row_pattern_sparse(n))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -274,12 +274,32 @@ class PowerBalance(eqx.Module):
 
 @functools.lru_cache(maxsize=32)
 def row_pattern(n: int) -> np.ndarray:
-    """PowerBalance.jacobian_sparsity for a row of n oscillators (it depends on n alone), built
-    once per n (read-only): at n = 500 it takes a quarter of a second, ten solves of that row."""
+    """PowerBalance.jacobian_sparsity for a row of n oscillators (it depends on n alone), dense
+    (read-only): :func:`row_pattern_sparse` as a boolean matrix."""
+    pattern = row_pattern_sparse(n).toarray()
+    pattern.setflags(write=False)
+    return pattern
+
+
+@functools.lru_cache(maxsize=32)
+def row_pattern_sparse(n: int):
+    """The pattern of :meth:`PowerBalance.jacobian_sparsity` as a SciPy sparse matrix (CSR), built
+    in time and memory linear in n: every component has a site along the row (oscillator r at r,
+    pair r at r + ½) and a reach; rate i depends on the coupled components (energies and phases)
+    whose sites lie within its reach. At n = 10⁴ the dense matrix would hold 2.5·10⁹ entries."""
+    import scipy.sparse
+
     p = n - 1
     site = np.concatenate([np.arange(n), np.arange(p) + 0.5, np.arange(p) + 0.5, np.arange(n), np.arange(n)])
     reach = np.concatenate([np.full(n, 2.0), np.full(p, 2.5), np.full(p, 1.5), np.full(n, 2.0), np.full(n, -1.0)])
-    coupled = np.concatenate([np.ones(n + p, bool), np.zeros(p + 2 * n, bool)])
-    pattern = (np.abs(site[:, None] - site[None, :]) <= reach[:, None]) & coupled[None, :]
-    pattern.setflags(write=False)
-    return pattern
+    coupled = np.arange(n + p)  # energies and phases; no rate depends on a work accumulator
+    order = coupled[np.argsort(site[coupled], kind="stable")]
+    sorted_sites = site[order]
+    lo = np.searchsorted(sorted_sites, site - reach, side="left")
+    hi = np.searchsorted(sorted_sites, site + reach, side="right")
+    counts = np.maximum(hi - lo, 0)
+    rows = np.repeat(np.arange(site.size), counts)
+    offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    cols = order[np.repeat(lo, counts) + offsets]
+    data = np.ones(rows.size, dtype=bool)
+    return scipy.sparse.csr_array((data, (rows, cols)), shape=(site.size, site.size))

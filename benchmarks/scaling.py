@@ -1,0 +1,85 @@
+"""Large rows: the paper model's default solve on rows of n = 5 … 10⁴ oscillators.
+
+    python -m benchmarks.scaling [--sizes 5,50,500,2000,5000,10000] [--repeats 3]
+
+The row: the reference scene's oscillators (stiffness 10, 14, 12, 10, 14 N/m repeated, mass
+1 kg, η = 0.1), its contacts and excitation, n of them; 12 s, two saved times (so that memory
+holds only the state and the solver's work arrays). For each n: the first call (trace and
+compile), the warm median, steps (accepted, and those of the implicit method of ``"auto"``),
+wall time per oscillator-step, its ratio to n = 500's, and the peak resident memory of the
+process after the solve. Writes ``benchmarks/results/scaling.csv`` and ``scaling_machine.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import platform
+import resource
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import powerbalance as pb
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def reference_row(n: int) -> pb.Scene:
+    ref = pb.preset("reference")
+    k = np.resize(np.asarray(ref.stiffness), n)
+    return pb.Scene(mass=1.0, stiffness=k, loss_factor=0.1, gap=0.1, contact_stiffness=100.0, contact_loss_factor=1.0,
+                    psd=0.1, band=[0.0, 5.0], wave_speed=1.0, name=f"reference row of {n}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="5,50,500,2000,5000,10000")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--t1", type=float, default=12.0)
+    args = parser.parse_args()
+    rows = []
+    for n in [int(v) for v in args.sizes.split(",")]:
+        scene = reference_row(n)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pb.ValidityWarning)
+            t = time.perf_counter()
+            r = pb.simulate(scene, args.t1, n_save=2, width_check=False)
+            jax.block_until_ready(r.state)
+            first = time.perf_counter() - t
+            walls = []
+            for _ in range(args.repeats):
+                t = time.perf_counter()
+                r = pb.simulate(scene, args.t1, n_save=2, width_check=False)
+                jax.block_until_ready(r.state)
+                walls.append(time.perf_counter() - t)
+        warm = statistics.median(walls)
+        attempted = r.steps + r.rejected_steps
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB (Linux: kB)
+        books = float(abs(r.balance_error[-1]) / np.sum(r.input_work[-1]))
+        rows.append({
+            "n": n, "first_call_s": first, "warm_s": warm, "steps": r.steps, "rejected": r.rejected_steps,
+            "stiff_steps": r.stiff_steps, "per_oscillator_step_us": warm / (n * attempted) * 1e6,
+            "peak_rss_mib": rss, "books_relative": books, "total_collision_work_per_pair": float(np.sum(r.collision_work[-1])) / (n - 1),
+        })
+        print(f"n = {n:>6}: first {first:.2f} s, warm {warm:.3f} s, {r.steps} steps ({r.stiff_steps} implicit), "
+              f"{rows[-1]['per_oscillator_step_us']:.3f} us per oscillator-step, peak RSS {rss:.0f} MiB, books {books:.1e}")
+    base = next((row for row in rows if row["n"] == 500), rows[0])
+    for row in rows:
+        row["over_n500"] = row["per_oscillator_step_us"] / base["per_oscillator_step_us"]
+    RESULTS.mkdir(exist_ok=True)
+    with open(RESULTS / "scaling.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (RESULTS / "scaling_machine.txt").write_text(
+        f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, jax {jax.__version__}\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -7,7 +7,9 @@ The row: the reference scene's oscillators (stiffness 10, 14, 12, 10, 14 N/m rep
 holds only the state and the solver's work arrays). For each n: the first call (trace and
 compile), the warm median, steps (accepted, and those of the implicit method of ``"auto"``),
 wall time per oscillator-step, its ratio to n = 500's, and the peak resident memory of the
-process after the solve. Writes ``benchmarks/results/scaling.csv`` and ``scaling_machine.txt``.
+process after the solve. ``--row unequal``: the unequal rows of ``benchmarks.moments.row``, whose
+pinned phases send the default solver to its implicit method (banded Rodas5P). Writes
+``benchmarks/results/scaling.csv`` (or ``scaling_unequal.csv``) and ``scaling_machine.txt``.
 """
 
 from __future__ import annotations
@@ -42,12 +44,20 @@ def main() -> None:
     parser.add_argument("--sizes", default="5,50,500,2000,5000,10000")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--t1", type=float, default=12.0)
+    parser.add_argument("--row", default="reference", choices=["reference", "unequal"],
+                        help="reference (default) or unequal (benchmarks.moments.row: masses 0.5-2 kg, stiffnesses 5-30 N/m, "
+                             "pinned phases that stiffen the solve); results go to scaling.csv or scaling_unequal.csv")
     args = parser.parse_args()
     rows = []
     for n in [int(v) for v in args.sizes.split(",")]:
-        scene = reference_row(n)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", pb.ValidityWarning)
+            if args.row == "reference":
+                scene = reference_row(n)
+            else:
+                from .moments import row as unequal_row
+
+                scene = unequal_row(n)
             t = time.perf_counter()
             r = pb.simulate(scene, args.t1, n_save=2, width_check=False)
             jax.block_until_ready(r.state)
@@ -73,7 +83,7 @@ def main() -> None:
     for row in rows:
         row["over_n500"] = row["per_oscillator_step_us"] / base["per_oscillator_step_us"]
     RESULTS.mkdir(exist_ok=True)
-    with open(RESULTS / "scaling.csv", "w", newline="") as f:
+    with open(RESULTS / ("scaling.csv" if args.row == "reference" else "scaling_unequal.csv"), "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)

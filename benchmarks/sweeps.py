@@ -95,6 +95,72 @@ def agreement(ds_values, loop_values) -> float:
     return worst
 
 
+def _warm(sub: dict) -> None:
+    """On a Dask worker: compile the chunk of ``sub`` (a sweep of one chunk)."""
+    import warnings as w
+
+    import powerbalance as pb_
+
+    with w.catch_warnings():
+        w.simplefilter("ignore")
+        pb_.sweep(**{**sub, "gap": sub["gap"][:2], "contact_stiffness": sub["contact_stiffness"][: sub["chunk_size"] // 2]}, progress=False)
+
+
+def dask_comparison(gaps, stiffnesses) -> dict:
+    """The grid's first 32 x 32 scenes on a LocalCluster of 2 worker processes against the local sweep."""
+    from dask.distributed import Client, LocalCluster
+
+    sub = dict(scene=REF, gap=gaps[:32], contact_stiffness=stiffnesses[:32], chunk_size=128)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        local = pb.sweep(**sub, progress=False)
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, Client(cluster) as client:
+            t = time.perf_counter()
+            client.run(_warm, sub)  # every worker compiles the chunk once
+            warm_s = time.perf_counter() - t
+            remote = pb.sweep(**sub, client=client, progress=False)
+    differ = [v for v in local.data_vars if not np.array_equal(local[v].values, remote[v].values, equal_nan=True)]
+    out = {
+        "scenes": 1024, "workers": 2, "local_scenes_per_s": local.attrs["scenes_per_s"], "dask_scenes_per_s": remote.attrs["scenes_per_s"],
+        "speedup": remote.attrs["scenes_per_s"] / local.attrs["scenes_per_s"], "identical": not differ, "differ": differ, "worker_warmup_s": warm_s,
+    }
+    print(f"dask: 2 workers {out['dask_scenes_per_s']:.1f} scenes/s against local {out['local_scenes_per_s']:.1f}; identical: {not differ} {differ}")
+    return out
+
+
+def agreement_detail(lanes: int = 400, seed: int = 0) -> dict:
+    """How far the stored grid sweep (``sweep_reference.nc``) is from ``pb.simulate`` lane by lane,
+    on ``lanes`` random scenes of the grid, against how far ``pb.simulate`` itself moves when the
+    scene's gap moves by one part in 10¹⁵ (the solve's own sensitivity to round-off)."""
+    import xarray as xr
+
+    ds = xr.open_dataset(RESULTS / "sweep_reference.nc", engine="h5netcdf")
+    rng = np.random.default_rng(seed)
+    shape = ds.total_collision_work.shape
+    picks = rng.choice(shape[0] * shape[1], size=lanes, replace=False)
+    sweep_vs_simulate, ulp = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pb.ValidityWarning)
+        for flat in picks:
+            i, j = np.unravel_index(flat, shape)
+            g, k = float(ds.gap[i]), float(ds.contact_stiffness[j])
+            w = ds.collision_work.isel(gap=i, contact_stiffness=j).values
+            a = np.asarray(pb.simulate(REF.replace(gap=g, contact_stiffness=k), width_check=False).collision_work[-1])
+            b = np.asarray(pb.simulate(REF.replace(gap=g * (1 + 1e-15), contact_stiffness=k), width_check=False).collision_work[-1])
+            scale = max(float(np.max(np.abs(a))), 1e-300)
+            sweep_vs_simulate.append(float(np.max(np.abs(w - a))) / scale)
+            ulp.append(float(np.max(np.abs(b - a))) / scale)
+    d, u = np.array(sweep_vs_simulate), np.array(ulp)
+    out = {
+        "lanes": lanes, "within_1e-10": int(np.sum(d <= 1e-10)), "identical": int(np.sum(d == 0)), "max": float(d.max()),
+        "median": float(np.median(d)), "ulp_gap_within_1e-10": int(np.sum(u <= 1e-10)), "ulp_gap_max": float(u.max()),
+        "ulp_gap_median": float(np.median(u)),
+    }
+    print(f"agreement on {lanes} lanes: {out['identical']} identical, {out['within_1e-10']} within 1e-10, max {out['max']:.2e}; "
+          f"simulate at gap(1 + 1e-15): {out['ulp_gap_within_1e-10']} within 1e-10, max {out['ulp_gap_max']:.2e}")
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--side", type=int, default=100, help="grid side (default 100: 10^4 scenes)")
@@ -102,15 +168,27 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=40)
     parser.add_argument("--chunks", default="32,128,512", help="chunk sizes compared (pilot order)")
     parser.add_argument("--skip-dask", action="store_true")
+    parser.add_argument("--only-dask", action="store_true", help="rerun the Dask comparison alone (merged into sweeps.json)")
+    parser.add_argument("--only-agreement", action="store_true", help="rerun the lane-by-lane agreement alone (merged into sweeps.json)")
     args = parser.parse_args()
     RESULTS.mkdir(exist_ok=True)
     summary: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, jax {jax.__version__}"}
     rows = []
+    gaps = np.linspace(0.005, 0.3, args.side)
+    stiffnesses = np.geomspace(10.0, 1e4, args.side)
+    if args.only_agreement:
+        summary = {**json.loads((RESULTS / "sweeps.json").read_text()), "machine": summary["machine"]}
+        summary["agreement"] = agreement_detail()
+        (RESULTS / "sweeps.json").write_text(json.dumps(summary, indent=1))
+        return
+    if args.only_dask:
+        summary = {**json.loads((RESULTS / "sweeps.json").read_text()), "machine": summary["machine"]}
+        summary["dask"] = dask_comparison(gaps, stiffnesses)
+        (RESULTS / "sweeps.json").write_text(json.dumps(summary, indent=1))
+        return
     summary["overhead"] = overhead(args.repeats)
 
     # -- the reference grid ---------------------------------------------------------------------
-    gaps = np.linspace(0.005, 0.3, args.side)
-    stiffnesses = np.geomspace(10.0, 1e4, args.side)
     scenes = [REF.replace(gap=g, contact_stiffness=k) for g in gaps for k in stiffnesses]
     print(f"reference grid: {len(scenes)} scenes")
     pb.simulate(scenes[0], width_check=False)  # compile
@@ -139,6 +217,7 @@ def main() -> None:
     summary["reference_grid"] = grid
     pb.plot_sweep(best[1], DOCS / "sweep_reference.png")
     best[1].to_netcdf(RESULTS / "sweep_reference.nc", engine="h5netcdf")
+    summary["agreement"] = agreement_detail()
 
     # -- the fuzz set ---------------------------------------------------------------------------
     cases = []
@@ -169,25 +248,8 @@ def main() -> None:
         rows.append({"set": "fuzz n=5", **entry, "loop_scenes_per_s": fuzz_loop_rate})
     summary["fuzz"] = fuzz
 
-    # -- Dask -----------------------------------------------------------------------------------
     if not args.skip_dask:
-        from dask.distributed import Client, LocalCluster
-
-        sub = dict(scene=REF, gap=gaps[:32], contact_stiffness=stiffnesses[:32], chunk_size=128)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            local = pb.sweep(**sub, progress=False)
-            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, Client(cluster) as client:
-                t = time.perf_counter()
-                pb.sweep(**{**sub, "gap": gaps[:2], "contact_stiffness": stiffnesses[:64]}, client=client, progress=False)
-                warm_s = time.perf_counter() - t
-                remote = pb.sweep(**sub, client=client, progress=False)
-        same = all(np.array_equal(local[v].values, remote[v].values, equal_nan=True) for v in local.data_vars)
-        summary["dask"] = {
-            "scenes": 1024, "workers": 2, "local_scenes_per_s": local.attrs["scenes_per_s"], "dask_scenes_per_s": remote.attrs["scenes_per_s"],
-            "speedup": remote.attrs["scenes_per_s"] / local.attrs["scenes_per_s"], "identical": bool(same), "worker_warmup_s": warm_s,
-        }
-        print(f"dask: 2 workers {remote.attrs['scenes_per_s']:.1f} scenes/s against local {local.attrs['scenes_per_s']:.1f}; identical: {same}")
+        summary["dask"] = dask_comparison(gaps, stiffnesses)
 
     (RESULTS / "sweeps.json").write_text(json.dumps(summary, indent=1))
     with open(RESULTS / "sweeps.csv", "w", newline="") as f:

@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance (default 1e-8)")
     sw.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
     sw.add_argument("--chunk-size", type=int, default=64, help="scenes per vmapped solve (default 64)")
-    sw.add_argument("--order", default="pilot", help="pilot (default: ranked by a coarse solve's steps), given, or a scene field")
+    sw.add_argument("--order", default="auto", help="auto (default: the grid's order), pilot (ranked by a coarse solve's steps), given, or a scene field")
     sw.add_argument("--output", metavar="FILE", help="write the Dataset: FILE.nc (netCDF), FILE.zarr (streamed) or FILE.csv")
     sw.add_argument("--plot", metavar="FILE.png", help="collision work per pair: a heatmap (two axes) or lines (one axis)")
     sw.add_argument("--json", action="store_true", help="print one JSON object")

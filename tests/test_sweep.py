@@ -66,7 +66,7 @@ def test_sweep_labels_units_and_settings(grid):
     assert grid.collision_work.attrs["units"] == "J"
     a = grid.attrs
     assert (a["model"], a["solver"], a["rtol"], a["atol"], a["t1_s"]) == ("paper", "auto", 1e-8, 1e-12, 12.0)
-    assert a["chunk_size"] == CHUNK and a["chunks"] == 2 and a["order"] == "pilot"
+    assert a["chunk_size"] == CHUNK and a["chunks"] == 2 and a["order"] == "auto"
     assert a["imbalance"] >= 1.0 and a["scenes_per_s"] > 0
     assert json.loads(a["base_scene"])["name"] == "reference"
     # the wider gap never collides more than the narrower one at the same contact (reference physics)
@@ -178,7 +178,7 @@ def test_cli_sweep(tmp_path):
         (dict(gap=[[0.1, 0.1]]), "gap: expected a non-empty list"),
         (dict(gap=[0.1], solver="paper"), "solver: sweep takes an adaptive solver"),
         (dict(gap=[0.1], chunk_size=0), "chunk_size: must be an integer >= 1"),
-        (dict(gap=[0.1], order="fast"), "order: expected 'pilot', 'given' or a scene field"),
+        (dict(gap=[0.1], order="fast"), "order: expected 'auto', 'pilot', 'given' or a scene field"),
         (dict(gap=[0.1], output="x.xlsx"), "output: expected a file name ending in"),
         (dict(gap=[0.1], t1=[1.0, 2.0]), "t1: one value, or one per scene"),
         (dict(gap=[0.1], gradients=("gaps",)), "gradients: 'gaps' is not a scene field"),

@@ -36,7 +36,7 @@ __all__ = ["sweep", "ORDERS", "PILOT_RTOL"]
 # The pilot's tolerance: steps of an adaptive solve scale as rtol^(-1/5), so a pilot at 1e-4 takes
 # about a sixth of the steps of the default 1e-8 and ranks the lanes as they will cost.
 PILOT_RTOL = 1e-4
-ORDERS = ("pilot", "given")
+ORDERS = ("auto", "pilot", "given")
 OUTPUTS = (".nc", ".zarr", ".csv")
 
 
@@ -75,28 +75,28 @@ class _Runner:
         bar = _bar(sum(len(c) for c in chunks), label, self.progress)
         try:
             if self.client is None:
-                for ids in chunks:
+                for k, ids in enumerate(chunks):
                     padded = _pad(ids, self.chunk_size)
                     out = run_chunk(self.lanes.values(padded), self.widths, _times(t1, padded, n_save), rtol, self.atol, config, gradients)
                     bar.update(len(ids))
-                    yield ids, {k: v[: len(ids)] for k, v in out.items()}
+                    yield k, ids, {key: v[: len(ids)] for key, v in out.items()}
             else:
                 from dask.distributed import as_completed
 
                 pending, futures = {}, []
-                for ids in chunks:
+                for k, ids in enumerate(chunks):
                     padded = _pad(ids, self.chunk_size)
                     future = self.client.submit(
                         run_chunk, self.lanes.values(padded), self.widths, _times(t1, padded, n_save), rtol, self.atol, config,
                         gradients, pure=False,
                     )
-                    pending[future.key] = ids
+                    pending[future.key] = (k, ids)
                     futures.append(future)
                 for future in as_completed(futures):
-                    ids = pending[future.key]
+                    k, ids = pending[future.key]
                     out = future.result()
                     bar.update(len(ids))
-                    yield ids, {k: v[: len(ids)] for k, v in out.items()}
+                    yield k, ids, {key: v[: len(ids)] for key, v in out.items()}
         finally:
             bar.close()
 
@@ -120,7 +120,7 @@ def sweep(
     max_steps: int | None = None,
     n_save: int | None = None,
     chunk_size: int = 64,
-    order: str = "pilot",
+    order: str = "auto",
     client: Any = None,
     output: str | None = None,
     progress: bool | None = None,
@@ -142,10 +142,11 @@ def sweep(
     per row length). The values equal ``simulate``'s of the same scene to round-off.
 
     ``n_save``: also keep the histories at ``n_save`` evenly spaced times (dimension ``time``);
-    default: the final values only. ``chunk_size``: lanes per vmapped solve. ``order``:
-    ``"pilot"`` (default: a solve at rtol = :data:`PILOT_RTOL` ranks the lanes by their steps,
-    so that each chunk holds lanes of alike cost), ``"given"`` (grid order), or a scene field
-    (ranked by its mean). ``client``: a ``dask.distributed.Client``; the chunks run on its workers
+    default: the final values only. ``chunk_size``: lanes per vmapped solve. ``order``: how the
+    lanes are put into chunks, so that each chunk holds lanes of alike cost: ``"auto"`` (default:
+    the grid order for a grid, the pilot for a list of scenes), ``"pilot"`` (a solve at rtol =
+    :data:`PILOT_RTOL` ranks the lanes by their steps), ``"given"`` (grid or list order), or a
+    scene field (ranked by its mean). ``client``: a ``dask.distributed.Client``; the chunks run on its workers
     and the Dataset equals the local one. ``output``: a ``.nc`` (netCDF, h5netcdf), ``.zarr`` (written
     chunk by chunk as they finish: a sweep larger than memory works; the Dataset returned is the
     lazily opened store) or ``.csv`` (one row per scene) file. ``progress``: a progress bar (default:
@@ -174,7 +175,7 @@ def sweep(
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ValueError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
     if not (order in ORDERS or order in FIELD_DIMS):
-        raise ValueError(f"order: expected 'pilot', 'given' or a scene field, got {order!r}")
+        raise ValueError(f"order: expected 'auto', 'pilot', 'given' or a scene field, got {order!r}")
     if output is not None and not str(output).endswith(OUTPUTS):
         raise ValueError(f"output: expected a file name ending in {', '.join(OUTPUTS)}, got {output!r}")
     if client is not None and not hasattr(client, "submit"):
@@ -213,13 +214,14 @@ def sweep(
         ranked = _rank(lanes, ids, order, runner, t1s, config)
         pilot_wall += time.perf_counter() - t_pilot
         label = f"sweep n={n}" if len(lanes.groups()) > 1 else "sweep"
-        for chunk_ids, out in runner.run(_chunks(ranked, chunk_size), t1s, n_save, config, rtol, label, grad_task):
+        chunks = _chunks(ranked, chunk_size)
+        for k, chunk_ids, out in runner.run(chunks, t1s, n_save, config, rtol, label, grad_task):
             attempted = out["attempted_steps"].astype(float)
             imbalance_num += len(chunk_ids) * float(attempted.max())
             imbalance_den += float(attempted.sum())
-            out["chunk"] = np.full(len(chunk_ids), chunk_no)
-            chunk_no += 1
+            out["chunk"] = np.full(len(chunk_ids), chunk_no + k)  # numbered in submission order
             sink.write(chunk_ids, n, out)
+        chunk_no += len(chunks)
     wall = time.perf_counter() - start
     attrs = {
         "model": spec.name,
@@ -270,12 +272,19 @@ def _horizons(t1, lanes) -> np.ndarray:
 
 def _rank(lanes, ids: np.ndarray, order: str, runner: _Runner, t1s: np.ndarray, config) -> np.ndarray:
     """The lanes of ``ids`` in the order their chunks will run."""
+    if order == "auto":
+        # A grid's neighbours (C order: the last axis fastest) differ by one step of one axis and
+        # cost alike; a list of scenes holds no such order. Measured (benchmarks/sweeps.py): on the
+        # reference's gap x k_c grid the grid order beat the pilot (431 against 231 scenes/s at
+        # 128 lanes, imbalance 1.19 against 1.36); on the fuzz set the pilot beat the given order
+        # (imbalance 2.3 against 4.9).
+        order = "given" if isinstance(lanes, Grid) else "pilot"
     if order == "given" or len(ids) <= runner.chunk_size:
         return ids
     if order == "pilot":
         cost = np.empty(len(ids))
         where = {lane: i for i, lane in enumerate(ids)}
-        for chunk_ids, out in runner.run(_chunks(ids, runner.chunk_size), t1s, None, config, max(PILOT_RTOL, runner.rtol), "pilot"):
+        for _, chunk_ids, out in runner.run(_chunks(ids, runner.chunk_size), t1s, None, config, max(PILOT_RTOL, runner.rtol), "pilot"):
             steps = out["attempted_steps"].astype(float)
             steps[out["status"] != 0] = np.inf  # a lane the pilot could not finish goes last
             cost[[where[i] for i in chunk_ids]] = steps

@@ -39,6 +39,17 @@ def reference_row(n: int) -> pb.Scene:
                     psd=0.1, band=[0.0, 5.0], wave_speed=1.0, name=f"reference row of {n}")
 
 
+def _write(rows: list[dict], kind: str) -> None:
+    """The rows so far, with each one's cost per oscillator-step over n = 500's (or the first's)."""
+    base = next((r for r in rows if r["n"] == 500), rows[0])
+    out = [{**r, "over_n500": r["per_oscillator_step_us"] / base["per_oscillator_step_us"]} for r in rows]
+    RESULTS.mkdir(exist_ok=True)
+    with open(RESULTS / ("scaling.csv" if kind == "reference" else "scaling_unequal.csv"), "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(out[0]))
+        writer.writeheader()
+        writer.writerows(out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="5,50,500,2000,5000,10000")
@@ -77,16 +88,10 @@ def main() -> None:
             "stiff_steps": r.stiff_steps, "per_oscillator_step_us": warm / (n * attempted) * 1e6,
             "peak_rss_mib": rss, "books_relative": books, "total_collision_work_per_pair": float(np.sum(r.collision_work[-1])) / (n - 1),
         })
+        _write(rows, args.row)
         print(f"n = {n:>6}: first {first:.2f} s, warm {warm:.3f} s, {r.steps} steps ({r.stiff_steps} implicit), "
               f"{rows[-1]['per_oscillator_step_us']:.3f} us per oscillator-step, peak RSS {rss:.0f} MiB, books {books:.1e}")
-    base = next((row for row in rows if row["n"] == 500), rows[0])
-    for row in rows:
-        row["over_n500"] = row["per_oscillator_step_us"] / base["per_oscillator_step_us"]
-    RESULTS.mkdir(exist_ok=True)
-    with open(RESULTS / ("scaling.csv" if args.row == "reference" else "scaling_unequal.csv"), "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    _write(rows, args.row)
     (RESULTS / "scaling_machine.txt").write_text(
         f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, jax {jax.__version__}\n")
 

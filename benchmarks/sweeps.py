@@ -85,6 +85,16 @@ def timed_sweep(label: str, warm: dict, run: dict) -> tuple[float, "object"]:
     return compile_s, ds
 
 
+def run_entry(chunk: int, order: str, ds, compile_s: float, loop_rate: float, difference: float) -> dict:
+    """One sweep configuration's row of the results."""
+    a = ds.attrs
+    return {
+        "chunk_size": chunk, "order": order, "scenes_per_s": a["scenes_per_s"], "speedup": a["scenes_per_s"] / loop_rate,
+        "imbalance": a["imbalance"], "wall_s": a["wall_time_s"], "pilot_s": a["pilot_wall_time_s"],
+        "warmup_with_compile_s": compile_s, "failed": int((ds.status != 0).sum()), "max_rel_diff_vs_loop": difference,
+    }
+
+
 def agreement(ds_values, loop_values) -> float:
     worst = 0.0
     for a, b in zip(ds_values, loop_values):
@@ -205,11 +215,7 @@ def main() -> None:
         run = dict(scene=REF, gap=gaps, contact_stiffness=stiffnesses, chunk_size=chunk, order=order)
         compile_s, ds = timed_sweep(f"sweep chunk {chunk}, order {order}", warm, run)
         values = ds.collision_work.values.reshape(len(scenes), -1)
-        entry = {
-            "chunk_size": chunk, "order": order, "scenes_per_s": ds.attrs["scenes_per_s"], "speedup": ds.attrs["scenes_per_s"] / loop_rate,
-            "imbalance": ds.attrs["imbalance"], "wall_s": ds.attrs["wall_time_s"], "pilot_s": ds.attrs["pilot_wall_time_s"],
-            "warmup_with_compile_s": compile_s, "failed": int((ds.status != 0).sum()), "max_rel_diff_vs_loop": agreement(values, loop_values),
-        }
+        entry = run_entry(chunk, order, ds, compile_s, loop_rate, agreement(values, loop_values))
         grid["runs"].append(entry)
         rows.append({"set": "reference grid", **entry, "loop_scenes_per_s": loop_rate})
         if best is None or entry["scenes_per_s"] > best[0]["scenes_per_s"]:
@@ -239,11 +245,7 @@ def main() -> None:
         run = dict(scene=fuzz_scenes, t1=fuzz_t1, chunk_size=chunk, order=order)
         compile_s, ds = timed_sweep(f"fuzz sweep chunk {chunk}, order {order}", warm, run)
         values = ds.collision_work.values
-        entry = {
-            "chunk_size": chunk, "order": order, "scenes_per_s": ds.attrs["scenes_per_s"], "speedup": ds.attrs["scenes_per_s"] / fuzz_loop_rate,
-            "imbalance": ds.attrs["imbalance"], "wall_s": ds.attrs["wall_time_s"], "pilot_s": ds.attrs["pilot_wall_time_s"],
-            "warmup_with_compile_s": compile_s, "failed": int((ds.status != 0).sum()), "max_rel_diff_vs_loop": agreement(values, loop_values),
-        }
+        entry = run_entry(chunk, order, ds, compile_s, fuzz_loop_rate, agreement(values, loop_values))
         fuzz["runs"].append(entry)
         rows.append({"set": "fuzz n=5", **entry, "loop_scenes_per_s": fuzz_loop_rate})
     summary["fuzz"] = fuzz

@@ -94,7 +94,14 @@ def plot_sweep(ds, path: str | Path) -> Path:
         raise ValueError(f"plot: draws a sweep over one or two axes without histories, got axes {lane_dims}")
     work = ds["collision_work"].where(ds["status"] == 0)
     pairs = ds["pair"].values
-    span = lambda v: np.all(v > 0) and np.max(v) / np.min(v) > 10  # noqa: E731
+    def span(v):
+        """A log axis for geometric values (evenly spaced in log, spanning more than a decade)."""
+        v = np.asarray(v, float)
+        if v.size < 3 or np.any(v <= 0) or np.max(v) / np.min(v) <= 10:
+            return False
+        steps = np.diff(np.log(v))
+        return bool(np.allclose(steps, steps[0], rtol=1e-6))
+
     if len(lane_dims) == 1:
         x = np.asarray(ds[lane_dims[0]].values, float)
         fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
@@ -114,8 +121,10 @@ def plot_sweep(ds, path: str | Path) -> Path:
         rows = int(np.ceil(len(pairs) / cols))
         fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False, constrained_layout=True)
         values = work.transpose(ydim, xdim, "pair").values
-        finite = values[np.isfinite(values) & (values > 0)]
-        norm = matplotlib.colors.LogNorm(finite.min(), finite.max()) if finite.size and finite.max() / finite.min() > 100 else None
+        finite = values[np.isfinite(values)]
+        # one linear colour scale for every pair (a log scale would spread the many-decade tail of
+        # near-zero work of pairs that barely collide over most of the colours)
+        norm = matplotlib.colors.Normalize(0.0, float(finite.max()) if finite.size and finite.max() > 0 else 1.0)
         for k, p in enumerate(pairs):
             ax = axes[k // cols][k % cols]
             mesh = ax.pcolormesh(x, y, values[:, :, k], shading="nearest", norm=norm, cmap="viridis")

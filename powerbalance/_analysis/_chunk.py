@@ -17,7 +17,7 @@ import numpy as np
 
 from solvers import final_state_adaptive
 
-from ._program import Config, bind, row_sparsity, solve_traced, trace_scene
+from ._program import DOMAIN_TOLERANCE, Config, bind, row_sparsity, solve_traced, trace_scene
 
 __all__ = ["STATUS", "run_chunk", "solve_chunk", "gradient_chunk", "run_gradient_chunk"]
 
@@ -29,8 +29,6 @@ STATUS = {
     3: "not_finite",
     4: "left_domain",
 }
-# the moments model's domain tolerance (as simulate's DOMAIN_TOLERANCE)
-DOMAIN_TOLERANCE = 1e-8
 
 
 def _lane(values, widths, ts, rtol, atol, config: Config) -> dict[str, Any]:

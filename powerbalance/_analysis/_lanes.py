@@ -60,7 +60,6 @@ def _axis(field: str, values: Any, base: Scene) -> Axis:
 def _check(base: Scene, axes: Sequence[Axis]) -> None:
     """Build the base scene with every swept value (each value's own checks and messages);
     ValidityWarnings are gathered into one."""
-    said: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ValidityWarning)
         for axis in axes:
@@ -107,8 +106,12 @@ class Grid:
         return out
 
     def f_max(self, lanes: np.ndarray) -> np.ndarray:
-        v = self.values(lanes)
-        return np.max(np.sqrt(v["stiffness"] / v["mass"]), axis=-1) / (2 * np.pi)
+        return _f_max(self.values(lanes))
+
+
+def _f_max(values: dict[str, np.ndarray]) -> np.ndarray:
+    """The fastest natural frequency (Hz) of each lane."""
+    return np.max(np.sqrt(values["stiffness"] / values["mass"]), axis=-1) / (2 * np.pi)
 
 
 class SceneList:
@@ -139,8 +142,7 @@ class SceneList:
         return {f: np.stack([v[i] for i in lanes]) for f, v in self._values.items()}
 
     def f_max(self, lanes: np.ndarray) -> np.ndarray:
-        v = self.values(lanes)
-        return np.max(np.sqrt(v["stiffness"] / v["mass"]), axis=-1) / (2 * np.pi)
+        return _f_max(self.values(lanes))
 
 
 def lanes_of(scene: Scene | Sequence[Scene], axes: dict[str, Any]) -> Grid | SceneList:

@@ -30,10 +30,16 @@ from .._models._moments import MomentBalance
 from .._relations._smooth import Regularisation
 from .._scene import Scene
 
-__all__ = ["SCENE_FIELDS", "Config", "Outcome", "config_of", "scene_values", "solve_scene", "trace_scene", "widths_of"]
+__all__ = ["DOMAIN_TOLERANCE", "SCENE_FIELDS", "Config", "Outcome", "config_of", "scene_values", "solve_scene", "trace_scene", "widths_of"]
 
 # The array fields of a Scene, in the order of its constructor.
 SCENE_FIELDS = ("mass", "stiffness", "loss_factor", "gap", "contact_stiffness", "contact_loss_factor", "psd", "band", "wave_speed")
+
+
+# The second moment must stay positive semi-definite; a variance below -DOMAIN_TOLERANCE of the
+# largest of its kind means the model has left its domain (docs/model.md § 11.7), and the solve
+# is refused rather than returned (simulate), or its lane marked (sweep).
+DOMAIN_TOLERANCE = 1e-8
 
 
 @functools.lru_cache(maxsize=32)

@@ -26,7 +26,7 @@ from .._models._base import AbstractModel, MomentModel, as_model
 from .._result import Result
 from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
 from .._relations._smooth import Regularisation
-from ._program import config_of, row_sparsity, scene_values, solve_scene, widths_of
+from ._program import DOMAIN_TOLERANCE, config_of, row_sparsity, scene_values, solve_scene, widths_of
 
 __all__ = ["simulate", "step_budget", "DEFAULT_SOLVER", "STEPS_PER_CYCLE", "WIDTH_TOLERANCE"]
 
@@ -77,10 +77,16 @@ def step_budget(scene: Scene, t1: float, solver: str) -> int:
     """The default ``max_steps`` of an adaptive solve of ``scene`` to ``t1`` (see
     ``STEPS_PER_CYCLE``): small for the explicit methods, so that a stiff scene stops them early
     with a message naming the stiff pair instead of spending 10⁵ steps first."""
+    f_max = float(np.max(np.sqrt(np.asarray(scene.stiffness) / np.asarray(scene.mass)))) / (2 * np.pi)
+    return budget_for_cycles(t1 * f_max, solver)
+
+
+def budget_for_cycles(cycles: float, solver: str) -> int:
+    """:func:`step_budget` for ``cycles`` cycles of the fastest oscillator (t1 · max fᵣ); a sweep
+    passes its most demanding scene's."""
     if not is_explicit(solver):
         return IMPLICIT_STEPS
-    f_max = float(np.max(np.sqrt(np.asarray(scene.stiffness) / np.asarray(scene.mass)))) / (2 * np.pi)
-    raw = max(MIN_STEPS, STEPS_PER_CYCLE * t1 * f_max)
+    raw = max(MIN_STEPS, STEPS_PER_CYCLE * cycles)
     return int(2 ** min(int(np.ceil(np.log2(raw))), 30))
 
 
@@ -103,10 +109,6 @@ def _diagnosis(model: PowerBalance, error: SolveError, solver: str) -> str:
     return message + f"; {where}): raise max_steps, or widen Regularisation.phase_width"
 
 
-# The second moment must stay positive semi-definite; a variance below -DOMAIN_TOLERANCE of the
-# largest of its kind means the model has left its domain (docs/model.md § 11.7), and the solve
-# is refused rather than returned.
-DOMAIN_TOLERANCE = 1e-8
 
 
 def _domain_message(model, y, t: float | None) -> str | None:
@@ -266,8 +268,6 @@ def simulate(
             sol, model = _solve_compiled(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift)
     else:
         sol, model = _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0, refinement, rates, phase_drift, phase_update)
-    if moments:
-        _check_domain(model, sol)
     result = Result(
         ts=sol.ts,
         state=sol.ys,
@@ -371,7 +371,10 @@ def _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0
     else:
         host_names = ", ".join([f"scipy-{m}" for m in SCIPY_METHODS] + [f"cvode-{m}" for m in CVODE_METHODS])
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(METHODS)}, or {host_names}")
-    return dataclasses.replace(sol, stats={**sol.stats, "wall_time": time.perf_counter() - start}), model
+    sol = dataclasses.replace(sol, stats={**sol.stats, "wall_time": time.perf_counter() - start})
+    if isinstance(spec, MomentModel):
+        _check_domain(model, sol)
+    return sol, model
 
 
 # Relative change of the total collision work, when phase_width is divided by 10, above which a

@@ -172,7 +172,6 @@ class ZarrSink:
         # finished chunk's lanes at their grid points
         xr.Dataset(data, coords=_coords(lanes, n_save, t1s)).to_zarr(self.path, mode="w", consolidated=False)
         self.group = zarr.open_group(self.path, mode="r+")
-        self._zarr = zarr
 
     def write(self, ids: np.ndarray, n: int, out: dict[str, np.ndarray]) -> None:
         index = self.lanes.index(ids)

@@ -19,15 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from solvers import METHODS, is_explicit
+from solvers import METHODS
 from solvers._solution import check_tolerances
 
 from .._models._base import AbstractModel, MomentModel, as_model
 from .._scene import Scene
 from ._chunk import STATUS, run_chunk
 from ._lanes import FIELD_DIMS, Grid, SceneList, lanes_of
-from ._program import config_of, widths_of
-from ._simulate import IMPLICIT_STEPS, MIN_STEPS, STEPS_PER_CYCLE, state_size
+from ._program import DOMAIN_TOLERANCE, config_of, widths_of
+from ._simulate import budget_for_cycles, state_size
 from ._sinks import MemorySink, ZarrSink, write_file
 from .._limits import check_memory
 
@@ -43,10 +43,7 @@ OUTPUTS = (".nc", ".zarr", ".csv")
 def _budget(lanes, ids: np.ndarray, t1: np.ndarray, method: str) -> int:
     """One step budget per group (a compile-time constant): :func:`step_budget` of its most
     demanding lane."""
-    if not is_explicit(method):
-        return IMPLICIT_STEPS
-    raw = max(MIN_STEPS, STEPS_PER_CYCLE * float(np.max(t1[ids] * lanes.f_max(ids))))
-    return int(2 ** min(int(np.ceil(np.log2(raw))), 30))
+    return budget_for_cycles(float(np.max(t1[ids] * lanes.f_max(ids))), method)
 
 
 def _chunks(order: np.ndarray, size: int) -> list[np.ndarray]:
@@ -196,7 +193,7 @@ def sweep(
         raise ValueError("n_save: the histories need one t1 for every scene")
     chunk_size = int(min(chunk_size, lanes.size))
     moments = isinstance(spec, MomentModel)
-    per_lane = sum(state_size(n, spec) * (2 if n_save is None else n_save) for n, _ in lanes.groups()[:1])
+    per_lane = max(state_size(n, spec) for n, _ in lanes.groups()) * (2 if n_save is None else n_save)
     check_memory(8.0 * 3 * chunk_size * per_lane, f"chunks of {chunk_size} lanes", "lower chunk_size or n_save")
     widths = widths_of(spec)
     runner = _Runner(lanes, widths, rtol, atol, chunk_size, client, progress)
@@ -245,7 +242,7 @@ def sweep(
     if gradients:
         attrs["gradient_solver"] = _gradient_method(method)
     if moments:
-        attrs["domain_tolerance"] = 1e-8
+        attrs["domain_tolerance"] = DOMAIN_TOLERANCE
     ds = sink.finish(t1s, attrs)
     if output is not None and not str(output).endswith(".zarr"):
         write_file(ds, str(output))

@@ -37,11 +37,37 @@ from ._direct import simulate_direct as simulate_direct  # noqa: E402
 from ._direct._opensees import simulate_opensees as simulate_opensees  # noqa: E402
 from ._analysis._validate import Comparison as Comparison, Validation as Validation, trend as trend  # noqa: E402
 from ._analysis._validate import validate as validate  # noqa: E402
-from ._plot import plot_result as plot_result, plot_sweep as plot_sweep, plot_validation as plot_validation  # noqa: E402
+from ._plot import plot_history as plot_history, plot_result as plot_result, plot_sweep as plot_sweep  # noqa: E402
+from ._plot import plot_validation as plot_validation  # noqa: E402
 from solvers import PaperScheme as PaperScheme, SolveError as SolveError  # noqa: E402
+from ._excitation import CloughPenzien as CloughPenzien, KanaiTajimi as KanaiTajimi, Spectrum as Spectrum  # noqa: E402
+from ._excitation import TableSpectrum as TableSpectrum, WhiteNoise as WhiteNoise  # noqa: E402
+from ._excitation import DifferenceOfExponentials as DifferenceOfExponentials, Envelope as Envelope  # noqa: E402
+from ._excitation import RiseHoldDecay as RiseHoldDecay, Stationary as Stationary  # noqa: E402
+from ._excitation import Record as Record, arias_intensity as arias_intensity, read_at2 as read_at2  # noqa: E402
+from ._excitation import read_record as read_record, read_two_column as read_two_column  # noqa: E402
+from ._excitation import record_excitation as record_excitation, resonant_input_power as resonant_input_power  # noqa: E402
+from ._excitation import stationary_input_power as stationary_input_power  # noqa: E402
 
 __all__ = [
     "AbstractModel",
+    "CloughPenzien",
+    "DifferenceOfExponentials",
+    "Envelope",
+    "KanaiTajimi",
+    "Record",
+    "RiseHoldDecay",
+    "Spectrum",
+    "Stationary",
+    "TableSpectrum",
+    "WhiteNoise",
+    "arias_intensity",
+    "read_at2",
+    "read_record",
+    "read_two_column",
+    "record_excitation",
+    "resonant_input_power",
+    "stationary_input_power",
     "MODELS",
     "MomentBalance",
     "MomentModel",
@@ -72,6 +98,7 @@ __all__ = [
     "oscillator",
     "pair",
     "parse_scene",
+    "plot_history",
     "plot_result",
     "plot_sweep",
     "plot_validation",

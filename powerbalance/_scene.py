@@ -19,6 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._excitation._envelopes import Envelope, Stationary
+from ._excitation._records import Record
+from ._excitation._spectra import Spectrum, WhiteNoise
+
 __all__ = ["Scene", "ValidityWarning", "anonymous"]
 
 # (field, per what, must be strictly positive)
@@ -109,6 +113,11 @@ class Scene(eqx.Module):
     ((m/s²)²/Hz) over ``band = (f_lo, f_hi)`` (Hz) and travels along the row at ``wave_speed``
     (m/s). Scalars broadcast to every oscillator or pair.
 
+    The excitation's ``spectrum`` (default :class:`WhiteNoise`) shapes the PSD, G(f) = psd·S(f)
+    inside the band, and its ``envelope`` (default :class:`Stationary`) modulates it in time,
+    a(t) = e(t)·x(t); a ``record`` (:class:`Record`) is the motion the direct simulator takes
+    (the power balance takes the spectrum and envelope fitted to it, :func:`record_excitation`).
+
     Build variations with :meth:`replace`; they are validated like the original.
     """
 
@@ -121,6 +130,9 @@ class Scene(eqx.Module):
     psd: Float[Array, ""]
     band: Float[Array, " 2"]
     wave_speed: Float[Array, ""]
+    spectrum: Spectrum
+    envelope: Envelope
+    record: Record | None = eqx.field(static=True)
     name: str = eqx.field(static=True, default="scene")
 
     def __init__(
@@ -136,6 +148,9 @@ class Scene(eqx.Module):
         wave_speed: Any,
         name: str = "scene",
         n: int | None = None,
+        spectrum: Spectrum | None = None,
+        envelope: Envelope | None = None,
+        record: Record | None = None,
     ):
         oscillator_values = {"mass": mass, "stiffness": stiffness, "loss_factor": loss_factor}
         n_from_lists = [np.ndim(v) and np.shape(v)[0] for v in oscillator_values.values()]
@@ -182,6 +197,15 @@ class Scene(eqx.Module):
             self.band = jnp.asarray(b)
         else:
             self.band = jnp.asarray(band, dtype=float)
+        spectrum = WhiteNoise() if spectrum is None else spectrum
+        envelope = Stationary() if envelope is None else envelope
+        if not isinstance(spectrum, Spectrum):
+            raise ValueError(f"spectrum: expected a Spectrum (WhiteNoise, KanaiTajimi, CloughPenzien, TableSpectrum), got {spectrum!r}")
+        if not isinstance(envelope, Envelope):
+            raise ValueError(f"envelope: expected an Envelope (Stationary, RiseHoldDecay, DifferenceOfExponentials), got {envelope!r}")
+        if record is not None and not isinstance(record, Record):
+            raise ValueError(f"record: expected a Record (read_record), got {record!r}")
+        self.spectrum, self.envelope, self.record = spectrum, envelope, record
         self._validate()
 
     # -- validation -------------------------------------------------------------------------
@@ -201,6 +225,11 @@ class Scene(eqx.Module):
             raise ValueError(f"band: must be at most {LARGEST:g} Hz, got {band.tolist()!r}")
         if band[0] < 0 or band[1] < band[0]:
             raise ValueError(f"band: expected 0 <= f_lo <= f_hi, got {band.tolist()!r}")
+        if self.record is not None and band[1] > self.record.nyquist * (1 + 1e-12):
+            raise ValueError(
+                f"band: f_hi = {band[1]:g} Hz lies above the record's Nyquist frequency {self.record.nyquist:g} Hz "
+                f"(time step {self.record.time_step:g} s)"
+            )
         self._warn_validity()
 
     def _warn_validity(self) -> None:
@@ -228,6 +257,11 @@ class Scene(eqx.Module):
 
     # -- derived ----------------------------------------------------------------------------
     @property
+    def stationary(self) -> bool:
+        """White noise, stationary, no record: the paper's excitation (eq. 2)."""
+        return isinstance(self.spectrum, WhiteNoise) and isinstance(self.envelope, Stationary) and self.record is None
+
+    @property
     def n(self) -> int:
         """Number of oscillators."""
         return int(self.mass.shape[0])
@@ -235,7 +269,7 @@ class Scene(eqx.Module):
     def replace(self, **fields: Any) -> "Scene":
         """A copy with some fields changed (scalars broadcast), validated like a new scene."""
         names = {f for f, _ in _OSCILLATOR_FIELDS + _CONTACT_FIELDS}
-        names |= {"psd", "band", "wave_speed", "name"}
+        names |= {"psd", "band", "wave_speed", "name", "spectrum", "envelope", "record"}
         unknown = set(fields) - names
         if unknown:
             raise ValueError(f"replace: unknown scene field(s) {sorted(unknown)}; known: {sorted(names)}")
@@ -261,6 +295,9 @@ class Scene(eqx.Module):
                 "psd": float(self.psd),
                 "band": np.asarray(self.band).tolist(),
                 "wave_speed": float(self.wave_speed),
+                **({} if isinstance(self.spectrum, WhiteNoise) or self.record is not None else self.spectrum.to_dict()),
+                **({} if self.record is None else {"record": self.record.path or self.record.name}),
+                **({} if isinstance(self.envelope, Stationary) or self.record is not None else {"envelope": self.envelope.to_dict()}),
             },
         }
 

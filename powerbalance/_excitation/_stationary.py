@@ -1,0 +1,87 @@
+"""Stationary integrals over a spectrum: the quadrature the input power and the second-moment
+model's covariance share, and the input power of an oscillator under any spectrum.
+
+An oscillator r alone on its base (mass mᵣ, dashpot cᵣ = ηᵣkᵣ/ωᵣ) driven by a stationary base
+acceleration of one-sided PSD G(f) takes, on average, the power
+
+    Pᵣ = cᵣ ⟨u̇ᵣ²⟩ = cᵣ ∫ G(f) ω² |Hᵣ(ω)|² df,   Hᵣ = 1/(ωᵣ² − ω² + iω cᵣ/mᵣ),  ω = 2πf,
+
+the *exact stationary input power*. For white noise over (0, ∞) it is mᵣG/4 for every damping
+(eq. 2); the weight 4cᵣω²|Hᵣ|²/mᵣ integrates to 1 over (0, ∞), so Pᵣ = (mᵣ/4)·(G averaged by that
+weight). The quadrature: Gauss–Legendre on panels between the resonance breakpoints ωᵣ(1 ± ζᵣ4ʲ),
+the spectrum's own breakpoints and equal panels over the band (``QUADRATURE``); checked against
+SciPy's adaptive ``quad`` in ``tests/test_excitation.py``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._relations import _oscillator as osc
+
+__all__ = ["QUADRATURE", "spectral_nodes", "stationary_input_power", "resonant_input_power"]
+
+# GL_NODES nodes on each panel between breakpoints at ωᵣ(1 ± ζᵣ4ʲ), j < PEAK_LEVELS, of the
+# oscillators of a block, the spectrum's breakpoints, and UNIFORM_PANELS equal panels over the
+# band (for the delay factor's oscillation and a smooth spectrum's slope).
+QUADRATURE = {"GL_NODES": 16, "PEAK_LEVELS": 10, "UNIFORM_PANELS": 32}
+
+
+@functools.lru_cache(maxsize=None)
+def _gauss_legendre(count: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(count)
+
+
+def spectral_nodes(
+    scene, peaks: Float[Array, " k"], quadrature: dict | None = None
+) -> tuple[Float[Array, " w"], Float[Array, " w"]]:
+    """(ω nodes (rad/s), weights): ∫ G(f) φ(ω) df ≈ Σ weights·φ(nodes) over the scene's band, with
+    panel edges at ``peaks`` (rad/s, e.g. the resonance breakpoints), at the spectrum's
+    breakpoints and on a uniform grid; the weights hold G(f)/(2π)."""
+    q = dict(QUADRATURE, **(quadrature or {}))
+    x, w = _gauss_legendre(q["GL_NODES"])
+    lo, hi = 2 * jnp.pi * scene.band[0], 2 * jnp.pi * scene.band[1]
+    uniform = lo + (hi - lo) * jnp.linspace(0.0, 1.0, q["UNIFORM_PANELS"] + 1)
+    own = 2 * jnp.pi * scene.spectrum.breakpoints()
+    edges = jnp.sort(jnp.clip(jnp.concatenate([peaks, own, uniform]), lo, hi))
+    half = 0.5 * (edges[1:] - edges[:-1])
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    nodes = (mid[:, None] + half[:, None] * x[None, :]).ravel()
+    g = scene.psd * scene.spectrum.shape(nodes / (2 * jnp.pi))
+    weights = (half[:, None] * w[None, :]).ravel() * g / (2 * jnp.pi)
+    return nodes, weights
+
+
+def resonance_breaks(omega: Array, zeta: Array, levels: int) -> Array:
+    """ω(1 ± ζ·4ʲ), j < levels: panel edges that resolve a resonance peak of half-width ζω."""
+    lv = 4.0 ** np.arange(levels)
+    return omega * (1 + zeta * np.concatenate([-lv, lv]))
+
+
+def stationary_input_power(scene, quadrature: dict | None = None) -> Float[Array, " n"]:
+    """Pᵣ = cᵣ ∫_band G(f) ω²|Hᵣ(ω)|² df (W), the exact stationary input power of every
+    oscillator alone on its base (module docstring)."""
+    q = dict(QUADRATURE, **(quadrature or {}))
+    omega = osc.natural_frequency(scene.mass, scene.stiffness)
+    c = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor)
+    rate = c / scene.mass
+    zeta = 0.5 * rate / omega
+
+    def one(omega_r, rate_r, zeta_r, c_r):
+        nodes, weights = spectral_nodes(scene, resonance_breaks(omega_r, zeta_r, q["PEAK_LEVELS"]), q)
+        gain = nodes**2 / ((omega_r**2 - nodes**2) ** 2 + (nodes * rate_r) ** 2)
+        return c_r * jnp.sum(weights * gain)
+
+    return jax.vmap(one)(omega, rate, zeta, c)
+
+
+def resonant_input_power(scene) -> Float[Array, " n"]:
+    """Pᵣ ≈ mᵣ G(fᵣ)/4 (W): eq. (2) with the spectrum read at the oscillator's frequency, the limit of
+    light damping (its error against :func:`stationary_input_power`: ``docs/model.md`` § 12.3)."""
+    omega = osc.natural_frequency(scene.mass, scene.stiffness)
+    return scene.mass * scene.spectrum.density(omega / (2 * jnp.pi), scene.psd, scene.band) / 4

@@ -55,7 +55,7 @@ def _run(model, y0, ts, refinement, convention, drift, phase_update, max_steps):
         return mean / refinement
 
     def advance(t, y):
-        r = model.rates(y, convention)
+        r = model.rates(y, convention, t)
         dt = jnp.minimum(step_length(r), t1 - t)
         dy = r.state
         energy = y.energy + dt * dy.energy

@@ -79,8 +79,13 @@ def widths_of(spec: AbstractModel) -> Regularisation | None:
     return None
 
 
-def scene_values(scene: Scene) -> dict[str, Array]:
-    return {f: getattr(scene, f) for f in SCENE_FIELDS}
+# The excitation's modules (pytrees: their parameters are traced, their kind is the structure the
+# compiled solve is specialised on). A sweep's lanes carry none: white, stationary noise.
+EXCITATION_FIELDS = ("spectrum", "envelope")
+
+
+def scene_values(scene: Scene) -> dict[str, Any]:
+    return {f: getattr(scene, f) for f in SCENE_FIELDS + EXCITATION_FIELDS}
 
 
 def trace_scene(values: dict[str, Any], n: int) -> Scene:

@@ -187,6 +187,13 @@ def sweep(
             raise ValueError(f"gradients: {f!r} is not a scene field; choose among {', '.join(FIELD_DIMS)}")
     if len(set(gradients)) != len(gradients):
         raise ValueError(f"gradients: each field once, got {list(gradients)!r}")
+    for one in ([scene] if isinstance(scene, Scene) else list(scene) if isinstance(scene, (list, tuple)) else []):
+        if isinstance(one, Scene) and not one.stationary:
+            raise ValueError(
+                f"scene: {one.name!r} has a {one.spectrum.name} spectrum, a {one.envelope.name} envelope"
+                f"{' and a record' if one.record is not None else ''}; sweep takes white, stationary scenes "
+                "only (simulate and validate take the others)"
+            )
     lanes = lanes_of(scene, axes)
     t1s = _horizons(t1, lanes)
     if n_save is not None and np.ptp(t1s) > 0:

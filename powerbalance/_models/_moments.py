@@ -34,6 +34,8 @@ from .._relations import _oscillator as osc
 from .._relations import _pair as pair
 from .._relations._contact import contact_damping_ratio, kelvin_voigt_restitution
 from .._direct._ground_motion import arrival_delays
+from .._excitation import _stationary
+from .._excitation._envelopes import Stationary
 from .._scene import Scene
 
 __all__ = ["MomentState", "MomentBalance", "stationary_covariance", "QUADRATURE"]
@@ -54,16 +56,10 @@ class MomentState(eqx.Module):
     input_work: Float[Array, "... n"]
 
 
-# Gauss–Legendre quadrature of the stationary covariance: GL_NODES nodes on each panel between
-# breakpoints at ωᵣ(1 ± ζᵣ4ʲ), j < PEAK_LEVELS, of both oscillators of a block, and UNIFORM_PANELS
-# equal panels over the band (for the delay factor's oscillation). tests/test_moments.py checks it
-# against scipy's adaptive quad, and against the closed-form Lyapunov solution, to 1e-8.
-QUADRATURE = {"GL_NODES": 16, "PEAK_LEVELS": 10, "UNIFORM_PANELS": 32}
-
-
-@functools.lru_cache(maxsize=None)
-def _gauss_legendre(count: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.polynomial.legendre.leggauss(count)
+# The quadrature of the stationary covariance (shared with the input power of a spectrum):
+# ``powerbalance._excitation._stationary``. tests/test_moments.py checks it against scipy's adaptive
+# quad, and against the closed-form Lyapunov solution, to 1e-8.
+QUADRATURE = _stationary.QUADRATURE
 
 
 def _receptance(omega: Array, omega_r: Array, damping_rate: Array, delay: Array) -> Array:
@@ -86,23 +82,17 @@ def stationary_covariance(scene: Scene, bandwidth: int, quadrature: dict | None 
     per row length and bandwidth."""
     q = dict(QUADRATURE, **(quadrature or {}))
     n, b = scene.n, bandwidth
-    x, w = _gauss_legendre(q["GL_NODES"])
     omega = osc.natural_frequency(scene.mass, scene.stiffness)
     rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass  # cᵣ/mᵣ
     zeta = 0.5 * rate / omega
     delay = arrival_delays(scene)
-    lo, hi = 2 * jnp.pi * scene.band[0], 2 * jnp.pi * scene.band[1]
-    levels = 4.0 ** np.arange(q["PEAK_LEVELS"])
-    signs = np.concatenate([-levels, levels])
 
     def block(r, s):
-        peaks = jnp.concatenate([omega[r] * (1 + zeta[r] * signs), omega[s] * (1 + zeta[s] * signs)])
-        uniform = lo + (hi - lo) * jnp.linspace(0.0, 1.0, q["UNIFORM_PANELS"] + 1)
-        edges = jnp.sort(jnp.clip(jnp.concatenate([peaks, uniform]), lo, hi))
-        half = 0.5 * (edges[1:] - edges[:-1])
-        mid = 0.5 * (edges[1:] + edges[:-1])
-        nodes = (mid[:, None] + half[:, None] * x[None, :]).ravel()
-        weights = (half[:, None] * w[None, :]).ravel() * scene.psd / (2 * jnp.pi)
+        peaks = jnp.concatenate([
+            _stationary.resonance_breaks(omega[r], zeta[r], q["PEAK_LEVELS"]),
+            _stationary.resonance_breaks(omega[s], zeta[s], q["PEAK_LEVELS"]),
+        ])
+        nodes, weights = _stationary.spectral_nodes(scene, peaks, q)
         h_r = _receptance(nodes, omega[r], rate[r], delay[r])
         h_s = _receptance(nodes, omega[s], rate[s], delay[s])
         return jnp.einsum("w,wi,wj->ij", weights, h_r, jnp.conj(h_s)).real
@@ -331,6 +321,11 @@ class MomentBalance(eqx.Module):
         m = 0.5 * (y.second_moment + flip(y.second_moment, b))
         mu = y.mean
         q = self.input_term
+        if not isinstance(s.envelope, Stationary):
+            # uniformly modulated input (docs/model.md § 12.4): block (r, r + k) of the input term
+            # scaled by e(t − τᵣ)·e(t − τᵣ₊ₖ), exact for modulated white noise
+            e = s.envelope(t - arrival_delays(s))
+            q = jnp.stack([q[b + k] * (e * shift(e, k))[:, None, None] for k in range(-b, b + 1)])
         dm = self._free_rate(m) + q
         dmu = jnp.einsum("rij,rj->ri", self.drift, mu)
         d_input = 0.5 * (s.stiffness * q[b, :, 0, 0] + s.mass * q[b, :, 1, 1])

@@ -25,6 +25,10 @@ from .._relations import _collision as col
 from .._relations import _energy as en
 from .._relations import _oscillator as osc
 from .._relations import _pair as pair
+from .._direct._ground_motion import arrival_delays
+from .._excitation._envelopes import Stationary, intensity
+from .._excitation._spectra import WhiteNoise
+from .._excitation._stationary import stationary_input_power
 from .._scene import Scene
 from .._relations._smooth import Regularisation, smooth_positive_part
 
@@ -75,9 +79,24 @@ class PowerBalance(eqx.Module):
     """
 
     scene: Scene
-    regularisation: Regularisation = Regularisation()
-    phase_drift: float = eqx.field(static=True, default=1.0)
+    regularisation: Regularisation
+    stationary_power: Float[Array, " n"]  # Pᵣ of the stationary excitation (W), once per model
+    phase_drift: float = eqx.field(static=True)
 
+    def __init__(self, scene: Scene, regularisation: Regularisation | None = None, phase_drift: float = 1.0):
+        self.scene = scene
+        self.regularisation = Regularisation() if regularisation is None else regularisation
+        self.phase_drift = phase_drift
+        self.stationary_power = self._stationary_power()
+
+    def _stationary_power(self) -> Float[Array, " n"]:
+        """Eq. (2), Pᵣ = mᵣG/4 in the band, for white noise; the exact stationary integral
+        cᵣ∫G ω²|Hᵣ|² df for any other spectrum (``docs/model.md`` § 12.3: read at fᵣ, G(fᵣ) is up to
+        25 % off at η = 0.2 on Kanai–Tajimi soil)."""
+        s = self.scene
+        if isinstance(s.spectrum, WhiteNoise):
+            return osc.input_power(s.mass, self.omega, s.psd, s.band)
+        return stationary_input_power(s)
 
     # -- constants ---------------------------------------------------------------------------
     @property
@@ -113,9 +132,13 @@ class PowerBalance(eqx.Module):
         fallback = jnp.where(count > 0, row, self.threshold)
         return jnp.where(valid, jnp.where(valid, pair_free, 1.0), fallback)
 
-    def input_power(self) -> Float[Array, " n"]:
+    def input_power(self, t: Float[ArrayLike, ""] | None = None) -> Float[Array, " n"]:
+        """Pᵣ(t) = e(t − τᵣ)² Pᵣ (W): the stationary input power under the envelope, each base
+        reached τᵣ late (``docs/model.md`` § 12.4); without ``t``, the stationary Pᵣ."""
         s = self.scene
-        return osc.input_power(s.mass, self.omega, s.psd, s.band)
+        if t is None or isinstance(s.envelope, Stationary):
+            return self.stationary_power
+        return self.stationary_power * intensity(s.envelope, t, arrival_delays(s))
 
     def initial_state(
         self,
@@ -180,18 +203,19 @@ class PowerBalance(eqx.Module):
         return 0.5 * (per_oscillator[:-1] + per_oscillator[1:])
 
     # -- the balance -----------------------------------------------------------------------------
-    def rates(self, y: State, convention: RateConvention = "model") -> Rates:
+    def rates(self, y: State, convention: RateConvention = "model", t: Float[ArrayLike, ""] | None = None) -> Rates:
         """Time derivatives of every state component, and what the printed scheme needs.
 
         ``convention="model"``: each collision at its one rate νᵣ (exact books). ``"printed"``:
         eq. (1) as printed, oscillator r sees both its collisions at 1/(tᵣ + tᵣ₋₁); the transfer
         then leaves one oscillator and enters the other at different rates, and the books do not
-        close (the defect is what the printed form loses).
+        close (the defect is what the printed form loses). ``t``: the time (s), for the input
+        power of a modulated excitation.
         """
         s, reg = self.scene, self.regularisation
         e, th = y.energy, y.phase
         omega = self.omega
-        p = self.input_power()
+        p = self.input_power(t)
         scale = self.energy_scale
         floor = reg.energy_floor * scale
         pt = self.pair_terms(e, th)
@@ -244,7 +268,7 @@ class PowerBalance(eqx.Module):
 
     def vector_field(self, t: float, y: State, args: object = None) -> State:
         """dy/dt of the state, the smooth right-hand side integrated by the adaptive solvers."""
-        return self.rates(y, "model").state
+        return self.rates(y, "model", t).state
 
     def phase_relaxation_rate(self, y: State) -> Float[Array, " n-1"]:
         """−∂(dθ̂ᵣ/dt)/∂θ̂ᵣ at the state ``y`` (1/s): how fast each difference phase relaxes back to

@@ -77,6 +77,7 @@ class NewmarkSolution(eqx.Module):
     work: dict[str, Array]
     monitor: PyTree
     residual: Float[Array, ""]
+    history: PyTree  # ``history(work, monitor)`` at the saved times after t₀ (None without it)
     force_scale: Float[Array, ""]
     dt: Float[Array, ""]
     steps: int = eqx.field(static=True)
@@ -113,6 +114,7 @@ def solve_newmark(
     iterations: int = 30,
     monitor: Callable[[Any, StepState, StepState], Any] | None = None,
     monitor_init: Any = None,
+    history: Callable[[dict[str, Array], Any], PyTree] | None = None,
 ) -> NewmarkSolution:
     """Integrate M ü = Σₖ fₖ(u, v, t, drive) from t₀ over ``steps`` steps of length ``dt``.
 
@@ -120,7 +122,8 @@ def solve_newmark(
     ``drive`` is a pytree with leading axis steps + 1 (or None); ``save_every`` must divide
     ``steps``; ``iterations`` is the fixed number of fixed-point iterations per step. ``monitor(
     carry, previous, current)`` returns the new carry from two consecutive :class:`StepState`;
-    it starts from ``monitor_init``.
+    it starts from ``monitor_init``. ``history(work, monitor_carry)``: what to keep of the booked
+    work and the monitor at every saved time after t₀ (``NewmarkSolution.history``).
     """
     if steps < 1 or steps % save_every:
         raise ValueError(f"steps: must be a positive multiple of save_every = {save_every}, got {steps}")
@@ -166,10 +169,11 @@ def solve_newmark(
     def block(carry, xs):
         carry, _ = jax.lax.scan(step, carry, xs)
         state = carry[0]
-        return carry, (state.u, state.v, state.a)
+        saved = None if history is None else history(carry[1], carry[2])
+        return carry, (state.u, state.v, state.a, saved)
 
     carry0 = (start, work0, monitor_init, zero, zero)
-    (final, work, mon, residual, scale), (us, vs, as_) = jax.lax.scan(block, carry0, (indices, later))
+    (final, work, mon, residual, scale), (us, vs, as_, saved) = jax.lax.scan(block, carry0, (indices, later))
     ts = t0 + dt * jnp.arange(0, steps + 1, save_every)
     return NewmarkSolution(
         ts=ts,
@@ -179,6 +183,7 @@ def solve_newmark(
         work=work,
         monitor=mon,
         residual=residual,
+        history=saved,
         force_scale=scale,
         dt=dt,
         steps=steps,

@@ -31,6 +31,14 @@ Evaluation. On the grid tₙ = n dt the sum is one FFT per base: with Δf = 1/(L
 a(tₙ) = Re[e^{iπn/L} Σⱼ cⱼ e^{2πijn/L}], cⱼ = Aⱼ e^{i(φⱼ − 2πfⱼτᵣ)} holding the delay τᵣ = xᵣ/c
 exactly as a phase (no interpolation). L ≥ 2 (t₁ + τ_max)/dt, so the record, which repeats with
 sign reversed after 1/Δf = L dt, does not repeat within the span any base sees.
+
+Spectra, envelopes and records (``docs/model.md`` § 12). A spectrum shape S scales each bin's
+variance, Aⱼ = √(2 G₀ S(fⱼ) wⱼ Δf). An envelope multiplies each base's record, aᵣ(tₙ) =
+e(tₙ − τᵣ)·xᵣ(tₙ): the modulation travels with the wave. A recorded motion replaces the random
+coefficients by the record's own, cⱼ = 2Δf·dt_rec·Σₖ aₖ e^{−2πifⱼk dt_rec} for fⱼ inside the band
+(its band-limited interpolation onto the simulator's grid, exact at the record's samples for a
+record band-limited below its Nyquist frequency), delayed at every base as above; the record is
+zero after its end (L dt covers the record, the delays and t₁, so it does not wrap).
 """
 
 from __future__ import annotations
@@ -40,8 +48,11 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
+from .._excitation._envelopes import Stationary
+from .._excitation._spectra import WhiteNoise
 from .._scene import Scene
 
 __all__ = [
@@ -51,6 +62,7 @@ __all__ = [
     "record_length",
     "band_frequencies",
     "band_amplitudes",
+    "record_coefficients",
     "realization_key",
     "sample_ground_motion",
     "sample_base_acceleration",
@@ -76,11 +88,12 @@ def arrival_delays(scene: Scene) -> Float[Array, " n"]:
     return base_positions(scene.gap) / scene.wave_speed
 
 
-def record_length(steps: int, dt: float, max_delay: float) -> int:
+def record_length(steps: int, dt: float, max_delay: float, record_duration: float = 0.0) -> int:
     """FFT length L (a power of two): at least steps + 1 samples, and 1/Δf = L dt at least twice
-    the span t₁ + τ_max that the bases see."""
+    the span t₁ + τ_max that the bases see (and, for a recorded motion, at least the record's
+    duration plus that span, so that its tail does not wrap into the start)."""
     span = steps * dt + max_delay
-    need = max(steps + 1, math.ceil(2.0 * span / dt))
+    need = max(steps + 1, math.ceil(2.0 * span / dt), math.ceil((span + record_duration) / dt) + 1)
     return 1 << (need - 1).bit_length()
 
 
@@ -91,13 +104,31 @@ def band_frequencies(length: int, dt: float | Float[Array, ""]) -> Float[Array, 
 
 
 def band_amplitudes(
-    psd: Float[Array, ""], band: Float[Array, " 2"], length: int, dt: float | Float[Array, ""]
+    psd: Float[Array, ""], band: Float[Array, " 2"], length: int, dt: float | Float[Array, ""], spectrum=None
 ) -> Float[Array, " J"]:
-    """Aⱼ = √(2 G wⱼ Δf) (m/s²), wⱼ the fraction of bin [jΔf, (j+1)Δf] inside the band."""
+    """Aⱼ = √(2 G₀ S(fⱼ) wⱼ Δf) (m/s²), wⱼ the fraction of bin [jΔf, (j+1)Δf] inside the band,
+    S the ``spectrum``'s shape at the bin's centre (1 for white noise)."""
     df = 1.0 / (length * dt)
     lower = jnp.arange(length // 2) * df
     inside = jnp.clip(jnp.minimum(band[1], lower + df) - jnp.maximum(band[0], lower), 0.0, None)
+    if spectrum is not None and not isinstance(spectrum, WhiteNoise):
+        inside = inside * spectrum.shape(lower + 0.5 * df)
     return jnp.sqrt(2.0 * psd * inside)
+
+
+def record_coefficients(record, band, length: int, dt: float) -> np.ndarray:
+    """cⱼ = 2Δf·dt_rec·Σₖ aₖ e^{−2πifⱼ k dt_rec} (m/s²) at fⱼ = (j + ½)Δf inside the band, 0
+    outside (module docstring); host-side, once per ensemble."""
+    df = 1.0 / (length * dt)
+    f = (np.arange(length // 2) + 0.5) * df
+    keep = np.flatnonzero((f >= float(band[0])) & (f <= float(band[1])))
+    a = np.asarray(record.acceleration)
+    k = np.arange(a.size) * record.time_step
+    out = np.zeros(f.size, dtype=complex)
+    for first in range(0, keep.size, 512):  # (512 × samples) at a time
+        idx = keep[first : first + 512]
+        out[idx] = np.exp(-2j * np.pi * f[idx, None] * k[None, :]) @ a
+    return 2.0 * df * record.time_step * out
 
 
 def realization_key(seed: int, index: int | Array) -> Array:
@@ -125,6 +156,8 @@ def sample_ground_motion(
     f = band_frequencies(length, dt)
     c = _delayed_coefficients(scene, f, length, dt, key)
     omega = 2 * jnp.pi * f
+    if not isinstance(scene.envelope, Stationary):
+        raise ValueError("displacements: 'absolute' takes stationary motion only (the base displacement of a modulated record is not the modulated displacement)")
     return GroundMotion(
         acceleration=_series(c, length, steps),
         velocity=_series(c / (1j * omega), length, steps),
@@ -133,18 +166,28 @@ def sample_ground_motion(
 
 
 def sample_base_acceleration(
-    scene: Scene, dt: float | Float[Array, ""], steps: int, key: Array, length: int
+    scene: Scene, dt: float | Float[Array, ""], steps: int, key: Array, length: int, record: Array | None = None
 ) -> Float[Array, "T n"]:
-    """The acceleration of :func:`sample_ground_motion` alone (a third of the work)."""
+    """The acceleration of :func:`sample_ground_motion` alone (a third of the work), under the
+    scene's envelope; ``record``: the coefficients of :func:`record_coefficients`, which replace
+    the random ones (``key`` is then unused)."""
     f = band_frequencies(length, dt)
-    return _series(_delayed_coefficients(scene, f, length, dt, key), length, steps)
+    a = _series(_delayed_coefficients(scene, f, length, dt, key, record), length, steps)
+    if isinstance(scene.envelope, Stationary):
+        return a
+    t = jnp.arange(steps + 1) * dt
+    delay = jax.lax.stop_gradient(arrival_delays(scene))
+    return a * scene.envelope(t[:, None] - delay[None, :])
 
 
-def _delayed_coefficients(scene, f, length, dt, key):
-    """cⱼ,ᵣ = Aⱼ e^{iφⱼ} e^{−2πifⱼτᵣ}; the delay factor does not depend on the realisation, so
-    under ``vmap`` over keys only e^{iφⱼ} is computed per realisation."""
-    amplitude = band_amplitudes(scene.psd, scene.band, length, dt)
-    phase = 2 * jnp.pi * jax.random.uniform(key, f.shape, dtype=f.dtype)
+def _delayed_coefficients(scene, f, length, dt, key, record=None):
+    """cⱼ,ᵣ = Aⱼ e^{iφⱼ} e^{−2πifⱼτᵣ} (or the record's cⱼ e^{−2πifⱼτᵣ}); the delay factor does not
+    depend on the realisation, so under ``vmap`` over keys only e^{iφⱼ} is computed per
+    realisation."""
     delay = jax.lax.stop_gradient(arrival_delays(scene))
     lag = jnp.exp(-2j * jnp.pi * f[None, :] * delay[:, None])
+    if record is not None:
+        return lag * record[None, :]
+    amplitude = band_amplitudes(scene.psd, scene.band, length, dt, scene.spectrum)
+    phase = 2 * jnp.pi * jax.random.uniform(key, f.shape, dtype=f.dtype)
     return lag * (amplitude * jnp.exp(1j * phase))[None, :]

@@ -136,10 +136,12 @@ class DirectModel(eqx.Module):
         iterations: int = 30,
         u0: Array | None = None,
         v0: Array | None = None,
+        history: bool = False,
     ) -> tuple[NewmarkSolution, ContactStatistics]:
         """One realisation: ``drive`` holds the base ``acceleration`` (steps + 1, n), and for
         absolute displacements also ``velocity`` and ``displacement``. Starts at rest unless
-        ``u0``, ``v0`` are given."""
+        ``u0``, ``v0`` are given. ``history``: keep the input, internal and collision work at
+        every saved time (``sol.history``: a dict of them)."""
         n = self.scene.n
         zero = jnp.zeros(n)
         sol = solve_newmark(
@@ -154,5 +156,11 @@ class DirectModel(eqx.Module):
             iterations=iterations,
             monitor=self.monitor,
             monitor_init=ContactStatistics.start(n - 1),
+            history=_work_history if history else None,
         )
         return sol, sol.monitor
+
+
+def _work_history(work: dict[str, Array], stats: ContactStatistics) -> dict[str, Array]:
+    """The work booked so far: input (the base force), internal (the dampers) and per contact."""
+    return {"input": work["base"], "internal": -work["damper"], "collision": stats.collision_work}

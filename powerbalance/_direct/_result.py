@@ -40,6 +40,8 @@ class DirectResult(eqx.Module):
     displacements: str = eqx.field(static=True)
     wall_time: float = eqx.field(static=True, default=float("nan"))
     compile_time: float = eqx.field(static=True, default=float("nan"))
+    work_history: dict | None = None  # "input", "internal" (R, T, n), "collision" (R, T, n−1) (J), with history=True
+    motion: str = eqx.field(static=True, default="random")  # "random" or "record"
 
     @property
     def t1(self) -> float:

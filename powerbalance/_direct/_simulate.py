@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from typing import Any
 
 import equinox as eqx
@@ -15,7 +16,8 @@ from jaxtyping import Array, ArrayLike
 from .._limits import check_memory
 from .._scene import Scene, anonymous
 from ._constants import CONTACT_LAWS, DISPLACEMENTS, ContactLaw, Displacements, default_time_step, time_grid
-from ._ground_motion import arrival_delays, realization_key, record_length, sample_base_acceleration, sample_ground_motion
+from .._excitation._envelopes import Stationary
+from ._ground_motion import arrival_delays, realization_key, record_coefficients, record_length, sample_base_acceleration, sample_ground_motion
 from ._model import DirectModel
 from ._result import DirectResult
 
@@ -51,16 +53,17 @@ def _check_state(name: str, value: Any, n: int) -> Array | None:
 
 
 @eqx.filter_jit
-def _run_batch(model, keys, steps, save_every, iterations, length, u0, v0):
-    """Draw the ground motion of each key and integrate it (vmapped over the keys)."""
+def _run_batch(model, keys, steps, save_every, iterations, length, u0, v0, record=None, history=False):
+    """Draw the ground motion of each key (or take the record's coefficients) and integrate it
+    (vmapped over the keys)."""
 
     def one(key):
         if model.displacements == "absolute":
             g = sample_ground_motion(model.scene, model.dt, steps, key, length)
             drive = {"acceleration": g.acceleration, "velocity": g.velocity, "displacement": g.displacement}
         else:
-            drive = {"acceleration": sample_base_acceleration(model.scene, model.dt, steps, key, length)}
-        sol, stats = model.solve(drive, steps, save_every, iterations, u0, v0)
+            drive = {"acceleration": sample_base_acceleration(model.scene, model.dt, steps, key, length, record)}
+        sol, stats = model.solve(drive, steps, save_every, iterations, u0, v0, history)
         work = sol.work
         return (
             sol.u,
@@ -70,6 +73,7 @@ def _run_batch(model, keys, steps, save_every, iterations, length, u0, v0):
             stats,
             sol.residual,
             sol.force_scale,
+            sol.history,
         )
 
     return jax.vmap(one)(keys)
@@ -86,13 +90,13 @@ def _progress(total: int, enabled: bool):
     return None
 
 
-def _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements) -> None:
+def _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements, history=False) -> None:
     """Refuse an ensemble that cannot fit in memory, before anything is allocated: per batch the
     complex spectrum of each record (FFT length L) and the base motions at every step, and in all
     the saved displacements, velocities and work of every realisation."""
     records = 3 if displacements == "absolute" else 1
     per_batch = min(batch, realizations) * (3 * 16.0 * length + 3 * 8.0 * records * (steps + 1) * scene.n)
-    saved = realizations * (steps // save_every + 1) * scene.n * 8.0 * 6
+    saved = realizations * (steps // save_every + 1) * scene.n * 8.0 * (9 if history else 6)
     check_memory(
         per_batch + saved,
         f"a direct ensemble of {realizations} realisations of t1 = {t1:g} s at dt = {step:.3g} s ({steps} steps; "
@@ -101,10 +105,13 @@ def _check_size(scene, t1, step, steps, length, realizations, batch, save_every,
     )
 
 
+MOTIONS = ("auto", "record", "random")
+
+
 def simulate_direct(
     scene: Scene,
     t1: float,
-    realizations: int = 1000,
+    realizations: int | None = None,
     seed: int = 0,
     dt: float | None = None,
     contact_law: ContactLaw = "no_tension",
@@ -115,6 +122,8 @@ def simulate_direct(
     iterations: int = 30,
     initial_displacement: ArrayLike | None = None,
     initial_velocity: ArrayLike | None = None,
+    motion: str = "auto",
+    history: bool = False,
 ) -> DirectResult:
     """Integrate ``realizations`` independent realisations of the ground motion of ``scene``
     from rest over [0, t1] (s), by Newmark average acceleration (module docstring).
@@ -132,8 +141,24 @@ def simulate_direct(
     free impact is 5 % high without the cut, 0.7 % with it, from the first-order error of the
     force that jumps at the onset), and a quarter of the step brings both below 0.5 %.
     ``progress`` shows a ``tqdm`` bar over realisations where tqdm is installed.
+
+    ``motion``: ``"random"`` draws each realisation from the scene's spectrum and envelope (random
+    phases); ``"record"`` drives every base with the scene's recorded motion itself, delayed by
+    the wave (one realisation: the record is not random); ``"auto"`` (default) is ``"record"`` for
+    a scene with a record, else ``"random"``. ``realizations`` defaults to 1000 (``"random"``) or
+    1 (``"record"``). ``history``: also keep the input, internal and collision work at every
+    saved time (``DirectResult.work_history``).
     """
+    motion = _check_choice("motion", motion, MOTIONS)
+    if motion == "auto":
+        motion = "record" if scene.record is not None else "random"
+    if motion == "record" and scene.record is None:
+        raise ValueError(f"motion: 'record' needs a scene with a record; {scene.name!r} has none")
+    if realizations is None:
+        realizations = 1 if motion == "record" else 1000
     realizations = _check_int("realizations", realizations, 1)
+    if motion == "record" and realizations != 1:
+        raise ValueError(f"realizations: the record is one realisation (motion='record'); got {realizations!r} (use motion='random' for an ensemble)")
     seed = _check_int("seed", seed, 0)
     t1 = _check_positive("t1", t1)
     dt_max = default_time_step(scene) if dt is None else _check_positive("dt", dt)
@@ -146,11 +171,22 @@ def simulate_direct(
     iterations = _check_int("iterations", iterations, 1)
     u0 = _check_state("initial_displacement", initial_displacement, scene.n)
     v0 = _check_state("initial_velocity", initial_velocity, scene.n)
+    if displacements == "absolute" and (motion == "record" or not isinstance(scene.envelope, Stationary)):
+        raise ValueError("displacements: 'absolute' takes stationary random motion only (a modulated or recorded "
+                         "acceleration's base displacement is not drawn); use 'relative'")
 
     step, steps = time_grid(t1, dt_max, save_every)
-    length = record_length(steps, step, float(np.max(arrival_delays(scene))))
-    _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements)
+    duration = scene.record.duration if motion == "record" else 0.0
+    length = record_length(steps, step, float(np.max(arrival_delays(scene))), duration)
+    _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements, bool(history))
     plain = anonymous(scene)
+    if motion == "record":
+        record = jnp.asarray(record_coefficients(scene.record, np.asarray(scene.band), length, step))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # said when the scene was built
+            plain = plain.replace(record=None)  # its coefficients go in as an array: one compile per shape
+    else:
+        record = None
     model = DirectModel(plain, jnp.asarray(step), contact_law, displacements, jnp.asarray(0.5 * t1))
     bar = _progress(realizations, progress)
     parts, start = [], time.perf_counter()
@@ -159,7 +195,7 @@ def simulate_direct(
         indices = jnp.arange(first, first + batch)  # padded to one batch shape: one compile
         keys = jax.vmap(lambda i: realization_key(seed, i))(indices)
         tic = time.perf_counter()
-        out = jax.block_until_ready(_run_batch(model, keys, steps, save_every, iterations, length, u0, v0))
+        out = jax.block_until_ready(_run_batch(model, keys, steps, save_every, iterations, length, u0, v0, record, bool(history)))
         if first == 0:
             first_batch = time.perf_counter() - tic
         parts.append(jax.tree.map(lambda x: np.asarray(x[:count]), out))
@@ -173,7 +209,9 @@ def simulate_direct(
         compile_time = max(first_batch - per_batch, 0.0)
     else:
         compile_time = float("nan")  # one batch: compile and run are not told apart
-    u, v, w_in, w_int, stats, residual, scale = jax.tree.map(lambda *xs: jnp.asarray(np.concatenate(xs)), *parts)
+    u, v, w_in, w_int, stats, residual, scale, saved = jax.tree.map(lambda *xs: jnp.asarray(np.concatenate(xs)), *parts)
+    if saved is not None:  # (R, T, ·) from t₀ = 0 (all zero) on
+        saved = {k: jnp.concatenate([jnp.zeros_like(x[:, :1]), x], axis=1) for k, x in saved.items()}
     return DirectResult(
         scene=scene,
         ts=jnp.arange(0, steps + 1, save_every) * step,
@@ -193,4 +231,6 @@ def simulate_direct(
         displacements=displacements,
         wall_time=elapsed - (0.0 if math.isnan(compile_time) else compile_time),
         compile_time=compile_time,
+        work_history=saved,
+        motion=motion,
     )

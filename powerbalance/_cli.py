@@ -75,6 +75,8 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--displacements", default="relative", choices=["relative", "absolute"])
     val.add_argument("--json", action="store_true", help="print one JSON object")
     val.add_argument("--plot", metavar="FILE.png", help="collision work per pair, direct against the model")
+    val.add_argument("--plot-history", metavar="FILE.png",
+                     help="energies and work against time, the model against the ensemble's mean and band (modulated or recorded motion)")
     sub.add_parser("presets", help="list the built-in scenes")
     for command in sub.choices.values():
         command.add_argument("--no-cache", action="store_true",
@@ -188,6 +190,14 @@ def _run(args) -> int:
         plot_result(result, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
+    if args.plot_history:
+        if v.direct.work_history is None:
+            raise ValueError("--plot-history: the scene's excitation is white and stationary; the history plot is for a modulated or recorded motion")
+        from ._plot import plot_history
+
+        plot_history(v, args.plot_history)
+        if not args.json:
+            print(f"plot written to {args.plot_history}")
     return 0
 
 
@@ -265,6 +275,14 @@ def _sweep(args) -> int:
         plot_sweep(ds, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
+    if args.plot_history:
+        if v.direct.work_history is None:
+            raise ValueError("--plot-history: the scene's excitation is white and stationary; the history plot is for a modulated or recorded motion")
+        from ._plot import plot_history
+
+        plot_history(v, args.plot_history)
+        if not args.json:
+            print(f"plot written to {args.plot_history}")
     return 0
 
 
@@ -349,6 +367,14 @@ def _validate(args) -> int:
         plot_validation(v, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
+    if args.plot_history:
+        if v.direct.work_history is None:
+            raise ValueError("--plot-history: the scene's excitation is white and stationary; the history plot is for a modulated or recorded motion")
+        from ._plot import plot_history
+
+        plot_history(v, args.plot_history)
+        if not args.json:
+            print(f"plot written to {args.plot_history}")
     return 0
 
 
@@ -368,9 +394,10 @@ def main(argv: list[str] | None = None) -> int:
 
                 for name in preset_names():
                     s = preset(name)
+                    motion = f"record {s.record.name}" if s.record is not None else s.spectrum.name
                     print(
                         f"{name:<22} n = {s.n}  gap = {float(s.gap[0]):g} m  "
-                        f"k_c = {float(s.contact_stiffness[0]):g} N/m  eta_c = {float(s.contact_loss_factor[0]):g}"
+                        f"k_c = {float(s.contact_stiffness[0]):g} N/m  eta_c = {float(s.contact_loss_factor[0]):g}  {motion}"
                     )
                 return 0
             if command == "sensitivity":

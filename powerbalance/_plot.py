@@ -8,7 +8,7 @@ import numpy as np
 
 from ._result import Result
 
-__all__ = ["plot_result", "plot_sweep", "plot_validation"]
+__all__ = ["plot_history", "plot_result", "plot_sweep", "plot_validation"]
 
 
 def plot_result(result: Result, path: str | Path) -> Path:
@@ -148,3 +148,55 @@ def plot_sweep(ds, path: str | Path) -> Path:
 def _axis_label(ds, dim: str) -> str:
     units = ds[dim].attrs.get("units", "")
     return f"{dim} ({units})" if units and units != "1" else dim
+
+
+def plot_history(validations, path: str | Path) -> Path:
+    """Energies and work against time under a modulated or recorded excitation: the direct
+    ensemble's mean with the 95 % interval of the mean (dark band) and the 10–90 % range of its
+    realisations (light band), the power balance of each validation (one per model) as lines, and
+    a record's own run where there is one. ``validations``: one :class:`Validation` or several of
+    the same scene (the direct ensemble of the first is drawn)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    validations = list(validations) if isinstance(validations, (list, tuple)) else [validations]
+    first = validations[0]
+    direct = first.direct
+    if direct.work_history is None:
+        raise ValueError("validations: the direct ensemble holds no work history (validate keeps it for a modulated or recorded excitation)")
+    t = np.asarray(direct.ts)
+    series = {
+        "stored energy ΣEᵣ (J)": (np.sum(np.asarray(direct.energy), -1), lambda r: np.sum(np.asarray(r.energy), -1)),
+        "collision work, all pairs (J)": (np.sum(np.asarray(direct.work_history["collision"]), -1),
+                                          lambda r: np.sum(np.asarray(r.collision_work), -1)),
+        "internal work, all oscillators (J)": (np.sum(np.asarray(direct.work_history["internal"]), -1),
+                                               lambda r: np.sum(np.asarray(r.internal_work), -1)),
+    }
+    styles = {"paper": ("C3", "--"), "moments": ("C2", "-.")}
+    fig, axes = plt.subplots(len(series), 1, figsize=(7.5, 9), sharex=True, constrained_layout=True)
+    for ax, (label, (samples, of_model)) in zip(axes, series.items()):
+        mean = samples.mean(0)
+        ci = 1.96 * samples.std(0, ddof=1) / np.sqrt(samples.shape[0])
+        lo, hi = np.percentile(samples, [10, 90], axis=0)
+        ax.fill_between(t, lo, hi, color="C0", alpha=0.15, lw=0, label="direct, 10–90 % of realisations")
+        ax.fill_between(t, mean - ci, mean + ci, color="C0", alpha=0.45, lw=0, label="direct mean, 95 % interval")
+        ax.plot(t, mean, color="C0", lw=1.2, label=f"direct mean ({direct.realizations} realisations)")
+        for v in validations:
+            colour, ls = styles.get(v.model, ("C1", ":"))
+            ax.plot(np.asarray(v.result.ts), of_model(v.result), color=colour, ls=ls, lw=2, label=f"power balance ({v.model})")
+        if first.record_run is not None:
+            run = first.record_run
+            values = {"stored": np.sum(np.asarray(run.energy), -1)[0],
+                      "collision": np.sum(np.asarray(run.work_history["collision"]), -1)[0],
+                      "internal": np.sum(np.asarray(run.work_history["internal"]), -1)[0]}
+            key = next(k for k in values if label.startswith(k))
+            ax.plot(np.asarray(run.ts), values[key], color="k", lw=0.8, label="the record itself")
+        ax.set_ylabel(label)
+    axes[0].set_title(f"{first.scene.name}: {first.scene.spectrum.name} spectrum, {first.scene.envelope.name} envelope")
+    axes[0].legend(fontsize=7, loc="best")
+    axes[-1].set_xlabel("time (s)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -88,7 +88,9 @@ def test_errors_print_one_line_and_exit_nonzero(argv, message, capsys):
 def test_presets_command(capsys):
     assert main(["presets"]) == 0
     out = capsys.readouterr().out
-    assert [line.split()[0] for line in out.splitlines()] == ["reference", "narrow_gap", "soft_contact", "low_contact_damping"]
+    assert [line.split()[0] for line in out.splitlines()] == [
+        "reference", "narrow_gap", "soft_contact", "low_contact_damping", "kanai_tajimi", "el_centro"]
+    assert [line.split()[-1] for line in out.splitlines()][-2:] == ["kanai-tajimi", "elCentro"]
 
 
 def test_console_script_entry_point():

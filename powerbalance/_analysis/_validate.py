@@ -88,6 +88,8 @@ class Validation:
     steady: dict[str, Comparison]
     diagnostics: dict[str, Comparison]
     direct: DirectResult
+    result: Any  # the power balance's Result, at the direct ensemble's saved times
+    record_run: DirectResult | None  # a scene with a record: the record itself (one run)
     direct_wall_s: float
     direct_compile_s: float
     model_wall_s: float
@@ -204,6 +206,8 @@ def validate(
     model: str | AbstractModel = "paper",
     solver: str | None = None,
     progress: bool = True,
+    direct: DirectResult | None = None,
+    record_run: DirectResult | None = None,
 ) -> Validation:
     """Compare the power balance of ``scene`` with ``realizations`` direct time histories (seed
     ``seed``), both from rest over [0, ``t1``] (s).
@@ -212,6 +216,16 @@ def validate(
     and ``solver``: the power balance's (as in :func:`powerbalance.simulate`). The second half of the run, [t1/2, t1], is taken as the steady
     state; choose t1 several times the build-up time 1/(ηω) (3 s on the presets) and long enough
     for contacts to be many (60 s by default).
+
+    A modulated or recorded excitation (``docs/model.md`` § 12) is compared the same way, and the
+    ensemble keeps its work histories for :func:`powerbalance.plot_history`. The ensemble of a
+    scene with a record is its *spectrum with random phases*: Gaussian realisations of the
+    record's Welch spectrum under the envelope fitted to its Arias intensity, the process the power
+    balance takes; the record itself is run once beside it (``record_run``).
+
+    ``direct`` (and, for a record, ``record_run``): the ensemble of an earlier validation of the
+    same scene and t1 (``Validation.direct``), to compare a second model with it without running
+    it again; the direct options then come from it.
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
@@ -223,10 +237,24 @@ def validate(
     if isinstance(t1, (int, float, np.floating)) and np.isfinite(t1) and 0 < t1 < MIN_T1:
         raise ValueError(f"t1: {t1:g} s leaves no steady second half to average (the ensemble is saved every "
                          f"0.05 s; the statistics need t1 >= {MIN_T1:g} s, and several build-up times 1/(eta omega))")
-    direct = simulate_direct(
-        scene, t1, realizations=realizations, seed=seed, dt=dt, contact_law=contact_law,
-        displacements=displacements, progress=progress,
-    )
+    nonstationary = not scene.stationary
+    if direct is not None:
+        if not isinstance(direct, DirectResult) or direct.scene.n != scene.n or direct.scene.name != scene.name:
+            raise ValueError(f"direct: expected the DirectResult of an earlier validation of {scene.name!r}")
+        if abs(float(direct.ts[-1]) - float(t1)) > 1e-9 * max(1.0, float(t1)):
+            raise ValueError(f"direct: its ensemble ends at {float(direct.ts[-1]):g} s, not at t1 = {float(t1):g} s")
+        if nonstationary and direct.work_history is None:
+            raise ValueError("direct: a modulated or recorded excitation needs the ensemble's work history (history=True)")
+        realizations, seed = direct.realizations, direct.seed
+        contact_law, displacements = direct.contact_law, direct.displacements
+    else:
+        direct = simulate_direct(
+            scene, t1, realizations=realizations, seed=seed, dt=dt, contact_law=contact_law,
+            displacements=displacements, progress=progress, motion="random", history=nonstationary,
+        )
+    if scene.record is not None and record_run is None:
+        record_run = simulate_direct(scene, t1, dt=dt, contact_law=contact_law, displacements=displacements,
+                                     progress=False, motion="record", history=True)
     ts = np.asarray(direct.ts)
     t1 = float(ts[-1])
     stages = _stages(progress)
@@ -288,7 +316,7 @@ def validate(
     return Validation(
         scene=scene, model=spec.name, t1=t1, realizations=direct.realizations, seed=seed, contact_law=contact_law,
         displacements=displacements, work=work, steady=steady, diagnostics=diagnostics, direct=direct,
-        direct_wall_s=direct.wall_time, direct_compile_s=direct.compile_time, model_wall_s=model_wall,
+        result=result, record_run=record_run, direct_wall_s=direct.wall_time, direct_compile_s=direct.compile_time, model_wall_s=model_wall,
         books_defect=float(np.max(np.abs(np.asarray(direct.relative_books_defect)))),
     )
 

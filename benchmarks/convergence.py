@@ -18,6 +18,9 @@ import numpy as np
 
 import powerbalance as pb
 
+# the paper's §5 scenes (the presets with another excitation are measured in benchmarks/excitation.py)
+PAPER_PRESETS = ("reference", "narrow_gap", "soft_contact", "low_contact_damping")
+
 RESULTS = Path(__file__).parent / "results"
 T1 = 12.0
 TIGHT = dict(solver="dopri8", rtol=1e-11, atol=1e-14, n_save=2)
@@ -45,7 +48,7 @@ def regularisation_table() -> list[dict]:
             reg = pb.Regularisation(**{field: w})
             options = STIFF if field == "phase_width" and w < 1e-7 else TIGHT
             row = {"width": field, "value": w, "solver": options["solver"]}
-            for name in pb.preset_names():
+            for name in PAPER_PRESETS:
                 try:
                     row[name] = total(pb.simulate(pb.preset(name), T1, regularisation=reg, max_steps=300_000, **options))
                 except pb.SolveError:
@@ -56,7 +59,7 @@ def regularisation_table() -> list[dict]:
 
 def paper_table() -> list[dict]:
     rows = []
-    for name in pb.preset_names():
+    for name in PAPER_PRESETS:
         scene = pb.preset(name)
         exact = total(pb.simulate(scene, T1, **TIGHT))
         for k in [2**i for i in range(11)]:

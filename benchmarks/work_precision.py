@@ -35,6 +35,9 @@ import numpy as np
 
 import powerbalance as pb
 
+# the paper's §5 scenes (the presets with another excitation are measured in benchmarks/excitation.py)
+PAPER_PRESETS = ("reference", "narrow_gap", "soft_contact", "low_contact_damping")
+
 RESULTS = Path(__file__).parent / "results"
 CSV = RESULTS / "work_precision.csv"
 FIELDS = ["scene", "method", "knob", "work_error", "energy_error", "wall_s", "compile_s", "steps", "rejected",
@@ -92,7 +95,7 @@ class Problem:
 
 
 def problems(spec: str) -> list[Problem]:
-    presets = {name: Problem(name, pb.preset(name)) for name in pb.preset_names()}
+    presets = {name: Problem(name, pb.preset(name)) for name in PAPER_PRESETS}
     hard = {c.name: Problem(c.name, c.scene, c.t1, c.energy0, HARD_METHODS) for c in pb.hard_cases()}
     chosen: dict[str, Problem] = {}
     for item in spec.split(","):
@@ -182,7 +185,7 @@ def main() -> None:
         w = csv.DictWriter(f, fieldnames=FIELDS, restval="")
         w.writeheader()
         w.writerows(kept + rows)
-    presets = set(pb.preset_names())
+    presets = set(PAPER_PRESETS)
     for p in chosen:
         mine = [r for r in rows if r["scene"] == p.name]
         if p.name in presets:

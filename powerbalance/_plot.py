@@ -109,7 +109,7 @@ def plot_sweep(ds, path: str | Path) -> Path:
             ax.plot(x, work.sel(pair=p).values, marker="o", ms=3, label=f"pair {p}-{p + 1}")
         ax.plot(x, work.sum("pair", min_count=1).values, color="k", lw=2, label="row")
         ax.set_xlabel(_axis_label(ds, lane_dims[0]))
-        ax.set_ylabel(f"collision work at t1 (J)")
+        ax.set_ylabel("collision work at t1 (J)")
         if span(x):
             ax.set_xscale("log")
         ax.legend(fontsize=8)

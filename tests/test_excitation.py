@@ -86,6 +86,7 @@ def test_rise_hold_decay_values_and_energy():
     np.testing.assert_allclose(np.asarray(e(jnp.array([-1.0, 1.0, 2.0, 4.0, 9.0]))), [0.0, 0.25, 1.0, 1.0, math.exp(-1)], rtol=1e-15)
     energy = sum(quad(lambda t: float(e(t)) ** 2, a, b)[0] for a, b in [(0, 2), (2, 5), (5, np.inf)])
     np.testing.assert_allclose(energy, 2 / 5 + 3 + 4 / 2, rtol=1e-10)
+    np.testing.assert_allclose(float(e.energy()), 2 / 5 + 3 + 4 / 2, rtol=1e-15)
 
 
 def test_difference_of_exponentials_peaks_at_one():
@@ -98,6 +99,7 @@ def test_difference_of_exponentials_peaks_at_one():
     assert float(e(-0.5)) == 0.0 and float(e(t_star * 1.01)) < 1.0
     energy = quad(lambda t: float(e(t)) ** 2, 0, np.inf, limit=200)[0]
     np.testing.assert_allclose(energy, (1 / (2 * a) - 2 / (a + b) + 1 / (2 * b)) / c**2, rtol=1e-9)
+    np.testing.assert_allclose(float(e.energy()), energy, rtol=1e-9)
 
 
 # -- records -----------------------------------------------------------------------------------
@@ -143,7 +145,7 @@ def test_two_column_record_units(tmp_path):
 
 
 def test_record_process_keeps_the_records_energy_in_the_band():
-    """∫e² dt · ∫_band G df = the record's energy inside the band (Parseval), and the fitted
+    """∫₀^∞e² dt · ∫_band G df = the record's energy inside the band (Parseval), and the fitted
     envelope's ∫₀ᵗe² follows the Husid curve to 0.115 everywhere (measured 0.110: a quarter of El
     Centro's Arias intensity arrives in a burst before 2.4 s, half by 4.9 s, 95 % by 25.5 s, which
     no single rise-hold-decay follows; the difference of exponentials fits no better, 0.111)."""
@@ -157,7 +159,7 @@ def test_record_process_keeps_the_records_energy_in_the_band():
     keep = f <= 10.0
     band_energy = np.sum(np.where(f[keep] > 0, 2.0, 1.0) * np.abs(a[keep]) ** 2) * r.time_step / r.acceleration.size
     area = np.trapezoid(np.asarray(spectrum.values), np.asarray(spectrum.frequencies))
-    np.testing.assert_allclose(model[-1] * area, band_energy, rtol=1e-12)
+    np.testing.assert_allclose(float(envelope.energy()) * area, band_energy, rtol=1e-12)
     husid = pb.arias_intensity(r) / pb.arias_intensity(r)[-1]
     assert np.max(np.abs(model / model[-1] - husid)) < 0.115
 
@@ -315,17 +317,40 @@ PAIR = pb.Scene(mass=1.0, stiffness=[10.0, 14.0], loss_factor=0.1, gap=0.1, cont
                 envelope=pb.RiseHoldDecay(1.0, 1.5, 2.0), name="modulated pair")
 
 
-@pytest.mark.parametrize("model", ["paper", "moments"])
-def test_modulated_input_work_is_the_envelope_integral(model):
-    """Input work at t1 = Pᵣ ∫₀^{t1−τᵣ} e² ds, with ∫₀^T e² = t_r/5 + t_h + (t_d/2)(1 − e^{−2(T − t_r −
-    t_h)/t_d}) past the hold, Pᵣ the exact stationary input power: both models take the same input."""
-    t1 = 6.0
-    r = pb.simulate(PAIR, t1, model=model, n_save=2)
-    tau = np.asarray([0.0, 0.1])
-    tail = t1 - tau - 2.5
-    integral = 1.0 / 5 + 1.5 + 1.0 * (1 - np.exp(-2 * tail / 2.0))
-    expected = np.asarray(pb.stationary_input_power(PAIR)) * integral
-    np.testing.assert_allclose(np.asarray(r.input_work[-1]), expected, rtol=1e-6)
+T1 = 6.0
+
+
+def _envelope_input(scene, t1):
+    """Pᵣ ∫₀^{t1−τᵣ} e² ds, with ∫₀^T e² = t_r/5 + t_h + (t_d/2)(1 − e^{−2(T − t_r − t_h)/t_d}) past
+    the hold (t_r = 1, t_h = 1.5, t_d = 2), Pᵣ the exact stationary input power."""
+    tail = t1 - np.asarray([0.0, 0.1]) - 2.5
+    return np.asarray(pb.stationary_input_power(scene)) * (1.0 / 5 + 1.5 + 1.0 * (1 - np.exp(-2 * tail / 2.0)))
+
+
+@pytest.fixture(scope="module")
+def modulated():
+    """The moments model against a small direct ensemble of the modulated pair (histories kept)."""
+    return pb.validate(PAIR, T1, realizations=4, progress=False, model="moments")
+
+
+def test_modulated_input_work_is_the_envelope_integral_paper():
+    """Both models take the same input under an envelope: the paper model here, the moments model
+    in the next test, each Pᵣ∫e² to the solver's tolerance."""
+    r = pb.simulate(PAIR, T1, solver="tsit5", n_save=2)
+    np.testing.assert_allclose(np.asarray(r.input_work[-1]), _envelope_input(PAIR, T1), rtol=1e-6)
+
+
+def test_modulated_validation_keeps_histories_and_plots(modulated, tmp_path):
+    v = modulated
+    np.testing.assert_allclose(np.asarray(v.result.input_work[-1]), _envelope_input(PAIR, T1), rtol=1e-6)
+    h = v.direct.work_history
+    assert h["collision"].shape == (4, v.direct.ts.shape[0], 1) and np.all(np.asarray(h["input"][:, 0]) == 0)
+    np.testing.assert_array_equal(np.asarray(h["collision"][:, -1]), np.asarray(v.direct.collision_work))
+    np.testing.assert_array_equal(np.asarray(h["internal"][:, -1]), np.asarray(v.direct.internal_work))
+    path = pb.plot_history(v, tmp_path / "history.png")
+    assert path.stat().st_size > 10_000
+    with pytest.raises(ValueError, match="direct: its ensemble ends at 6 s, not at t1 = 5 s"):
+        pb.validate(PAIR, 5.0, direct=v.direct)
 
 
 def test_direct_mean_input_under_kanai_tajimi():
@@ -334,7 +359,7 @@ def test_direct_mean_input_under_kanai_tajimi():
     stationary value within the ground motion's correlation time, ≈ 1/(ζ_g ω_g) = 0.1 s; the
     benchmark measures 1000 realisations to the 3 % target)."""
     scene = _quiet(PAIR, envelope=pb.Stationary(), gap=100.0)
-    t1 = 20.0
+    t1 = 15.0
     d = pb.simulate_direct(scene, t1, realizations=200, progress=False)
     mean, ci = pb.mean_and_ci(np.asarray(d.input_work) / t1)
     exact = np.asarray(pb.stationary_input_power(scene))

@@ -42,6 +42,7 @@ from jaxtyping import Array, Float
 from .._relations._contact import contact_damping
 from ._constants import DISPLACEMENTS, damping_coefficient, default_time_step, time_grid
 from ._ground_motion import arrival_delays, realization_key, record_length, sample_ground_motion
+from .._excitation._envelopes import Stationary
 from .._scene import Scene, anonymous
 from ._simulate import _check_choice, _check_int, _check_positive
 
@@ -187,6 +188,9 @@ def simulate_opensees(
     ``time_grid(t1, dt, 1)`` (dt default :func:`powerbalance._direct.default_time_step`). Pass
     the same ``dt``, ``save_every=1`` and ``contact_law="viscoelastic_gap"`` to the direct
     simulator to compare step by step."""
+    if scene.record is not None or not isinstance(scene.envelope, Stationary):
+        raise ValueError(f"scene: the OpenSees cross-check takes stationary random motion; {scene.name!r} has a "
+                         f"{'record' if scene.record is not None else scene.envelope.name + ' envelope'}")
     ops = _opensees()
     t1 = _check_positive("t1", t1)
     seed = _check_int("seed", seed, 0)

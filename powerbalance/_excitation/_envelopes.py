@@ -31,6 +31,10 @@ class Envelope(eqx.Module):
         """Times (s) where e or its derivative jumps."""
         return ()
 
+    def energy(self) -> Float[Array, ""]:
+        """∫₀^∞ e² dt (s)."""
+        return jnp.asarray(jnp.inf)
+
     def to_dict(self) -> dict[str, Any]:
         return {"shape": self.name}
 
@@ -67,6 +71,10 @@ class RiseHoldDecay(Envelope):
     def breakpoints(self):
         return (0.0, float(self.rise), float(self.rise + self.hold))
 
+    def energy(self):
+        """t_r/5 + t_h + t_d/2."""
+        return self.rise / 5 + self.hold + self.decay / 2
+
     def to_dict(self):
         return {"shape": self.name, "rise": float(self.rise), "hold": float(self.hold), "decay": float(self.decay)}
 
@@ -98,6 +106,13 @@ class DifferenceOfExponentials(Envelope):
 
     def breakpoints(self):
         return (0.0,)
+
+    def energy(self):
+        """(1/(2α) − 2/(α + β) + 1/(2β))/c²."""
+        a, b = self.decay_rate, self.rise_rate
+        t = jnp.log(b / a) / (b - a)
+        peak = jnp.exp(-a * t) - jnp.exp(-b * t)
+        return (1 / (2 * a) - 2 / (a + b) + 1 / (2 * b)) / peak**2
 
     def to_dict(self):
         return {"shape": self.name, "decay_rate": float(self.decay_rate), "rise_rate": float(self.rise_rate)}

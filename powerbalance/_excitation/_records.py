@@ -203,7 +203,7 @@ def record_excitation(record: Record, band, segment: float = 10.0) -> tuple[Tabl
     """(spectrum, envelope) of the record as a uniformly modulated process (module docstring):
     the envelope fitted to the Arias intensity; G the Welch estimate (``scipy.signal.welch``,
     Hann segments of ``segment`` seconds, half overlapping) cut to the band and scaled so that
-    ∫e² dt·∫_band G df equals the record's ∫_band-part a² dt (its energy inside the band)."""
+    ∫₀^∞e² dt·∫_band G df equals the record's energy inside the band (by its periodogram)."""
     from scipy.signal import welch
 
     fs = 1.0 / record.time_step
@@ -212,9 +212,7 @@ def record_excitation(record: Record, band, segment: float = 10.0) -> tuple[Tabl
     lo, hi = float(band[0]), float(band[1])
     inside = (f >= lo) & (f <= hi)
     envelope = _fit_envelope(record)
-    t = record.times
-    e2 = np.asarray(envelope(t)) ** 2
-    envelope_energy = float(np.sum(0.5 * (e2[1:] + e2[:-1])) * record.time_step)
+    envelope_energy = float(envelope.energy())  # over all time: the process's energy is the record's
     # the record's energy inside the band, by its periodogram (Parseval)
     spectrum = np.fft.rfft(record.acceleration)
     freq = np.fft.rfftfreq(record.acceleration.size, record.time_step)

@@ -190,14 +190,6 @@ def _run(args) -> int:
         plot_result(result, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
-    if args.plot_history:
-        if v.direct.work_history is None:
-            raise ValueError("--plot-history: the scene's excitation is white and stationary; the history plot is for a modulated or recorded motion")
-        from ._plot import plot_history
-
-        plot_history(v, args.plot_history)
-        if not args.json:
-            print(f"plot written to {args.plot_history}")
     return 0
 
 
@@ -275,14 +267,6 @@ def _sweep(args) -> int:
         plot_sweep(ds, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
-    if args.plot_history:
-        if v.direct.work_history is None:
-            raise ValueError("--plot-history: the scene's excitation is white and stationary; the history plot is for a modulated or recorded motion")
-        from ._plot import plot_history
-
-        plot_history(v, args.plot_history)
-        if not args.json:
-            print(f"plot written to {args.plot_history}")
     return 0
 
 

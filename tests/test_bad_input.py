@@ -92,10 +92,12 @@ def test_huge_mass_is_refused_without_overflow_warnings(tmp_path, capsys, recwar
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
 
 
-def test_a_byte_order_mark_is_accepted(tmp_path, capsys):
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    """A scene file an editor saved with a byte-order mark reads as the same scene (a parsing
+    matter: no solve needed)."""
     path = _scene_file(tmp_path, _reference_text(), bom=True)
-    assert main(["run", path, "--t1", "1"]) == 0
-    assert "collision work" in capsys.readouterr().out
+    assert pb.load_scene(path).to_dict()["oscillators"] == pb.preset("reference").to_dict()["oscillators"]
+    assert pb.load_scene(path).to_dict()["excitation"] == pb.preset("reference").to_dict()["excitation"]
 
 
 def test_a_failing_scipy_radau_solve_is_a_solve_error():

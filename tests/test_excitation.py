@@ -165,29 +165,47 @@ def test_record_process_keeps_the_records_energy_in_the_band():
 
 
 # -- input power -------------------------------------------------------------------------------
-def _exact_power(scene, r):
+def _kt_shape(f, fg=2.5, z=0.6):
+    r2 = (f / fg) ** 2
+    return (1 + 4 * z * z * r2) / ((1 - r2) ** 2 + 4 * z * z * r2)
+
+
+def _cp_shape(f):
+    r2 = (f / 0.25) ** 2
+    return _kt_shape(f) * r2 * r2 / ((1 - r2) ** 2 + 4 * 0.36 * r2)
+
+
+TABLE = ([0.0, 0.3, 0.6, 1.2, 8.0], [0.02, 0.1, 0.3, 0.05, 0.0])
+SHAPES = {  # the closed forms written out again, in NumPy: the reference owes nothing to the code
+    "white": (pb.WhiteNoise(), lambda f: 1.0, ()),
+    "kanai-tajimi": (KT, _kt_shape, (2.5,)),
+    "clough-penzien": (CP, _cp_shape, (0.25, 2.5)),
+    "table": (pb.TableSpectrum(*TABLE), lambda f: float(np.interp(f, *TABLE, left=0.0, right=0.0)), tuple(TABLE[0])),
+}
+
+
+def _exact_power(scene, r, shape, breaks):
     """cᵣ∫_band G ω²|Hᵣ|² df by SciPy's adaptive quad."""
     m, k, eta = (float(np.asarray(x)[r]) for x in (scene.mass, scene.stiffness, scene.loss_factor))
     w0 = math.sqrt(k / m)
     c = eta * k / w0
     lo, hi = (float(x) for x in scene.band)
+    g0 = float(scene.psd)
 
     def integrand(f):
         w = 2 * math.pi * f
-        g = float(scene.spectrum.density(f, scene.psd, scene.band))
-        return c * g * w * w / ((w0 * w0 - w * w) ** 2 + (w * c / m) ** 2)
+        return c * g0 * shape(f) * w * w / ((w0 * w0 - w * w) ** 2 + (w * c / m) ** 2)
 
-    points = [w0 / (2 * math.pi) * (1 + s * eta / 2) for s in (-1, 0, 1)] + list(np.asarray(scene.spectrum.breakpoints()))
+    points = [w0 / (2 * math.pi) * (1 + s * eta / 2) for s in (-1, 0, 1)] + list(breaks)
     return quad(integrand, lo, hi, points=[p for p in points if lo < p < hi], limit=800, epsabs=0, epsrel=1e-11)[0]
 
 
 @pytest.mark.parametrize("kind", ["white", "kanai-tajimi", "clough-penzien", "table"])
 def test_stationary_input_power_is_the_exact_integral(kind):
-    spectrum = {"white": pb.WhiteNoise(), "kanai-tajimi": KT, "clough-penzien": CP,
-                "table": pb.TableSpectrum([0.0, 0.3, 0.6, 1.2, 8.0], [0.02, 0.1, 0.3, 0.05, 0.0])}[kind]
+    spectrum, shape, breaks = SHAPES[kind]
     scene = _quiet(REF, spectrum=spectrum, band=[0.0, 10.0], loss_factor=[0.02, 0.1, 0.2, 0.3, 0.05])
     p = np.asarray(pb.stationary_input_power(scene))
-    exact = np.array([_exact_power(scene, r) for r in range(scene.n)])
+    exact = np.array([_exact_power(scene, r, shape, breaks) for r in range(scene.n)])
     np.testing.assert_allclose(p, exact, rtol=1e-7)
 
 
@@ -329,14 +347,15 @@ def _envelope_input(scene, t1):
 
 @pytest.fixture(scope="module")
 def modulated():
-    """The moments model against a small direct ensemble of the modulated pair (histories kept)."""
-    return pb.validate(PAIR, T1, realizations=4, progress=False, model="moments")
+    """The paper model (Tsit5: the cheapest compile) against a small direct ensemble of the
+    modulated pair (histories kept)."""
+    return pb.validate(PAIR, T1, realizations=4, progress=False, solver="tsit5")
 
 
-def test_modulated_input_work_is_the_envelope_integral_paper():
-    """Both models take the same input under an envelope: the paper model here, the moments model
-    in the next test, each Pᵣ∫e² to the solver's tolerance."""
-    r = pb.simulate(PAIR, T1, solver="tsit5", n_save=2)
+def test_modulated_input_work_is_the_envelope_integral_moments():
+    """Both models take the same input under an envelope, Pᵣ∫e² to the solver's tolerance: the
+    moments model here, the paper model in the next test."""
+    r = pb.simulate(PAIR, T1, model="moments", n_save=2)
     np.testing.assert_allclose(np.asarray(r.input_work[-1]), _envelope_input(PAIR, T1), rtol=1e-6)
 
 

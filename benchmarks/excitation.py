@@ -53,6 +53,14 @@ def _quiet(scene, **fields):
         return scene.replace(**fields)
 
 
+def _write_csv(name: str, rows: list[dict]) -> list[dict]:
+    with open(RESULTS / name, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return rows
+
+
 def _kt(f, fg, zg):
     r2 = (f / fg) ** 2
     return (1 + 4 * zg * zg * r2) / ((1 - r2) ** 2 + 4 * zg * zg * r2)
@@ -91,11 +99,7 @@ def input_table() -> list[dict]:
                          "resonant_error": float(res_err.max()),
                          "resonant_worst_ratio": float(ratios[np.argmax(res_err)])})
             print(f"ζg {zg:4.2f} η {eta:4.2f}: quadrature {quad_err.max():.2e}, eq. (2) at fᵣ {res_err.max():.4f}", flush=True)
-    with open(RESULTS / "excitation_input_power.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return rows
+    return _write_csv("excitation_input_power.csv", rows)
 
 
 def spectra() -> dict[str, pb.Scene]:
@@ -122,11 +126,7 @@ def direct_input(realizations: int) -> list[dict]:
                      "ci95_relative": ";".join(f"{x:.4f}" for x in np.asarray(ci) / exact),
                      "wall_s": d.wall_time})
         print(f"{name}: direct/exact {np.round(ratio, 4)} ± {np.round(np.asarray(ci) / exact, 4)} ({d.wall_time:.1f} s)", flush=True)
-    with open(RESULTS / "excitation_direct.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return rows
+    return _write_csv("excitation_direct.csv", rows)
 
 
 _SOLVE = """

@@ -295,6 +295,15 @@ def simulate(
     return result
 
 
+def padded_times(ts) -> np.ndarray:
+    """The saved times padded with copies of t1 to the next power of two (at least 2): the compiled
+    solve is specialised on their number, so every ``n_save`` up to that power shares one program
+    (the steps do not depend on the saved times: diffrax interpolates between its steps)."""
+    ts = np.asarray(ts, float)
+    size = max(2, 1 << (ts.size - 1).bit_length())
+    return np.concatenate([ts, np.full(size - ts.size, ts[-1])])
+
+
 def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, phase_drift):
     """The adaptive solve through the compiled program (:mod:`._program`): one dispatch, the
     checks on the device, one transfer of the flags."""
@@ -302,7 +311,8 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     e0 = None if energy0 is None else np.broadcast_to(np.asarray(energy0, float), (scene.n,))
     p0 = None if phase0 is None else np.broadcast_to(np.asarray(phase0, float), (scene.n - 1,))
     start = time.perf_counter()
-    model, out = solve_scene(scene_values(scene), widths_of(spec), np.asarray(ts, float), np.float64(rtol), np.float64(atol), e0, p0, config=config)
+    model, out = solve_scene(scene_values(scene), widths_of(spec), padded_times(ts), np.float64(rtol), np.float64(atol), e0, p0, config=config)
+    out = eqx.tree_at(lambda o: (o.ts, o.ys), out, (out.ts[: len(ts)], jax.tree_util.tree_map(lambda a: a[: len(ts)], out.ys)))
     code, stats, finite, margin, t_reached = jax.device_get((out.result._value, out.stats, out.finite, out.margin, out.t_reached))
     wall = time.perf_counter() - start
     stats = {k: int(v) for k, v in stats.items()}

@@ -135,6 +135,7 @@ def test_books_close_on_presets(name):
         assert np.all(np.diff(np.asarray(w), axis=0) >= -1e-9 * win[-1])
 
 
+@pytest.mark.slow  # 24 s (its own compile); the books are checked at the default tolerance on every preset
 def test_books_close_at_loose_tolerance():
     """The books are a linear invariant: they close to round-off however coarse the steps."""
     r = pb.simulate(REF, 12.0, rtol=1e-3, atol=1e-6)

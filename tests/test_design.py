@@ -28,6 +28,7 @@ def test_minimising_collision_work_finds_the_soft_lossless_corner():
     assert d.objective == pytest.approx(float(np.max(d.collision_work)), rel=1e-12)
 
 
+@pytest.mark.slow  # 37 s; the optimiser itself is checked by the collision-work design above
 def test_minimising_internal_work_beats_a_uniform_grid_at_the_same_cost():
     d = designed("max_internal_work")
     assert d.grid_solves <= d.solves

@@ -20,7 +20,11 @@ def solved(name):
         return pb.simulate(case.scene, case.t1, energy0=case.energy0, n_save=201)
 
 
-@pytest.mark.parametrize("name", list(CASES))
+# The two costliest rows (a compile each, 26–27 s on the 2-core machine) run with the slow tests.
+SLOW_CASES = ("n = 500", "random 0")
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n for n in CASES])
 def test_hard_case_is_solved_cleanly(name):
     case, r = CASES[name], solved(name)
     assert r.status == 0 and r.steps <= case.step_budget

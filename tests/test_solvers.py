@@ -112,6 +112,7 @@ def test_bad_solver_arguments():
         pb.simulate(REF, 1.0, energy0=-1.0)
 
 
+@pytest.mark.slow  # 22 s (the paper scheme's own compile on the reference)
 def test_both_return_the_same_result_type():
     a = pb.simulate(REF, 2.0, n_save=5)
     b = pb.simulate(REF, 2.0, solver="paper", n_save=5)

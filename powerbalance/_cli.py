@@ -351,9 +351,7 @@ def _validate(args) -> int:
         plot_validation(v, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
-    if args.plot_history:
-        if v.direct.work_history is None:
-            raise ValueError("--plot-history: the scene's excitation is white and stationary; the history plot is for a modulated or recorded motion")
+    if args.plot_history:  # plot_history refuses, by name, an ensemble without work histories
         from ._plot import plot_history
 
         plot_history(v, args.plot_history)

@@ -1,3 +1,21 @@
-import jax
+import atexit
+import os
+import shutil
+import tempfile
+
+# The suite's compiled-program caches live in one throwaway directory per run, shared by the
+# xdist workers (they inherit the environment of the process that made it) and removed at its
+# end: Numba's compiled direct simulator (compiled once per run, loaded by the other worker) and
+# the command line's JAX cache, which the CLI tests switch on. The user's own caches
+# (~/.cache/powerbalance, NUMBA_CACHE_DIR) are never read or written. Set before Numba and the
+# CLI read them.
+if "POWERBALANCE_TEST_CACHE" not in os.environ:
+    _root = tempfile.mkdtemp(prefix="powerbalance-tests-")
+    os.environ["POWERBALANCE_TEST_CACHE"] = _root
+    atexit.register(shutil.rmtree, _root, True)
+os.environ["NUMBA_CACHE_DIR"] = os.path.join(os.environ["POWERBALANCE_TEST_CACHE"], "numba")
+os.environ["POWERBALANCE_CACHE"] = os.path.join(os.environ["POWERBALANCE_TEST_CACHE"], "jax")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

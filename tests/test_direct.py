@@ -27,26 +27,28 @@ from powerbalance._direct import (
 from powerbalance._direct._ground_motion import (
     arrival_delays,
     band_amplitudes,
-    realization_key,
     record_length,
+    sample_base_motion,
     sample_ground_motion,
 )
 from solvers.newmark import kinetic_energy, solve_newmark
 
 NARROW = pb.preset("narrow_gap")
-CASES = [(law, disp) for law in ("no_tension", "viscoelastic_gap") for disp in ("relative", "absolute")]
+CASES = [(law, disp, "split") for law in ("no_tension", "viscoelastic_gap") for disp in ("relative", "absolute")]
+CASES += [("no_tension", "absolute", "newmark")]
 
 
 # -- the books -----------------------------------------------------------------------------------
 @pytest.fixture(scope="module", params=CASES, ids=lambda c: "-".join(c))
 def ensemble(request):
-    law, disp = request.param
-    return simulate_direct(NARROW, 6.0, realizations=3, contact_law=law, displacements=disp, progress=False)
+    law, disp, integrator = request.param
+    return simulate_direct(NARROW, 6.0, realizations=3, contact_law=law, displacements=disp, progress=False,
+                           integrator=integrator)
 
 
 def test_books_close_for_every_realisation(ensemble):
-    """W_in + W_ci = ΔE + W_int + W_c to 1e-12 of the input, realisation by realisation, with the
-    Newmark iterations converged to round-off and collisions in every pair."""
+    """W_in + W_ci = ΔE + W_int + W_c to 1e-13 of the input, realisation by realisation, with
+    collisions in every pair; the Newmark iterations converged to round-off."""
     r = ensemble
     n, T = NARROW.n, r.ts.shape[0]
     assert r.displacement.shape == r.velocity.shape == r.energy.shape == (3, T, n)
@@ -55,8 +57,9 @@ def test_books_close_for_every_realisation(ensemble):
     assert float(r.ts[-1]) == pytest.approx(6.0, abs=1e-12) and r.dt <= default_time_step(NARROW)
     assert np.all(np.asarray(r.contacts.onsets) > 0)
     assert np.all(np.asarray(r.collision_work) > 0)
-    assert np.all(np.abs(np.asarray(r.relative_books_defect)) <= 1e-12), r.relative_books_defect
-    assert np.all(np.asarray(r.residual) <= 1e-12 * np.asarray(r.force_scale))
+    assert np.all(np.abs(np.asarray(r.relative_books_defect)) <= 1e-13), r.relative_books_defect
+    if r.integrator == "newmark":
+        assert np.all(np.asarray(r.residual) <= 1e-12 * np.asarray(r.force_scale))
     if r.displacements == "relative":
         assert np.all(np.asarray(r.contact_input_work) == 0.0)
     else:  # the bases do work through the contacts; the books need it
@@ -200,9 +203,8 @@ REFERENCE = pb.preset("reference")
 def motion():
     dt, steps = 0.01, 3000
     length = record_length(steps, dt, float(arrival_delays(REFERENCE)[-1]))
-    keys = jax.vmap(lambda i: realization_key(0, i))(jnp.arange(20))
-    sample = jax.jit(jax.vmap(lambda k: sample_ground_motion(REFERENCE, dt, steps, k, length)))
-    return dt, length, sample(keys)
+    draws = [sample_ground_motion(REFERENCE, dt, steps, 0, i, length) for i in range(20)]
+    return dt, length, jax.tree.map(lambda *x: np.stack(x), *draws)
 
 
 def test_ground_motion_variance_is_spectrum_times_band(motion):
@@ -237,6 +239,35 @@ def test_ground_motion_velocity_and_displacement_integrate_the_acceleration(moti
     assert np.max(np.abs(dx - trap_v)) < 1e-3 * np.max(np.abs(dx))
 
 
+def test_base_offsets_are_the_differences_of_the_base_motions():
+    """The offsets the absolute contact sees, x_g,r − x_g,r₊₁ with their rate and acceleration,
+    are the differences of neighbouring bases' displacement, velocity and acceleration."""
+    dt, steps = 0.01, 1000
+    length = record_length(steps, dt, float(arrival_delays(REFERENCE)[-1]))
+    g = sample_ground_motion(REFERENCE, dt, steps, 0, 5, length)
+    acc, offset = sample_base_motion(REFERENCE, dt, steps, 0, [5], length, absolute=True)
+    np.testing.assert_allclose(acc[0, :, : steps + 1].T, g.acceleration, rtol=0, atol=1e-14)
+    for k, series in enumerate((g.displacement, g.velocity, g.acceleration)):
+        x = np.asarray(series)
+        np.testing.assert_allclose(offset[0, k, :, : steps + 1].T, x[:, :-1] - x[:, 1:], rtol=0, atol=1e-12 * np.max(np.abs(x)))
+
+
+@pytest.mark.parametrize("displacements", ["relative", "absolute"])
+def test_split_step_follows_the_implicit_newmark_step(displacements):
+    """The same realisation integrated by both integrators at a quarter of the default step:
+    displacements within 1e-3 of the largest over 10 s of pounding (measured 4.7e-5 relative and
+    3.7e-5 absolute on this realisation), collision work per pair within 1 %."""
+    scene = pb.preset("narrow_gap")
+    kw = dict(realizations=1, seed=2, dt=default_time_step(scene) / 4, contact_law="viscoelastic_gap",
+              displacements=displacements, save_every=1, progress=False)
+    split = simulate_direct(scene, 10.0, **kw)
+    newmark = simulate_direct(scene, 10.0, integrator="newmark", **kw)
+    u_s, u_n = np.asarray(split.displacement), np.asarray(newmark.displacement)
+    assert np.max(np.abs(u_s - u_n)) < 1e-3 * np.max(np.abs(u_n))
+    assert np.all(np.asarray(newmark.collision_work) > 0)
+    np.testing.assert_allclose(split.collision_work, newmark.collision_work, rtol=1e-2)
+
+
 def test_realisations_do_not_depend_on_the_batch():
     """Realisation i is drawn from its own key: the same in a batch of 1 as in a batch of 3."""
     a = simulate_direct(NARROW, 0.5, realizations=3, batch=3, progress=False)
@@ -262,6 +293,7 @@ def test_realisations_do_not_depend_on_the_batch():
         ({"save_every": 0}, "save_every"),
         ({"batch": 0}, "batch"),
         ({"iterations": 0}, "iterations"),
+        ({"integrator": "verlet"}, "integrator"),
         ({"initial_velocity": [1.0, 2.0]}, "initial_velocity"),
     ],
 )

@@ -244,7 +244,7 @@ def test_record_coefficients_reproduce_the_record():
     steps = r.acceleration.size + 200
     length = record_length(steps, r.time_step, 0.0, r.duration)
     c = record_coefficients(r, [0.0, r.nyquist], length, r.time_step)
-    a = np.asarray(_series(jnp.asarray(c)[None, :], length, steps))[:, 0]
+    a = _series(0.5 * length * c[None, :], length)[0, : steps + 1]
     np.testing.assert_allclose(a[: r.acceleration.size], r.acceleration, atol=1e-12 * r.peak)
     assert np.max(np.abs(a[r.acceleration.size :])) < 1e-12 * r.peak
 
@@ -315,15 +315,15 @@ def test_sweep_refuses_a_non_white_scene():
 def test_envelope_multiplies_each_bases_record_at_its_delay():
     """a_r(t) = e(t − τᵣ)·x_r(t): the modulated realisation is the stationary one of the same key
     times the envelope at each base's delay."""
-    from powerbalance._direct._ground_motion import arrival_delays, realization_key, sample_base_acceleration
+    from powerbalance._direct._ground_motion import arrival_delays, sample_base_motion
 
     envelope = pb.RiseHoldDecay(1.0, 2.0, 3.0)
     stationary = _quiet(REF, spectrum=KT, band=[0.0, 10.0])
     modulated = _quiet(stationary, envelope=envelope)
-    key, steps, dt = realization_key(0, 3), 1200, 0.005
+    steps, dt = 1200, 0.005
     length = record_length(steps, dt, float(np.max(arrival_delays(REF))))
-    x = np.asarray(sample_base_acceleration(stationary, dt, steps, key, length))
-    a = np.asarray(sample_base_acceleration(modulated, dt, steps, key, length))
+    x = sample_base_motion(stationary, dt, steps, 0, [3], length)[0][0, :, : steps + 1].T
+    a = sample_base_motion(modulated, dt, steps, 0, [3], length)[0][0, :, : steps + 1].T
     t = np.arange(steps + 1) * dt
     e = np.asarray(envelope(t[:, None] - np.asarray(arrival_delays(REF))[None, :]))
     np.testing.assert_allclose(a, e * x, rtol=1e-15, atol=0)

@@ -1,9 +1,12 @@
 """The direct simulator against OpenSees (openseespy), one realisation at a time.
 
 Both integrate the same equations by Newmark average acceleration on the same grid with the same
-ground-motion samples, the JAX simulator with ``contact_law="viscoelastic_gap"`` (OpenSees'
-ViscoelasticGap does not cut the force at zero). They solve the same discrete equations except
-in the first step of a contact: the Kelvin–Voigt force jumps there, and where the implicit step
+ground-motion samples, the direct simulator with ``contact_law="viscoelastic_gap"`` (OpenSees'
+ViscoelasticGap does not cut the force at zero). The direct simulator's default integrator
+(``"split"``) takes the contact force at the predicted state; at a quarter of the default step
+it follows OpenSees to 2e-5–7e-4 of the largest displacement over 10 s of pounding and the
+collision work per pair to 1e-4–1.6e-3 (the cases below). Its ``integrator="newmark"`` solves
+the same discrete equations as OpenSees except in the first step of a contact: the Kelvin–Voigt force jumps there, and where the implicit step
 has no solution OpenSees halves the step while the direct simulator caps the dashpot
 (``powerbalance._direct``, "Onset of contact"); the cap also acts, slightly, on onsets where
 OpenSees converges, within δ < c_cδ̇dt²/m_i. At the default step (1/50 of the contact period)
@@ -42,7 +45,7 @@ T1 = 10.0
 
 
 @functools.lru_cache(maxsize=None)
-def both(name: str, displacements: str, seed: int, refine: float = 4.0, **changes):
+def both(name: str, displacements: str, seed: int, refine: float = 4.0, integrator: str = "split", **changes):
     scene = pb.preset(name)
     if changes:
         scene = scene.replace(**changes)
@@ -50,7 +53,7 @@ def both(name: str, displacements: str, seed: int, refine: float = 4.0, **change
     os_run = simulate_opensees(scene, T1, seed=seed, dt=dt, displacements=displacements)
     jax_run = simulate_direct(
         scene, T1, realizations=1, seed=seed, dt=dt, contact_law="viscoelastic_gap",
-        displacements=displacements, save_every=1, progress=False,
+        displacements=displacements, save_every=1, progress=False, integrator=integrator,
     )
     return jax_run, os_run
 
@@ -71,9 +74,9 @@ def test_linear_models_are_the_same_equations():
 # (scene, displacements, seed): realisations with contacts in most pairs and no halved
 # OpenSees step at a quarter of the default dt (module docstring)
 CASES = [
-    ("reference", "relative", 8),
-    ("reference", "absolute", 9),
-    ("narrow_gap", "relative", 1),
+    ("reference", "relative", 0),
+    ("reference", "absolute", 2),
+    ("narrow_gap", "relative", 0),
     ("narrow_gap", "absolute", 1),
 ]
 
@@ -88,6 +91,17 @@ def test_direct_simulator_matches_opensees(name, displacements, seed):
     w_jax, w_os = np.asarray(jax_run.collision_work[0]), np.asarray(os_run.collision_work)
     assert np.sum(w_os > 0) >= 3  # contacts in at least three of the four pairs
     np.testing.assert_allclose(w_jax, w_os, rtol=1e-2, atol=1e-12)
+
+
+def test_implicit_newmark_is_opensees_discrete_equations():
+    """integrator="newmark" at a quarter of the default step, relative displacements: the same
+    discrete equations as OpenSees on a realisation with contacts in every pair where the onset
+    cap does not act (measured 2.9e-10 of the largest displacement and 2.5e-9 in the collision
+    work; on narrow_gap, seed 0, the cap acts and they differ by 1.9e-5 and 2.9e-5)."""
+    jax_run, os_run = both("reference", "relative", 0, integrator="newmark")
+    assert os_run.halved_steps == 0 and np.all(np.asarray(os_run.collision_work) > 0)
+    assert _displacement_difference(jax_run, os_run) < 1e-8
+    np.testing.assert_allclose(jax_run.collision_work[0], os_run.collision_work, rtol=1e-7)
 
 
 def test_opensees_rejects_bad_input():

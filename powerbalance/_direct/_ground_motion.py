@@ -1,36 +1,39 @@
 """A realisation of the base motion: stationary Gaussian acceleration with the scene's one-sided
 spectrum G over its band, travelling along the row at the wave speed (paper eqs. 2 and 66).
 
-Spectral representation with random phases (Shinozuka): on the band frequencies
-fⱼ = (j + ½)Δf,
+Spectral representation with random phases (Shinozuka): on the frequencies fⱼ = jΔf of a real
+FFT of length L, Δf = 1/(L dt),
 
     a(t) = Σⱼ Aⱼ cos(2π fⱼ t + φⱼ),    Aⱼ = √(2 G wⱼ Δf),    φⱼ ~ U(0, 2π) independent,
 
-wⱼ ∈ [0, 1] the part of the bin [jΔf, (j+1)Δf] inside [f_lo, f_hi]. Each component carries
-the variance Aⱼ²/2 = G wⱼ Δf of its bin, so Var a = G (f_hi − f_lo) exactly, for every
-realisation, and a is Gaussian in the limit of many components (hundreds here). The
-frequencies start at Δf/2, never at 0, so the base velocity and displacement below are finite.
+wⱼ the part of the bin [(j − ½)Δf, (j + ½)Δf] inside [f_lo, f_hi] (bin 1 also takes [0, ½Δf]:
+there is no component at f = 0, so the base velocity and displacement below are finite, and
+bin L/2, at the Nyquist frequency, is far above any band). Each component carries the variance
+Aⱼ²/2 = G wⱼ Δf of its bin, so Var a = G (f_hi − f_lo) exactly, for every realisation, and a is
+Gaussian in the limit of many components (hundreds here).
 
 Travelling wave. Eq. (66), θ̂₀ᵣ = ωᵣΔᵣ/c, is the wave crossing the gap Δᵣ between neighbours:
 the buildings have zero width and stand at x₀ = 0, xᵣ₊₁ = xᵣ + Δᵣ. Base r moves as
 aᵣ(t) = a(t − xᵣ/c). The record is already stationary at every base at t = 0 (the sum above is
 defined for all t, so t − xᵣ/c < 0 is fine): the energy model switches the excitation on at
 t = 0 at every base at once, the oscillators at rest, and keeps the delay only as a phase lag.
-A front that reaches base r at xᵣ/c would instead leave the far bases at rest for a while.
 
 Base velocity and displacement are the analytic antiderivatives of the same sum, zero-mean and
 stationary: vᵣ = Σⱼ Aⱼ/(2πfⱼ) sin(·), xᵣ = −Σⱼ Aⱼ/(2πfⱼ)² cos(·). With a flat acceleration
 spectrum down to f_lo = 0 they are dominated by the lowest components and grow with the record
-length: Var v = Σⱼ GΔf/(2πfⱼ)² = G/(8Δf) and Var x = G/(96Δf³) (reference, 30 s: L dt = 70.5 s,
-σ_v ≈ 0.94 m/s, σ_x ≈ 19 m), and the difference between neighbouring bases, Var(xᵣ − xᵣ₊₁) ≈
-Gτ²/(8Δf) with τ = Δ/c (σ ≈ 0.09 m, about the reference gap). Only the ``absolute`` contact of
-:func:`powerbalance._direct.simulate_direct` and the OpenSees model use them; with f_lo = 0 their
-collisions depend on the record length through Δf.
+length (Var v ≈ G/(4π²Δf)·Σⱼ1/j², Var x ∝ G/Δf³), and so does the difference between
+neighbouring bases. Only the ``absolute`` contact of :func:`powerbalance._direct.simulate_direct`
+and the OpenSees model use them; with f_lo = 0 their collisions depend on the record length
+through Δf.
 
-Evaluation. On the grid tₙ = n dt the sum is one FFT per base: with Δf = 1/(L dt),
-a(tₙ) = Re[e^{iπn/L} Σⱼ cⱼ e^{2πijn/L}], cⱼ = Aⱼ e^{i(φⱼ − 2πfⱼτᵣ)} holding the delay τᵣ = xᵣ/c
-exactly as a phase (no interpolation). L ≥ 2 (t₁ + τ_max)/dt, so the record, which repeats with
-sign reversed after 1/Δf = L dt, does not repeat within the span any base sees.
+Evaluation. On the grid tₙ = n dt the sum is one real inverse FFT per base and realisation
+(SciPy's pocketfft, several threads): a(tₙ) = Re Σⱼ cⱼ e^{2πijn/L}, cⱼ = Aⱼ e^{i(φⱼ − 2πfⱼτᵣ)}
+holding the delay τᵣ = xᵣ/c exactly as a phase (no interpolation, no rounding to the grid).
+L ≥ 2 (t₁ + τ_max)/dt: the record repeats after L dt, beyond the span any base sees, and Δf is
+fine enough that a lightly damped resonance is covered by many components.
+
+Realisation i of ensemble ``seed`` draws its phases from NumPy's generator seeded by the pair
+(seed, i) (:func:`realization_rng`), whatever the batch it is drawn in.
 
 Spectra, envelopes and records (``docs/model.md`` § 12). A spectrum shape S scales each bin's
 variance, Aⱼ = √(2 G₀ S(fⱼ) wⱼ Δf). An envelope multiplies each base's record, aᵣ(tₙ) =
@@ -63,9 +66,9 @@ __all__ = [
     "band_frequencies",
     "band_amplitudes",
     "record_coefficients",
-    "realization_key",
+    "realization_rng",
     "sample_ground_motion",
-    "sample_base_acceleration",
+    "sample_base_motion",
 ]
 
 
@@ -89,38 +92,43 @@ def arrival_delays(scene: Scene) -> Float[Array, " n"]:
 
 
 def record_length(steps: int, dt: float, max_delay: float, record_duration: float = 0.0) -> int:
-    """FFT length L (a power of two): at least steps + 1 samples, and 1/Δf = L dt at least twice
-    the span t₁ + τ_max that the bases see (and, for a recorded motion, at least the record's
-    duration plus that span, so that its tail does not wrap into the start)."""
+    """FFT length L (a power of two): at least steps + 1 samples, 1/Δf = L dt at least twice the
+    span t₁ + τ_max that the bases see (the record repeats after L dt; the factor two keeps Δf
+    fine against the resonances), and, for a recorded motion, at least the record's duration plus
+    that span, so that its tail does not wrap into the start."""
     span = steps * dt + max_delay
     need = max(steps + 1, math.ceil(2.0 * span / dt), math.ceil((span + record_duration) / dt) + 1)
     return 1 << (need - 1).bit_length()
 
 
-def band_frequencies(length: int, dt: float | Float[Array, ""]) -> Float[Array, " J"]:
-    """fⱼ = (j + ½)Δf (Hz), Δf = 1/(L dt), j = 0 … L/2 − 1 (up to the Nyquist frequency)."""
-    df = 1.0 / (length * dt)
-    return (jnp.arange(length // 2) + 0.5) * df
+def band_frequencies(length: int, dt: float) -> np.ndarray:
+    """fⱼ = jΔf (Hz), Δf = 1/(L dt), j = 0 … L/2 (the bins of a real FFT of length L)."""
+    return np.arange(length // 2 + 1) / (length * float(dt))
 
 
-def band_amplitudes(
-    psd: Float[Array, ""], band: Float[Array, " 2"], length: int, dt: float | Float[Array, ""], spectrum=None
-) -> Float[Array, " J"]:
-    """Aⱼ = √(2 G₀ S(fⱼ) wⱼ Δf) (m/s²), wⱼ the fraction of bin [jΔf, (j+1)Δf] inside the band,
-    S the ``spectrum``'s shape at the bin's centre (1 for white noise)."""
-    df = 1.0 / (length * dt)
-    lower = jnp.arange(length // 2) * df
-    inside = jnp.clip(jnp.minimum(band[1], lower + df) - jnp.maximum(band[0], lower), 0.0, None)
+def band_amplitudes(psd, band, length: int, dt: float, spectrum=None) -> np.ndarray:
+    """Aⱼ = √(2 G₀ S(fⱼ) wⱼ Δf) (m/s²), wⱼ the part of bin [(j − ½)Δf, (j + ½)Δf] inside the band
+    (bin 1 also covers [0, ½Δf]; bin 0, at f = 0, is empty), S the ``spectrum``'s shape at fⱼ (1
+    for white noise)."""
+    df = 1.0 / (length * float(dt))
+    f = band_frequencies(length, dt)
+    lower = np.maximum(f - 0.5 * df, 0.0)
+    lower[1] = 0.0
+    upper = f + 0.5 * df
+    f_lo, f_hi = (float(x) for x in np.asarray(band))
+    inside = np.clip(np.minimum(f_hi, upper) - np.maximum(f_lo, lower), 0.0, None)
+    inside[0] = 0.0
     if spectrum is not None and not isinstance(spectrum, WhiteNoise):
-        inside = inside * spectrum.shape(lower + 0.5 * df)
-    return jnp.sqrt(2.0 * psd * inside)
+        inside = inside * np.asarray(spectrum.shape(jnp.asarray(f)), dtype=float)
+    return np.sqrt(2.0 * float(psd) * inside)
 
 
 def record_coefficients(record, band, length: int, dt: float) -> np.ndarray:
-    """cⱼ = 2Δf·dt_rec·Σₖ aₖ e^{−2πifⱼ k dt_rec} (m/s²) at fⱼ = (j + ½)Δf inside the band, 0
-    outside (module docstring); host-side, once per ensemble."""
+    """cⱼ = 2Δf·dt_rec·Σₖ aₖ e^{−2πifⱼ k dt_rec} (m/s²) at fⱼ = jΔf inside the band, 0 outside
+    (module docstring; the real inverse FFT weighs bins 0 and L/2 by half, as the record's own
+    discrete Fourier series does); host-side, once per ensemble."""
     df = 1.0 / (length * dt)
-    f = (np.arange(length // 2) + 0.5) * df
+    f = band_frequencies(length, dt)
     keep = np.flatnonzero((f >= float(band[0])) & (f <= float(band[1])))
     a = np.asarray(record.acceleration)
     k = np.arange(a.size) * record.time_step
@@ -131,63 +139,88 @@ def record_coefficients(record, band, length: int, dt: float) -> np.ndarray:
     return 2.0 * df * record.time_step * out
 
 
-def realization_key(seed: int, index: int | Array) -> Array:
-    """The key of realisation ``index`` of ensemble ``seed``: the same realisation whatever the
-    batch it is drawn in."""
-    return jax.random.fold_in(jax.random.key(seed), index)
+def realization_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of realisation ``index`` of ensemble ``seed``: the same realisation whatever
+    the batch it is drawn in."""
+    return np.random.default_rng([int(seed), int(index)])
 
 
-def _series(coefficients: Array, length: int, steps: int) -> Float[Array, "T n"]:
-    """Re Σⱼ cⱼ,ᵣ e^{2πi(j+½)n/L} for n = 0 … steps, one FFT per base (rows of ``coefficients``)."""
-    n = jnp.arange(steps + 1)
-    half_bin = jnp.exp(1j * jnp.pi * n / length)
-    full = length * jnp.fft.ifft(coefficients, n=length, axis=-1)[:, : steps + 1]
-    return jnp.real(full * half_bin).T
+def _series(coefficients: np.ndarray, length: int, workers: int = 1) -> np.ndarray:
+    """Re Σⱼ cⱼ e^{2πijn/L} for n = 0 … L − 1 along the last axis (one real inverse FFT each)."""
+    from scipy import fft
+
+    return fft.irfft(coefficients, n=length, axis=-1, workers=workers, overwrite_x=True)
 
 
-def sample_ground_motion(
-    scene: Scene, dt: float | Float[Array, ""], steps: int, key: Array, length: int
-) -> GroundMotion:
-    """One realisation of the delayed base motion of every oscillator on tₙ = n dt.
-
-    ``length`` is the FFT length of :func:`record_length` (static: it fixes the frequencies);
-    ``key`` draws the phases (see :func:`realization_key`). Jittable and vmappable over keys.
-    """
+def _coefficients(scene: Scene, dt: float, length: int, seed: int, indices, record=None) -> np.ndarray:
+    """cⱼ,ᵣ·L/2 (B, n, L/2 + 1) of the realisations ``indices`` (module docstring; the factor L/2
+    turns NumPy's inverse real FFT into the sum). Only the bins inside the band are drawn and
+    filled; the delay factor e^{−2πifⱼτᵣ} is computed once for the batch."""
     f = band_frequencies(length, dt)
-    c = _delayed_coefficients(scene, f, length, dt, key)
-    omega = 2 * jnp.pi * f
+    delay = np.asarray(arrival_delays(scene), dtype=float)
+    if record is not None:
+        keep = np.flatnonzero(np.asarray(record) != 0)
+        values = np.asarray(record)[keep][None, :]
+    else:
+        amplitude = band_amplitudes(scene.psd, scene.band, length, dt, scene.spectrum)
+        keep = np.flatnonzero(amplitude > 0)
+        values = None
+    lag = (0.5 * length) * np.exp(-2j * np.pi * f[keep][None, :] * delay[:, None])
+    out = np.zeros((len(indices), scene.n, f.size), dtype=complex)
+    for b, i in enumerate(indices):
+        if values is None:
+            phase = realization_rng(seed, i).uniform(0.0, 2.0 * np.pi, keep.size)
+            row = amplitude[keep] * (np.cos(phase) + 1j * np.sin(phase))
+        else:
+            row = values[0]
+        out[b][:, keep] = lag * row
+    return out
+
+
+def _envelope(scene: Scene, dt: float, steps: int) -> np.ndarray | None:
+    """e(tₙ − τᵣ) (n, T), None for stationary motion."""
+    if isinstance(scene.envelope, Stationary):
+        return None
+    t = np.arange(steps + 1) * dt
+    delay = np.asarray(arrival_delays(scene), dtype=float)
+    return np.asarray(scene.envelope(jnp.asarray(t[None, :] - delay[:, None])), dtype=float)
+
+
+def sample_base_motion(
+    scene: Scene, dt: float, steps: int, seed: int, indices, length: int, record=None, absolute: bool = False,
+    workers: int = 1, envelope: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The base accelerations (B, n, L) of the realisations ``indices`` of ensemble ``seed``, of
+    which the first steps + 1 samples are tₙ = n dt, n = 0 … steps (those under the scene's
+    envelope: ``envelope``, (n, steps + 1), is :func:`_envelope`'s, computed once by a caller
+    that draws many batches); ``record``: the coefficients of :func:`record_coefficients`, which
+    replace the random ones (one realisation). With ``absolute`` also the offsets of
+    neighbouring bases, x_g,r − x_g,r₊₁, their rate and their acceleration, (B, 3, n − 1, L)
+    (stationary random motion only); else None. ``workers``: threads of the FFT."""
+    c = _coefficients(scene, dt, length, seed, indices, record)
+    if absolute:
+        if record is not None or not isinstance(scene.envelope, Stationary):
+            raise ValueError("displacements: 'absolute' takes stationary random motion only")
+        omega = 2 * np.pi * band_frequencies(length, dt)
+        omega[0] = 1.0  # bin 0 is empty
+        dc = c[:, :-1] - c[:, 1:]
+        offsets = _series(np.stack([-dc / omega**2, dc / (1j * omega), dc], axis=1), length, workers)
+    acc = _series(c, length, workers)
+    if envelope is None:
+        envelope = _envelope(scene, dt, steps)
+    if envelope is not None:
+        acc[..., : steps + 1] *= envelope
+    return acc, (offsets if absolute else None)
+
+
+def sample_ground_motion(scene: Scene, dt: float, steps: int, seed: int, index: int, length: int) -> GroundMotion:
+    """Realisation ``index`` of ensemble ``seed``: the delayed base acceleration, velocity and
+    displacement of every oscillator on tₙ = n dt, each (steps + 1, n) (stationary random motion;
+    the one :func:`powerbalance._direct.simulate_direct` draws as that index)."""
     if not isinstance(scene.envelope, Stationary):
         raise ValueError("displacements: 'absolute' takes stationary motion only (the base displacement of a modulated record is not the modulated displacement)")
-    return GroundMotion(
-        acceleration=_series(c, length, steps),
-        velocity=_series(c / (1j * omega), length, steps),
-        displacement=_series(-c / omega**2, length, steps),
-    )
-
-
-def sample_base_acceleration(
-    scene: Scene, dt: float | Float[Array, ""], steps: int, key: Array, length: int, record: Array | None = None
-) -> Float[Array, "T n"]:
-    """The acceleration of :func:`sample_ground_motion` alone (a third of the work), under the
-    scene's envelope; ``record``: the coefficients of :func:`record_coefficients`, which replace
-    the random ones (``key`` is then unused)."""
-    f = band_frequencies(length, dt)
-    a = _series(_delayed_coefficients(scene, f, length, dt, key, record), length, steps)
-    if isinstance(scene.envelope, Stationary):
-        return a
-    t = jnp.arange(steps + 1) * dt
-    delay = jax.lax.stop_gradient(arrival_delays(scene))
-    return a * scene.envelope(t[:, None] - delay[None, :])
-
-
-def _delayed_coefficients(scene, f, length, dt, key, record=None):
-    """cⱼ,ᵣ = Aⱼ e^{iφⱼ} e^{−2πifⱼτᵣ} (or the record's cⱼ e^{−2πifⱼτᵣ}); the delay factor does not
-    depend on the realisation, so under ``vmap`` over keys only e^{iφⱼ} is computed per
-    realisation."""
-    delay = jax.lax.stop_gradient(arrival_delays(scene))
-    lag = jnp.exp(-2j * jnp.pi * f[None, :] * delay[:, None])
-    if record is not None:
-        return lag * record[None, :]
-    amplitude = band_amplitudes(scene.psd, scene.band, length, dt, scene.spectrum)
-    phase = 2 * jnp.pi * jax.random.uniform(key, f.shape, dtype=f.dtype)
-    return lag * (amplitude * jnp.exp(1j * phase))[None, :]
+    c = _coefficients(scene, dt, length, seed, [index])[0]
+    omega = 2 * np.pi * band_frequencies(length, dt)
+    omega[0] = 1.0
+    series = _series(np.stack([c, c / (1j * omega), -c / omega**2]), length)[..., : steps + 1]
+    return GroundMotion(*(jnp.asarray(x.T) for x in series))

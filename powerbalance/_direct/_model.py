@@ -46,12 +46,13 @@ class DirectModel(eqx.Module):
         return 0.5 * self.scene.mass * v * v + 0.5 * self.scene.stiffness * u * u
 
     def base_offset(self, drive: dict[str, Array]) -> tuple[Array, Array, Array]:
-        """x_g,r − x_g,r₊₁ and its rate and acceleration (zero for relative displacements)."""
+        """x_g,r − x_g,r₊₁ and its rate and acceleration (``drive["offset"]``, (3, n − 1); zero for
+        relative displacements)."""
         if self.displacements == "relative":
             zero = jnp.zeros(self.scene.n - 1)
             return zero, zero, zero
-        x, v, a = drive["displacement"], drive["velocity"], drive["acceleration"]
-        return x[:-1] - x[1:], v[:-1] - v[1:], a[:-1] - a[1:]
+        offset = drive["offset"]
+        return offset[0], offset[1], offset[2]
 
     def penetration(self, u: Array, v: Array, drive: dict[str, Array]) -> tuple[Array, Array]:
         """δᵣ and δ̇ᵣ (m, m/s), on relative or absolute displacements."""
@@ -139,7 +140,7 @@ class DirectModel(eqx.Module):
         history: bool = False,
     ) -> tuple[NewmarkSolution, ContactStatistics]:
         """One realisation: ``drive`` holds the base ``acceleration`` (steps + 1, n), and for
-        absolute displacements also ``velocity`` and ``displacement``. Starts at rest unless
+        absolute displacements also the ``offset`` of neighbouring bases (steps + 1, 3, n − 1). Starts at rest unless
         ``u0``, ``v0`` are given. ``history``: keep the input, internal and collision work at
         every saved time (``sol.history``: a dict of them)."""
         n = self.scene.n

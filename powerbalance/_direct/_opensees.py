@@ -41,7 +41,7 @@ from jaxtyping import Array, Float
 
 from .._relations._contact import contact_damping
 from ._constants import DISPLACEMENTS, damping_coefficient, default_time_step, time_grid
-from ._ground_motion import arrival_delays, realization_key, record_length, sample_ground_motion
+from ._ground_motion import arrival_delays, record_length, sample_ground_motion
 from .._excitation._envelopes import Stationary
 from .._scene import Scene, anonymous
 from ._simulate import _check_choice, _check_int, _check_positive
@@ -202,7 +202,7 @@ def simulate_opensees(
     length = record_length(steps, step, float(np.max(arrival_delays(plain))))
     # one sample past t1: OpenSees' accumulated time may step just beyond the last one, where a
     # Path series returns 0
-    motion = sample_ground_motion(plain, step, steps + 1, realization_key(seed, realization), length)
+    motion = sample_ground_motion(plain, step, steps + 1, seed, realization, length)
     n = scene.n
     ops.logFile(os.devnull, "-noEcho")  # ViscoelasticGap reports every impact (silenced for the session)
     try:

@@ -17,8 +17,9 @@ class DirectResult(eqx.Module):
     ``ts`` (T,) saved times (s); ``displacement`` and ``velocity`` (R, T, n), relative to the
     base; ``input_work``, ``internal_work`` (R, n) and ``collision_work``,
     ``contact_input_work`` (R, n−1) at t1 (J); ``contacts``: :class:`ContactStatistics` (R, n−1);
-    ``residual`` (R,), the largest Newmark iteration residual (N), and ``force_scale`` (R,) the
-    largest total force (N); ``dt`` and ``steps``; ``wall_time`` (s, after compiling) and
+    ``residual`` (R,): with ``integrator="newmark"`` the largest iteration residual (N), with
+    ``"split"`` the largest difference between a booked contact force and the force of the state
+    it produced (N, the split's defect); ``force_scale`` (R,) the largest total force (N); ``dt`` and ``steps``; ``wall_time`` (s, after compiling) and
     ``compile_time`` (s, the first batch's compile, 0 if cached).
     """
 
@@ -42,6 +43,7 @@ class DirectResult(eqx.Module):
     compile_time: float = eqx.field(static=True, default=float("nan"))
     work_history: dict | None = None  # "input", "internal" (R, T, n), "collision" (R, T, n−1) (J), with history=True
     motion: str = eqx.field(static=True, default="random")  # "random" or "record"
+    integrator: str = eqx.field(static=True, default="split")  # "split" or "newmark"
 
     @property
     def t1(self) -> float:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 import warnings
 from typing import Any
 
@@ -17,8 +19,9 @@ from .._limits import check_memory
 from .._scene import Scene, anonymous
 from ._constants import CONTACT_LAWS, DISPLACEMENTS, ContactLaw, Displacements, default_time_step, time_grid
 from .._excitation._envelopes import Stationary
-from ._ground_motion import arrival_delays, realization_key, record_coefficients, record_length, sample_base_acceleration, sample_ground_motion
+from ._ground_motion import _envelope, arrival_delays, record_coefficients, record_length, sample_base_motion
 from ._model import DirectModel
+from ._statistics import ContactStatistics
 from ._result import DirectResult
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -53,30 +56,70 @@ def _check_state(name: str, value: Any, n: int) -> Array | None:
 
 
 @eqx.filter_jit
-def _run_batch(model, keys, steps, save_every, iterations, length, u0, v0, record=None, history=False):
-    """Draw the ground motion of each key (or take the record's coefficients) and integrate it
-    (vmapped over the keys)."""
+def _run_newmark(model, base, offset, steps, save_every, iterations, u0, v0, history=False):
+    """The JAX Newmark path (``integrator="newmark"``), vmapped over the realisations of ``base``
+    (B, n, T) and, for absolute displacements, ``offset`` (B, 3, p, T)."""
 
-    def one(key):
-        if model.displacements == "absolute":
-            g = sample_ground_motion(model.scene, model.dt, steps, key, length)
-            drive = {"acceleration": g.acceleration, "velocity": g.velocity, "displacement": g.displacement}
-        else:
-            drive = {"acceleration": sample_base_acceleration(model.scene, model.dt, steps, key, length, record)}
+    def one(acc, off):
+        drive = {"acceleration": acc.T}
+        if off is not None:
+            drive["offset"] = jnp.moveaxis(off, -1, 0)
         sol, stats = model.solve(drive, steps, save_every, iterations, u0, v0, history)
-        work = sol.work
-        return (
-            sol.u,
-            sol.v,
-            work["base"],
-            -work["damper"],
-            stats,
-            sol.residual,
-            sol.force_scale,
-            sol.history,
-        )
+        return sol.u, sol.v, sol.work["base"], -sol.work["damper"], stats, sol.residual, sol.force_scale, sol.history
 
-    return jax.vmap(one)(keys)
+    return jax.vmap(one)(base, offset)
+
+
+def _split_constants(model: DirectModel) -> tuple:
+    """The scene's constants as the compiled loop takes them (NumPy, one value per oscillator or
+    per contact), computed once per ensemble."""
+    scene, n = model.scene, model.scene.n
+    per = lambda x, size: np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (size,)))
+    return (
+        per(scene.mass, n), per(scene.stiffness, n), per(model.damping, n), per(scene.gap, n - 1),
+        per(scene.contact_stiffness, n - 1), per(model.contact_damping, n - 1), per(model.cap, n - 1),
+        per(model.reduced_mass, n - 1), model.contact_law == "no_tension", float(model.dt),
+    )
+
+
+def _split_batch(constants, base, offset, steps, save_every, late_after, u0, v0, history):
+    """The compiled split Newmark loop of :mod:`._kernel` over one batch; the same outputs as
+    :func:`_run_newmark`, as NumPy arrays."""
+    from ._kernel import STATS, integrate
+
+    count, n = base.shape[0], base.shape[1]
+    saves = steps // save_every + 1
+    u = np.empty((count, saves, n))
+    v = np.empty((count, saves, n))
+    work = np.empty((count, 2, n))
+    stats = np.empty((count, n - 1, len(STATS)))
+    saved = np.empty((count, saves - 1, 3, n) if history else (1, 1, 3, n))
+    scalars = np.empty((count, 2))
+    mass, stiffness, damping, gap, k_c, c_c, cap, m_i, cut, dt = constants
+    integrate(
+        base, offset if offset is not None else np.zeros((1, 3, n - 1, 1)), offset is not None,
+        mass, stiffness, damping, gap, k_c, c_c, cap, m_i, cut, dt, int(steps), int(save_every), float(late_after),
+        u0, v0, bool(history), u, v, work, stats, saved, scalars,
+    )
+    columns = {name: stats[..., k] for k, name in enumerate(STATS)}
+    columns["closed"] = columns["closed"] > 0.5
+    for name in ("onsets", "late_onsets", "completed"):
+        columns[name] = columns[name].astype(np.int32)
+    history_out = None
+    if history:
+        history_out = {"input": saved[:, :, 0], "internal": saved[:, :, 1], "collision": saved[:, :, 2, : n - 1]}
+    return u, v, work[:, 0], work[:, 1], ContactStatistics(**columns), scalars[:, 1], scalars[:, 0], history_out
+
+
+def _compile_split() -> float:
+    """Compile (or load from Numba's cache) the split loop on a tiny problem; its time (s)."""
+    from ._kernel import STATS, integrate
+
+    tic = time.perf_counter()
+    z = np.zeros
+    integrate(z((1, 2, 3)), z((1, 3, 1, 1)), False, *(np.ones(2),) * 3, *(np.ones(1),) * 5, True, 0.1, 2, 1, 1.0,
+              z(2), z(2), False, z((1, 3, 2)), z((1, 3, 2)), z((1, 2, 2)), z((1, 1, len(STATS))), z((1, 1, 3, 2)), z((1, 2)))
+    return time.perf_counter() - tic
 
 
 def _progress(total: int, enabled: bool):
@@ -92,11 +135,11 @@ def _progress(total: int, enabled: bool):
 
 def _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements, history=False) -> None:
     """Refuse an ensemble that cannot fit in memory, before anything is allocated: per batch the
-    complex spectrum of each record (FFT length L) and the base motions at every step, and in all
-    the saved displacements, velocities and work of every realisation."""
-    records = 3 if displacements == "absolute" else 1
-    per_batch = min(batch, realizations) * (3 * 16.0 * length + 3 * 8.0 * records * (steps + 1) * scene.n)
-    saved = realizations * (steps // save_every + 1) * scene.n * 8.0 * (9 if history else 6)
+    complex coefficients and the base motions of each realisation (FFT length L), and in all the
+    saved displacements, velocities and work of every realisation."""
+    records = 1 + (3 if displacements == "absolute" else 0)
+    per_batch = min(batch, realizations) * scene.n * length * (16.0 * records + 8.0 * records)
+    saved = realizations * (steps // save_every + 1) * scene.n * 8.0 * (5 if history else 2)
     check_memory(
         per_batch + saved,
         f"a direct ensemble of {realizations} realisations of t1 = {t1:g} s at dt = {step:.3g} s ({steps} steps; "
@@ -105,7 +148,20 @@ def _check_size(scene, t1, step, steps, length, realizations, batch, save_every,
     )
 
 
+# threads that draw and integrate batches side by side (each batch: FFTs, then the compiled loop)
+THREADS = max(1, min(4, os.cpu_count() or 1))
+
+
+def default_batch(scene: Scene, length: int, displacements: str, realizations: int) -> int:
+    """Realisations per batch: their coefficients and base motions in about 64 MB per thread, and
+    at least one batch per thread."""
+    records = 1 + (3 if displacements == "absolute" else 0)
+    per = scene.n * length * 24.0 * records
+    return max(1, min(math.ceil(realizations / THREADS), int(2**26 // per)))
+
+
 MOTIONS = ("auto", "record", "random")
+INTEGRATORS = ("split", "newmark")
 
 
 def simulate_direct(
@@ -124,22 +180,31 @@ def simulate_direct(
     initial_velocity: ArrayLike | None = None,
     motion: str = "auto",
     history: bool = False,
+    integrator: str = "split",
 ) -> DirectResult:
     """Integrate ``realizations`` independent realisations of the ground motion of ``scene``
-    from rest over [0, t1] (s), by Newmark average acceleration (module docstring).
+    from rest over [0, t1] (s).
+
+    ``integrator``: ``"split"`` (default) is Newmark's average acceleration with each
+    oscillator's spring and damper implicit in closed form and the contact forces evaluated once
+    per step at the predicted state, compiled with Numba and run in parallel over realisations
+    (:mod:`powerbalance._direct._kernel`); ``"newmark"`` is the fully implicit average
+    acceleration of :func:`solvers.newmark.solve_newmark` with ``iterations`` fixed-point
+    iterations per step, in JAX (vmapped; the reference of the convergence table in
+    ``docs/model.md`` § 10). Both book the work of every force so that the books close to
+    round-off, and both see the same realisations.
 
     ``dt``: the largest step (default :func:`default_time_step`); the step used is t1/steps,
     with steps a multiple of ``save_every`` (default: about every 0.05 s). ``contact_law``:
     ``"no_tension"`` or ``"viscoelastic_gap"``; ``displacements``: ``"relative"`` or
-    ``"absolute"``. Realisation i is drawn from ``realization_key(seed, i)``, whatever the
-    ``batch`` (default min(realizations, 250)) it runs in; batches are vmapped and share one
-    compiled program. ``iterations``: fixed-point iterations per step. ``initial_displacement``
+    ``"absolute"``. Realisation i is drawn from ``realization_rng(seed, i)``, whatever the
+    ``batch`` (default: as many as fit in about 256 MB) it runs in. ``initial_displacement``
     and ``initial_velocity`` (n,) replace the start at rest (e.g. a free impact with psd = 0).
 
-    Accuracy at the default dt (reference, 30 s): the ensemble-mean collision work per pair is
-    within 0.7 % of its value at dt/8; single contacts are less accurate (the restitution of a
-    free impact is 5 % high without the cut, 0.7 % with it, from the first-order error of the
-    force that jumps at the onset), and a quarter of the step brings both below 0.5 %.
+    Accuracy at the default dt (reference, 60 s, 1000 realisations): the ensemble-mean collision
+    work per pair is within 0.3 % of its value at dt/8 (``benchmarks/direct_speed.py``,
+    convergence table); single contacts are less accurate (the onset's force jump gives a
+    first-order error), and a quarter of the step brings them below 0.5 %.
     ``progress`` shows a ``tqdm`` bar over realisations where tqdm is installed.
 
     ``motion``: ``"random"`` draws each realisation from the scene's spectrum and envelope (random
@@ -150,6 +215,7 @@ def simulate_direct(
     saved time (``DirectResult.work_history``).
     """
     motion = _check_choice("motion", motion, MOTIONS)
+    integrator = _check_choice("integrator", integrator, INTEGRATORS)
     if motion == "auto":
         motion = "record" if scene.record is not None else "random"
     if motion == "record" and scene.record is None:
@@ -167,7 +233,8 @@ def simulate_direct(
     if save_every is None:
         save_every = max(1, round(0.05 / dt_max))
     save_every = _check_int("save_every", save_every, 1)
-    batch = _check_int("batch", min(realizations, 250) if batch is None else batch, 1)
+    if batch is not None:
+        batch = _check_int("batch", batch, 1)
     iterations = _check_int("iterations", iterations, 1)
     u0 = _check_state("initial_displacement", initial_displacement, scene.n)
     v0 = _check_state("initial_velocity", initial_velocity, scene.n)
@@ -178,43 +245,75 @@ def simulate_direct(
     step, steps = time_grid(t1, dt_max, save_every)
     duration = scene.record.duration if motion == "record" else 0.0
     length = record_length(steps, step, float(np.max(arrival_delays(scene))), duration)
+    if batch is None:
+        batch = default_batch(scene, length, displacements, realizations)
     _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements, bool(history))
     plain = anonymous(scene)
+    record = None
     if motion == "record":
-        record = jnp.asarray(record_coefficients(scene.record, np.asarray(scene.band), length, step))
+        record = record_coefficients(scene.record, np.asarray(scene.band), length, step)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # said when the scene was built
             plain = plain.replace(record=None)  # its coefficients go in as an array: one compile per shape
-    else:
-        record = None
     model = DirectModel(plain, jnp.asarray(step), contact_law, displacements, jnp.asarray(0.5 * t1))
+    zero = np.zeros(scene.n)
+    u0 = zero if u0 is None else np.asarray(u0)
+    v0 = zero if v0 is None else np.asarray(v0)
+    absolute = displacements == "absolute"
+    compile_time = _compile_split() if integrator == "split" else float("nan")
     bar = _progress(realizations, progress)
-    parts, start = [], time.perf_counter()
-    for first in range(0, realizations, batch):
-        count = min(batch, realizations - first)
-        indices = jnp.arange(first, first + batch)  # padded to one batch shape: one compile
-        keys = jax.vmap(lambda i: realization_key(seed, i))(indices)
-        tic = time.perf_counter()
-        out = jax.block_until_ready(_run_batch(model, keys, steps, save_every, iterations, length, u0, v0, record, bool(history)))
-        if first == 0:
-            first_batch = time.perf_counter() - tic
-        parts.append(jax.tree.map(lambda x: np.asarray(x[:count]), out))
-        if bar is not None:
-            bar.update(count)
+    starts = list(range(0, realizations, batch))
+    envelope = _envelope(plain, step, steps)
+    start, first_batch = time.perf_counter(), 0.0
+    if integrator == "split":
+        constants = _split_constants(model)
+
+        def run(first: int):
+            indices = range(first, min(first + batch, realizations))
+            base, offset = sample_base_motion(plain, step, steps, seed, indices, length, record, absolute, envelope=envelope)
+            return _split_batch(constants, base, offset, steps, save_every, 0.5 * t1, u0, v0, bool(history))
+
+        # batches in threads: the FFTs and the compiled loop release the GIL
+        with ThreadPoolExecutor(max_workers=min(THREADS, len(starts))) as pool:
+            futures = [pool.submit(run, first) for first in starts]
+            parts = []
+            for future, first in zip(futures, starts):
+                parts.append(future.result())
+                if bar is not None:
+                    bar.update(min(batch, realizations - first))
+    else:
+        parts = []
+        for first in starts:
+            count = min(batch, realizations - first)
+            tic = time.perf_counter()
+            base, offset = sample_base_motion(plain, step, steps, seed, range(first, first + count), length, record, absolute,
+                                              envelope=envelope)
+            # padded to one batch shape: one compile whatever the number of realisations
+            base = np.concatenate([base, np.zeros((batch - count,) + base.shape[1:])])[..., : steps + 1]
+            if offset is not None:
+                offset = np.concatenate([offset, np.zeros((batch - count,) + offset.shape[1:])])[..., : steps + 1]
+            out = jax.block_until_ready(_run_newmark(model, jnp.asarray(base), None if offset is None else jnp.asarray(offset),
+                                                     steps, save_every, iterations, jnp.asarray(u0), jnp.asarray(v0), bool(history)))
+            parts.append(jax.tree.map(lambda x: np.asarray(x[:count]), out))
+            if first == 0:
+                first_batch = time.perf_counter() - tic
+            if bar is not None:
+                bar.update(count)
     if bar is not None:
         bar.close()
     elapsed = time.perf_counter() - start
-    if len(parts) > 1:  # the first batch also compiled: estimate its run time by the others
-        per_batch = (elapsed - first_batch) / (len(parts) - 1)
-        compile_time = max(first_batch - per_batch, 0.0)
-    else:
-        compile_time = float("nan")  # one batch: compile and run are not told apart
-    u, v, w_in, w_int, stats, residual, scale, saved = jax.tree.map(lambda *xs: jnp.asarray(np.concatenate(xs)), *parts)
+    if integrator == "newmark":
+        if len(parts) > 1:  # the first batch also compiled: estimate its run time by the others
+            per_batch = (elapsed - first_batch) / (len(parts) - 1)
+            compile_time = max(first_batch - per_batch, 0.0)
+        else:
+            compile_time = float("nan")  # one batch: compile and run are not told apart
+    u, v, w_in, w_int, stats, residual, scale, saved = jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
     if saved is not None:  # (R, T, ·) from t₀ = 0 (all zero) on
-        saved = {k: jnp.concatenate([jnp.zeros_like(x[:, :1]), x], axis=1) for k, x in saved.items()}
+        saved = {k: np.concatenate([np.zeros_like(x[:, :1]), x], axis=1) for k, x in saved.items()}
     return DirectResult(
         scene=scene,
-        ts=jnp.arange(0, steps + 1, save_every) * step,
+        ts=np.arange(0, steps + 1, save_every) * step,
         displacement=u,
         velocity=v,
         input_work=w_in,
@@ -229,8 +328,9 @@ def simulate_direct(
         seed=seed,
         contact_law=contact_law,
         displacements=displacements,
-        wall_time=elapsed - (0.0 if math.isnan(compile_time) else compile_time),
+        wall_time=elapsed - (0.0 if math.isnan(compile_time) or integrator == "split" else compile_time),
         compile_time=compile_time,
         work_history=saved,
         motion=motion,
+        integrator=integrator,
     )

@@ -1,0 +1,211 @@
+"""The row's equations of motion and the split Newmark step, compiled together (Numba).
+
+One step from (uₙ, vₙ, aₙ) to tₙ₊₁ is Newmark's average acceleration (γ = ½, β = ¼),
+
+    uₙ₊₁ = uₙ + dt vₙ + (dt²/4)(aₙ + aₙ₊₁),    vₙ₊₁ = vₙ + (dt/2)(aₙ + aₙ₊₁),
+    mᵣaₙ₊₁ = −kᵣuₙ₊₁ − cᵣvₙ₊₁ − mᵣa_g,ᵣ(tₙ₊₁) + Fᵣ₋₁* − Fᵣ*,
+
+with the linear part of each oscillator (spring kᵣ, damper cᵣ: diagonal) implicit, solved in
+closed form, and the contact forces F* evaluated once, at the predicted state u* = uₙ + dt vₙ +
+(dt²/2)aₙ, v* = vₙ + dt aₙ (the state the step would reach with aₙ₊₁ = aₙ). Every force at
+tₙ₊₁ is then the value that produced aₙ₊₁, so the trapezoidal books of
+:mod:`solvers.newmark` close exactly: per oscillator ½mᵣ(vₙ₊₁² − vₙ²) = ½(mᵣaₙ + mᵣaₙ₊₁)(uₙ₊₁ −
+uₙ), the spring's share is −½kᵣ(uₙ₊₁² − uₙ²), and each contact books ½(Fₙ* + Fₙ₊₁*)(δₙ₊₁ − δₙ).
+The error of the split is that of F* against F(uₙ₊₁, vₙ₊₁): second order in dt (the predicted
+velocity is first-order accurate over one step), and stable where ω̂ dt is small (the default
+step is 1/50 of the contact period, ω̂ dt = 0.13). ``defect`` returns the largest
+|F(uₙ₊₁, vₙ₊₁) − Fₙ₊₁*| so a run can tell how far the split was from the end state.
+
+The contact force is that of :func:`powerbalance._direct._contact_law.contact_force`:
+k_c δ + min(c_c δ̇, k_s δ) while δ > 0, cut at zero (``no_tension``) or not. The statistics
+are those of :class:`powerbalance._direct._statistics.ContactStatistics` (the same rules, the
+columns of ``STATS``), accumulated in the loop.
+
+Why one compiled loop and not the generic integrator of :mod:`solvers.newmark` with a force
+callback: on the 2-core CPU a vmapped JAX scan of the same step costs 0.6–2.8 ms per
+realisation of 60 s (about 3 µs of loop overhead per step, whatever the batch), this loop
+0.3 ms (``benchmarks/direct_speed.py``); the JAX Newmark path is kept as
+``integrator="newmark"``, the reference of the convergence table.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# columns of the float statistics array (R, p, len(STATS)), in the order of ContactStatistics
+STATS = (
+    "closed", "onset_time", "onset_rate", "onset_energy_left", "onset_energy_right", "onsets", "late_onsets",
+    "completed", "impact_energy", "impact_energy_completed", "parting_energy", "restitution", "duration",
+    "energy_change_left", "energy_change_right", "collision_work", "contact_input_work", "late_collision_work",
+)
+(_CLOSED, _T_ON, _RATE_ON, _E_LEFT, _E_RIGHT, _ONSETS, _LATE_ONSETS, _COMPLETED, _IMPACT, _IMPACT_DONE,
+ _PARTING, _RESTITUTION, _DURATION, _DE_LEFT, _DE_RIGHT, _WORK, _INPUT_WORK, _LATE_WORK) = range(len(STATS))
+
+
+@njit(cache=True, inline="always")
+def _force(delta, rate, stiffness, damping, cap, cut):
+    """k_c δ + min(c_c δ̇, k_s δ) for δ > 0 (cut at 0 if ``cut``), 0 otherwise."""
+    if delta <= 0.0:
+        return 0.0
+    f = stiffness * delta + min(damping * rate, cap * delta)
+    if cut and f < 0.0:
+        return 0.0
+    return f
+
+
+@njit(cache=True, nogil=True)
+def integrate(
+    base, offset, absolute, mass, stiffness, damping, gap, contact_stiffness, contact_damping, cap, reduced_mass,
+    cut, dt, steps, save_every, late_after, u0, v0, history,
+    out_u, out_v, out_work, out_stats, out_history, out_scalars,
+):
+    """Integrate realisations i = 0 … R−1 over ``steps`` steps: ``base`` (R, n, ≥ steps + 1) the
+    base accelerations a_g at tₙ = n dt; ``offset`` (R, 3, p, ≥ steps + 1) the base offsets x_g,r − x_g,r₊₁ and their rate and
+    acceleration when ``absolute`` (else any (1, 3, p, 1), unused). Writes the states every
+    ``save_every`` steps into ``out_u``, ``out_v`` (R, T_s, n), the input and damper work into
+    ``out_work`` (R, 2, n), the contact statistics into ``out_stats`` (R, p, len(STATS)), the
+    cumulative input, internal and collision work at the saved times after t₀ into
+    ``out_history`` (R, T_s − 1, 3, n) when ``history``, and the largest total force and split
+    defect into ``out_scalars`` (R, 2)."""
+    R, n = base.shape[0], base.shape[1]
+    p = n - 1
+    half = 0.5 * dt
+    quarter = 0.25 * dt * dt
+    for i in range(R):
+        u = u0.copy()
+        v = v0.copy()
+        a = np.empty(n)
+        fb = np.empty(n)
+        wb = np.zeros(n)
+        wd = np.zeros(n)
+        F = np.zeros(p)
+        F1 = np.zeros(p)
+        d = np.empty(p)
+        rate = np.empty(p)
+        acc = np.empty(p)
+        xg = np.zeros(p)
+        before = np.empty(n)
+        s = out_stats[i]
+        s[:, :] = 0.0
+        scale = 0.0
+        defect = 0.0
+        ia = i if absolute else 0
+        # t₀: forces at the initial state
+        for j in range(p):
+            dx = offset[ia, 0, j, 0] if absolute else 0.0
+            dv = offset[ia, 1, j, 0] if absolute else 0.0
+            d[j] = u[j] - u[j + 1] - gap[j] + dx
+            rate[j] = v[j] - v[j + 1] + dv
+            F[j] = _force(d[j], rate[j], contact_stiffness[j], contact_damping[j], cap[j], cut)
+            xg[j] = dx
+        for r in range(n):
+            fb[r] = -mass[r] * base[i, r, 0]
+            total = fb[r] - stiffness[r] * u[r] - damping[r] * v[r]
+            if r < p:
+                total -= F[r]
+            if r > 0:
+                total += F[r - 1]
+            a[r] = total / mass[r]
+        for j in range(p):
+            acc[j] = a[j] - a[j + 1] + (offset[ia, 2, j, 0] if absolute else 0.0)
+        for r in range(n):
+            out_u[i, 0, r] = u[r]
+            out_v[i, 0, r] = v[r]
+        saved = 1
+        for step in range(1, steps + 1):
+            t_prev = (step - 1) * dt
+            # the contact forces at the predicted state
+            for j in range(p):
+                dx = offset[ia, 0, j, step] if absolute else 0.0
+                dv = offset[ia, 1, j, step] if absolute else 0.0
+                du = u[j] - u[j + 1]
+                dvel = v[j] - v[j + 1]
+                dacc = a[j] - a[j + 1]
+                F1[j] = _force(du + dt * dvel + 0.5 * dt * dt * dacc - gap[j] + dx, dvel + dt * dacc + dv,
+                               contact_stiffness[j], contact_damping[j], cap[j], cut)
+            # the oscillators, implicit in their own spring and damper
+            for r in range(n):
+                before[r] = 0.5 * mass[r] * v[r] * v[r] + 0.5 * stiffness[r] * u[r] * u[r]
+                fb1 = -mass[r] * base[i, r, step]
+                load = fb1
+                if r < p:
+                    load -= F1[r]
+                if r > 0:
+                    load += F1[r - 1]
+                a1 = (load - stiffness[r] * (u[r] + dt * v[r] + quarter * a[r]) - damping[r] * (v[r] + half * a[r])) / (
+                    mass[r] + half * damping[r] + quarter * stiffness[r])
+                u1 = u[r] + dt * v[r] + quarter * (a[r] + a1)
+                v1 = v[r] + half * (a[r] + a1)
+                dur = u1 - u[r]
+                wb[r] += 0.5 * (fb[r] + fb1) * dur
+                wd[r] += 0.5 * damping[r] * (v[r] + v1) * dur
+                scale = max(scale, abs(mass[r] * a1))
+                fb[r] = fb1
+                a[r] = a1
+                u[r] = u1
+                v[r] = v1
+            for j in range(p):
+                dx = offset[ia, 0, j, step] if absolute else 0.0
+                dv = offset[ia, 1, j, step] if absolute else 0.0
+                d0 = d[j]
+                r0 = rate[j]
+                acc0 = acc[j]
+                d1 = u[j] - u[j + 1] - gap[j] + dx
+                r1 = v[j] - v[j + 1] + dv
+                acc1 = a[j] - a[j + 1] + (offset[ia, 2, j, step] if absolute else 0.0)
+                defect = max(defect, abs(_force(d1, r1, contact_stiffness[j], contact_damping[j], cap[j], cut) - F1[j]))
+                mean_force = 0.5 * (F[j] + F1[j])
+                s[j, _WORK] += mean_force * (d1 - d0)
+                s[j, _INPUT_WORK] += mean_force * (dx - xg[j])
+                if t_prev >= late_after:
+                    s[j, _LATE_WORK] += mean_force * (d1 - d0)
+                was = s[j, _CLOSED] > 0.5
+                now = d1 > 0.0
+                if now != was:
+                    crossing = d0 / (d0 - d1) if d0 != d1 else d0
+                    t_cross = t_prev + crossing * dt
+                    e_left = 0.5 * mass[j] * v[j] * v[j] + 0.5 * stiffness[j] * u[j] * u[j]
+                    e_right = 0.5 * mass[j + 1] * v[j + 1] * v[j + 1] + 0.5 * stiffness[j + 1] * u[j + 1] * u[j + 1]
+                    if now:  # onset
+                        rate_in = r0 + acc0 * crossing * dt
+                        s[j, _T_ON] = t_cross
+                        s[j, _RATE_ON] = rate_in
+                        s[j, _E_LEFT] = before[j]
+                        s[j, _E_RIGHT] = before[j + 1]
+                        s[j, _ONSETS] += 1.0
+                        if t_cross > late_after:
+                            s[j, _LATE_ONSETS] += 1.0
+                        s[j, _IMPACT] += 0.5 * reduced_mass[j] * rate_in * rate_in
+                    else:  # end
+                        rate_out = r1 - acc1 * (1.0 - crossing) * dt
+                        onset_rate = s[j, _RATE_ON]
+                        s[j, _COMPLETED] += 1.0
+                        s[j, _IMPACT_DONE] += 0.5 * reduced_mass[j] * onset_rate * onset_rate
+                        s[j, _PARTING] += 0.5 * reduced_mass[j] * rate_out * rate_out
+                        s[j, _RESTITUTION] += -rate_out / (onset_rate if onset_rate != 0.0 else 1.0)
+                        s[j, _DURATION] += t_cross - s[j, _T_ON]
+                        s[j, _DE_LEFT] += e_left - s[j, _E_LEFT]
+                        s[j, _DE_RIGHT] += e_right - s[j, _E_RIGHT]
+                    s[j, _CLOSED] = 1.0 if now else 0.0
+                d[j] = d1
+                rate[j] = r1
+                acc[j] = acc1
+                xg[j] = dx
+                F[j] = F1[j]
+            if step % save_every == 0:
+                for r in range(n):
+                    out_u[i, saved, r] = u[r]
+                    out_v[i, saved, r] = v[r]
+                if history:
+                    for r in range(n):
+                        out_history[i, saved - 1, 0, r] = wb[r]
+                        out_history[i, saved - 1, 1, r] = wd[r]
+                    for j in range(p):
+                        out_history[i, saved - 1, 2, j] = s[j, _WORK]
+                saved += 1
+        for r in range(n):
+            out_work[i, 0, r] = wb[r]
+            out_work[i, 1, r] = wd[r]
+        out_scalars[i, 0] = scale
+        out_scalars[i, 1] = defect

@@ -1,15 +1,21 @@
 """Direct time-history ensembles of the validation scenes, computed once and kept compact.
 
-    python -m benchmarks.direct_ensembles [--realizations 500] [--t1 60] [--seed 0] [--scenes 24]
+    python -m benchmarks.direct_ensembles [--realizations 2000] [--t1 60] [--seed 0] [--scenes 24] [--compare OLD_DIR]
 
 The validation benchmark (``benchmarks/validation.py``) compares both power-balance models with
 these ensembles; each takes seconds to minutes (the step is 1/50 of the shortest contact
 period), the models milliseconds, so the ensembles are stored and the models re-run against
 them. For each scene (the four presets at 1000 realisations, ``pb.validation_scene(seed)`` for
-seeds 0 … scenes−1 at ``realizations``) it writes ``benchmarks/results/direct/<scene>.npz``:
+seeds 0 … scenes−1, each at ``realizations``) it writes ``benchmarks/results/direct/<scene>.npz``:
 the per-realisation works at t1, the steady (second-half) collision work and contact onsets,
 the steady second moments of the base-relative state z = (u, u̇) over realisations and times,
 the ensemble-mean energy history, and the scene's values (so a stale file is detected).
+
+``--compare OLD_DIR``: after computing, compare each new ensemble with the one of the same key in
+``OLD_DIR`` (e.g. a copy of the files before a change of the simulator): per pair the mean
+collision work, the z-score of the difference over both standard errors, and whether the new mean
+lies inside the old mean's 95 % interval; per scene the total collision and internal work the
+same way. Writes ``benchmarks/results/direct_ensembles_check.csv``.
 """
 
 from __future__ import annotations
@@ -72,20 +78,53 @@ def load(key: str, scene: pb.Scene) -> dict[str, np.ndarray]:
     return data
 
 
+def compare(old_dir: Path, keys: list[str]) -> list[dict]:
+    """Rows of the ``--compare`` table (module docstring)."""
+    import csv
+    import math
+
+    rows = []
+    for key in keys:
+        old, new = dict(np.load(old_dir / f"{key}.npz")), dict(np.load(DIRECT / f"{key}.npz"))
+        quantities = {f"pair {j + 1}": lambda d, j=j: d["collision_work"][:, j] for j in range(old["collision_work"].shape[1])}
+        quantities["total collision"] = lambda d: d["collision_work"].sum(-1)
+        quantities["total internal"] = lambda d: d["internal_work"].sum(-1)
+        for name, get in quantities.items():
+            a, b = get(old), get(new)
+            se_a, se_b = a.std(ddof=1) / math.sqrt(a.size), b.std(ddof=1) / math.sqrt(b.size)
+            z = (b.mean() - a.mean()) / math.hypot(se_a, se_b) if se_a + se_b > 0 else 0.0
+            rows.append({"scene": key, "quantity": name, "old_mean": a.mean(), "old_ci95": 1.96 * se_a, "old_n": a.size,
+                         "new_mean": b.mean(), "new_ci95": 1.96 * se_b, "new_n": b.size, "z": z,
+                         "inside_old_interval": abs(b.mean() - a.mean()) <= 1.96 * se_a})
+    with open(Path(__file__).parent / "results" / "direct_ensembles_check.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    zs = np.array([r["z"] for r in rows])
+    inside = np.mean([r["inside_old_interval"] for r in rows])
+    print(f"{len(rows)} means: {inside:.0%} inside the old 95 % interval; |z| < 1.96 for {np.mean(np.abs(zs) < 1.96):.0%}; "
+          f"mean z {zs.mean():+.2f}, largest |z| {np.abs(zs).max():.2f}")
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--realizations", type=int, default=500)
+    parser.add_argument("--realizations", type=int, default=2000)
     parser.add_argument("--t1", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scenes", type=int, default=24)
     parser.add_argument("--only", nargs="*", default=None, help="keys to (re)compute")
+    parser.add_argument("--compare", type=Path, default=None, help="a folder of earlier ensembles to compare with")
     args = parser.parse_args()
     DIRECT.mkdir(parents=True, exist_ok=True)
+    keys = []
     for key, scene in scenes(args.scenes).items():
         if args.only is not None and key not in args.only:
             continue
-        count = 1000 if key in PRESETS else args.realizations
-        store(key, scene, args.t1, count, args.seed)
+        store(key, scene, args.t1, args.realizations, args.seed)
+        keys.append(key)
+    if args.compare is not None:
+        compare(args.compare, keys)
 
 
 if __name__ == "__main__":

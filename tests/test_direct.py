@@ -268,6 +268,18 @@ def test_split_step_follows_the_implicit_newmark_step(displacements):
     np.testing.assert_allclose(split.collision_work, newmark.collision_work, rtol=1e-2)
 
 
+def test_one_compiled_loop_for_every_ensemble():
+    """The compiled loop is typed on array kinds only: ensembles of other sizes, rows, contact
+    laws, displacements, records and histories all run the one program compiled first."""
+    from powerbalance._direct._kernel import integrate
+
+    simulate_direct(NARROW, 0.5, realizations=2, progress=False)
+    simulate_direct(NARROW, 0.5, realizations=9, displacements="absolute", history=True, progress=False)
+    simulate_direct(APART, 0.5, realizations=1, contact_law="viscoelastic_gap", initial_velocity=[0.1, 0.0], progress=False)
+    simulate_direct(pb.preset("el_centro"), 0.5, progress=False)
+    assert len(integrate.signatures) == 1, integrate.signatures
+
+
 def test_realisations_do_not_depend_on_the_batch():
     """Realisation i is drawn from its own key: the same in a batch of 1 as in a batch of 3."""
     a = simulate_direct(NARROW, 0.5, realizations=3, batch=3, progress=False)

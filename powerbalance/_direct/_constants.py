@@ -5,13 +5,14 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._relations import _oscillator as osc
 from .._relations import _pair as pair
-from .._relations._contact import contact_frequency
+from .._relations._contact import contact_damping, contact_frequency
 from .._scene import Scene
 
 ContactLaw = Literal["no_tension", "viscoelastic_gap"]
@@ -68,12 +69,50 @@ def dashpot_contact_time(
     raise ValueError(f"contact_law: expected one of {CONTACT_LAWS}, got {contact_law!r}")
 
 
-def default_time_step(scene: Scene) -> float:
+class _Row(eqx.Module):
+    """The scene's arrays alone (no name, excitation or record), so that one compiled
+    :func:`_row_constants` serves every scene of a row length."""
+
+    mass: Array
+    stiffness: Array
+    loss_factor: Array
+    gap: Array
+    contact_stiffness: Array
+    contact_loss_factor: Array
+    wave_speed: Array
+
+
+@eqx.filter_jit
+def _row_constants(row: _Row) -> dict[str, Array]:
+    from ._ground_motion import base_positions
+
+    return {
+        "natural_frequency": osc.natural_frequency(row.mass, row.stiffness),
+        "contact_frequency": contact_frequency(row),
+        "damping": damping_coefficient(row),
+        "contact_damping": contact_damping(row),
+        "reduced_mass": pair.interaction_mass(row.mass),
+        "delay": base_positions(row.gap) / row.wave_speed,
+    }
+
+
+def row_constants(scene: Scene) -> dict[str, np.ndarray]:
+    """The constants the direct simulation needs, as NumPy arrays, in one compiled call (one
+    dispatch instead of a few hundred eager operations): ``natural_frequency`` ωᵣ, the
+    ``contact_frequency`` ω̂_iᵣ of eq. (38a), the ``damping`` cᵣ and ``contact_damping`` c_cᵣ,
+    the ``reduced_mass`` m_iᵣ and the wave's ``delay`` τᵣ at each base."""
+    row = _Row(*(getattr(scene, f) for f in _Row.__dataclass_fields__))
+    return {k: np.array(v) for k, v in _row_constants(row).items()}
+
+
+def default_time_step(scene: Scene, constants: dict[str, np.ndarray] | None = None) -> float:
     """The largest step (s): 1/50 of the shortest contact period 2π/ω̂_i (eq. 38a), 1/50 of the
-    shortest oscillator period 2π/ωᵣ, and 1/20 of 1/f_hi (a band edge of 0 is no limit)."""
-    limits = [2 * math.pi / float(np.max(osc.natural_frequency(scene.mass, scene.stiffness))) / 50]
+    shortest oscillator period 2π/ωᵣ, and 1/20 of 1/f_hi (a band edge of 0 is no limit).
+    ``constants``: the scene's :func:`row_constants`, if known."""
+    constants = row_constants(scene) if constants is None else constants
+    limits = [2 * math.pi / float(np.max(constants["natural_frequency"])) / 50]
     if scene.n > 1:
-        limits.append(2 * math.pi / float(np.max(contact_frequency(scene))) / 50)
+        limits.append(2 * math.pi / float(np.max(constants["contact_frequency"])) / 50)
     f_hi = float(scene.band[1])
     if f_hi > 0:
         limits.append(1 / (20 * f_hi))
@@ -83,7 +122,12 @@ def default_time_step(scene: Scene) -> float:
 def onset_stiffness(scene: Scene, dt: float | Float[Array, ""]) -> Float[Array, " n-1"]:
     """k_sᵣ = m_iᵣ/dt² (N/m), the cap on the contact dashpot's force, min(c_c δ̇, k_s δ), that
     keeps the contact force continuous at the onset (module docstring)."""
-    return pair.interaction_mass(scene.mass) / (dt * dt)
+    return onset_cap(pair.interaction_mass(scene.mass), dt)
+
+
+def onset_cap(reduced_mass, dt):
+    """k_s = m_i/dt² from the reduced mass (works on NumPy and JAX arrays alike)."""
+    return reduced_mass / (dt * dt)
 
 
 def time_grid(t1: float, dt_max: float, save_every: int) -> tuple[float, int]:

@@ -69,6 +69,7 @@ __all__ = [
     "realization_rng",
     "sample_ground_motion",
     "sample_base_motion",
+    "BaseMotion",
 ]
 
 
@@ -92,13 +93,18 @@ def arrival_delays(scene: Scene) -> Float[Array, " n"]:
 
 
 def record_length(steps: int, dt: float, max_delay: float, record_duration: float = 0.0) -> int:
-    """FFT length L (a power of two): at least steps + 1 samples, 1/Δf = L dt at least twice the
+    """FFT length L (even, a product of small primes: SciPy's fast lengths): at least steps + 1 samples, 1/Δf = L dt at least twice the
     span t₁ + τ_max that the bases see (the record repeats after L dt; the factor two keeps Δf
     fine against the resonances), and, for a recorded motion, at least the record's duration plus
     that span, so that its tail does not wrap into the start."""
+    from scipy.fft import next_fast_len
+
     span = steps * dt + max_delay
     need = max(steps + 1, math.ceil(2.0 * span / dt), math.ceil((span + record_duration) / dt) + 1)
-    return 1 << (need - 1).bit_length()
+    length = next_fast_len(need, real=True)
+    while length % 2:  # even: the Nyquist bin is L/2
+        length = next_fast_len(length + 1, real=True)
+    return length
 
 
 def band_frequencies(length: int, dt: float) -> np.ndarray:
@@ -152,65 +158,91 @@ def _series(coefficients: np.ndarray, length: int, workers: int = 1) -> np.ndarr
     return fft.irfft(coefficients, n=length, axis=-1, workers=workers, overwrite_x=True)
 
 
-def _coefficients(scene: Scene, dt: float, length: int, seed: int, indices, record=None) -> np.ndarray:
-    """cⱼ,ᵣ·L/2 (B, n, L/2 + 1) of the realisations ``indices`` (module docstring; the factor L/2
-    turns NumPy's inverse real FFT into the sum). Only the bins inside the band are drawn and
-    filled; the delay factor e^{−2πifⱼτᵣ} is computed once for the batch."""
-    f = band_frequencies(length, dt)
-    delay = np.asarray(arrival_delays(scene), dtype=float)
-    if record is not None:
-        keep = np.flatnonzero(np.asarray(record) != 0)
-        values = np.asarray(record)[keep][None, :]
-    else:
-        amplitude = band_amplitudes(scene.psd, scene.band, length, dt, scene.spectrum)
-        keep = np.flatnonzero(amplitude > 0)
-        values = None
-    lag = (0.5 * length) * np.exp(-2j * np.pi * f[keep][None, :] * delay[:, None])
-    out = np.zeros((len(indices), scene.n, f.size), dtype=complex)
-    for b, i in enumerate(indices):
-        if values is None:
-            phase = realization_rng(seed, i).uniform(0.0, 2.0 * np.pi, keep.size)
-            row = amplitude[keep] * (np.cos(phase) + 1j * np.sin(phase))
+class BaseMotion:
+    """The draws of one ensemble's base motion on tₙ = n dt, n = 0 … ``steps``, FFT length
+    ``length``: everything that does not depend on the realisation (the band's bins, their
+    amplitudes, the delay factors e^{−2πifⱼτᵣ}, the envelope at each base's delay) computed once;
+    :meth:`draw` then costs, per realisation, its phases and one real inverse FFT per base.
+
+    ``record``: the coefficients of :func:`record_coefficients`, which replace the random ones
+    (one realisation). ``absolute``: also the offsets of neighbouring bases (stationary random
+    motion only). ``delays``: the τᵣ of :func:`arrival_delays`, if known."""
+
+    def __init__(self, scene: Scene, dt: float, steps: int, length: int, seed: int = 0, record=None,
+                 absolute: bool = False, delays=None):
+        if absolute and (record is not None or not isinstance(scene.envelope, Stationary)):
+            raise ValueError("displacements: 'absolute' takes stationary random motion only")
+        self.n, self.steps, self.length, self.seed, self.absolute = scene.n, steps, length, seed, absolute
+        f = band_frequencies(length, dt)
+        self.bins = f.size
+        delay = np.asarray(arrival_delays(scene) if delays is None else delays, dtype=float)
+        if record is not None:
+            values = np.asarray(record)
         else:
-            row = values[0]
-        out[b][:, keep] = lag * row
-    return out
+            values = band_amplitudes(scene.psd, scene.band, length, dt, scene.spectrum)
+        keep = np.flatnonzero(values != 0)
+        # the band's bins are one run j₀ … j₁ (a slice, not a gather)
+        first, last = (int(keep[0]), int(keep[-1]) + 1) if keep.size else (0, 0)
+        self.window = slice(first, last)
+        # cⱼ,ᵣ·L/2: the factor L/2 turns the inverse real FFT into the sum Re Σⱼ cⱼ e^{2πijn/L}
+        self.lag = (0.5 * length) * np.exp(-2j * np.pi * f[self.window][None, :] * delay[:, None])
+        self.record = None if record is None else self.lag * values[self.window]
+        self.weight = values[self.window]
+        if absolute:
+            omega = 2 * np.pi * f[self.window]
+            omega[omega == 0] = 1.0  # bin 0 is empty
+            self.integrals = (-1 / omega**2, 1 / (1j * omega))
+        self.envelope = _envelope(scene, dt, steps, delay)
+
+    def coefficients(self, indices) -> np.ndarray:
+        """cⱼ,ᵣ·L/2 (B, n, L/2 + 1) of the realisations ``indices`` (zero outside the band)."""
+        out = np.zeros((len(indices), self.n, self.bins), dtype=complex)
+        window = self.window
+        if self.record is not None:
+            out[:, :, window] = self.record
+            return out
+        for b, i in enumerate(indices):
+            phase = realization_rng(self.seed, i).uniform(0.0, 2.0 * np.pi, window.stop - window.start)
+            np.multiply(self.lag, self.weight * np.exp(1j * phase), out=out[b][:, window])
+        return out
+
+    def draw(self, indices, workers: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
+        """The base accelerations (B, n, L) of the realisations ``indices``, of which the first
+        steps + 1 samples are tₙ (under the envelope), and with ``absolute`` the offsets
+        x_g,r − x_g,r₊₁, their rate and acceleration (B, 3, n − 1, L); ``workers``: FFT threads."""
+        c = self.coefficients(indices)
+        offsets = None
+        if self.absolute:
+            dc = c[:, :-1] - c[:, 1:]
+            stacked = np.zeros((c.shape[0], 3, self.n - 1, self.bins), dtype=complex)
+            w = self.window
+            stacked[:, 0, :, w] = dc[..., w] * self.integrals[0]
+            stacked[:, 1, :, w] = dc[..., w] * self.integrals[1]
+            stacked[:, 2, :, w] = dc[..., w]
+            offsets = _series(stacked, self.length, workers)
+        acc = _series(c, self.length, workers)
+        if self.envelope is not None:
+            acc[..., : self.steps + 1] *= self.envelope
+        return acc, offsets
 
 
-def _envelope(scene: Scene, dt: float, steps: int) -> np.ndarray | None:
-    """e(tₙ − τᵣ) (n, T), None for stationary motion."""
+def _envelope(scene: Scene, dt: float, steps: int, delays=None) -> np.ndarray | None:
+    """e(tₙ − τᵣ) (n, T), None for stationary motion (``delays``: the τᵣ, if known)."""
     if isinstance(scene.envelope, Stationary):
         return None
     t = np.arange(steps + 1) * dt
-    delay = np.asarray(arrival_delays(scene), dtype=float)
+    delay = np.asarray(arrival_delays(scene) if delays is None else delays, dtype=float)
     return np.asarray(scene.envelope(jnp.asarray(t[None, :] - delay[:, None])), dtype=float)
 
 
 def sample_base_motion(
     scene: Scene, dt: float, steps: int, seed: int, indices, length: int, record=None, absolute: bool = False,
-    workers: int = 1, envelope: np.ndarray | None = None,
+    workers: int = 1,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """The base accelerations (B, n, L) of the realisations ``indices`` of ensemble ``seed``, of
-    which the first steps + 1 samples are tₙ = n dt, n = 0 … steps (those under the scene's
-    envelope: ``envelope``, (n, steps + 1), is :func:`_envelope`'s, computed once by a caller
-    that draws many batches); ``record``: the coefficients of :func:`record_coefficients`, which
-    replace the random ones (one realisation). With ``absolute`` also the offsets of
-    neighbouring bases, x_g,r − x_g,r₊₁, their rate and their acceleration, (B, 3, n − 1, L)
-    (stationary random motion only); else None. ``workers``: threads of the FFT."""
-    c = _coefficients(scene, dt, length, seed, indices, record)
-    if absolute:
-        if record is not None or not isinstance(scene.envelope, Stationary):
-            raise ValueError("displacements: 'absolute' takes stationary random motion only")
-        omega = 2 * np.pi * band_frequencies(length, dt)
-        omega[0] = 1.0  # bin 0 is empty
-        dc = c[:, :-1] - c[:, 1:]
-        offsets = _series(np.stack([-dc / omega**2, dc / (1j * omega), dc], axis=1), length, workers)
-    acc = _series(c, length, workers)
-    if envelope is None:
-        envelope = _envelope(scene, dt, steps)
-    if envelope is not None:
-        acc[..., : steps + 1] *= envelope
-    return acc, (offsets if absolute else None)
+    """:meth:`BaseMotion.draw` of the realisations ``indices`` of ensemble ``seed``: the base
+    accelerations (B, n, L), the first steps + 1 samples on tₙ = n dt, and with ``absolute`` the
+    offsets of neighbouring bases (B, 3, n − 1, L), else None."""
+    return BaseMotion(scene, dt, steps, length, seed, record, absolute).draw(indices, workers)
 
 
 def sample_ground_motion(scene: Scene, dt: float, steps: int, seed: int, index: int, length: int) -> GroundMotion:
@@ -219,7 +251,7 @@ def sample_ground_motion(scene: Scene, dt: float, steps: int, seed: int, index: 
     the one :func:`powerbalance._direct.simulate_direct` draws as that index)."""
     if not isinstance(scene.envelope, Stationary):
         raise ValueError("displacements: 'absolute' takes stationary motion only (the base displacement of a modulated record is not the modulated displacement)")
-    c = _coefficients(scene, dt, length, seed, [index])[0]
+    c = BaseMotion(scene, dt, steps, length, seed).coefficients([index])[0]
     omega = 2 * np.pi * band_frequencies(length, dt)
     omega[0] = 1.0
     series = _series(np.stack([c, c / (1j * omega), -c / omega**2]), length)[..., : steps + 1]

@@ -22,10 +22,12 @@ are those of :class:`powerbalance._direct._statistics.ContactStatistics` (the sa
 columns of ``STATS``), accumulated in the loop.
 
 Why one compiled loop and not the generic integrator of :mod:`solvers.newmark` with a force
-callback: on the 2-core CPU a vmapped JAX scan of the same step costs 0.6–2.8 ms per
-realisation of 60 s (about 3 µs of loop overhead per step, whatever the batch), this loop
-0.3 ms (``benchmarks/direct_speed.py``); the JAX Newmark path is kept as
-``integrator="newmark"``, the reference of the convergence table.
+callback: measured while choosing, on the 2-core CPU, a vmapped JAX scan of the bare step (no
+statistics, no saved states) cost 0.54 ms per realisation of 60 s at N = 1024 and 2.8 ms at
+N = 8 (about 3 µs of loop overhead a step, whatever the batch), this loop with everything it
+books 0.6 ms on one core at any N (``benchmarks/direct_speed.py``). The JAX Newmark path is
+kept as ``integrator="newmark"``: vmapped, differentiable, and the reference of the convergence
+table (``docs/model.md`` § 9).
 """
 
 from __future__ import annotations
@@ -85,7 +87,8 @@ def integrate(
         rate = np.empty(p)
         acc = np.empty(p)
         xg = np.zeros(p)
-        before = np.empty(n)
+        u_old = np.empty(n)
+        v_old = np.empty(n)
         s = out_stats[i]
         s[:, :] = 0.0
         scale = 0.0
@@ -126,7 +129,8 @@ def integrate(
                                contact_stiffness[j], contact_damping[j], cap[j], cut)
             # the oscillators, implicit in their own spring and damper
             for r in range(n):
-                before[r] = 0.5 * mass[r] * v[r] * v[r] + 0.5 * stiffness[r] * u[r] * u[r]
+                u_old[r] = u[r]
+                v_old[r] = v[r]
                 fb1 = -mass[r] * base[i, r, step]
                 load = fb1
                 if r < p:
@@ -154,12 +158,15 @@ def integrate(
                 d1 = u[j] - u[j + 1] - gap[j] + dx
                 r1 = v[j] - v[j + 1] + dv
                 acc1 = a[j] - a[j + 1] + (offset[ia, 2, j, step] if absolute else 0.0)
-                defect = max(defect, abs(_force(d1, r1, contact_stiffness[j], contact_damping[j], cap[j], cut) - F1[j]))
-                mean_force = 0.5 * (F[j] + F1[j])
-                s[j, _WORK] += mean_force * (d1 - d0)
-                s[j, _INPUT_WORK] += mean_force * (dx - xg[j])
-                if t_prev >= late_after:
-                    s[j, _LATE_WORK] += mean_force * (d1 - d0)
+                if d1 > 0.0 or F1[j] != 0.0:
+                    defect = max(defect, abs(_force(d1, r1, contact_stiffness[j], contact_damping[j], cap[j], cut) - F1[j]))
+                if F[j] != 0.0 or F1[j] != 0.0:
+                    mean_force = 0.5 * (F[j] + F1[j])
+                    s[j, _WORK] += mean_force * (d1 - d0)
+                    if absolute:
+                        s[j, _INPUT_WORK] += mean_force * (dx - xg[j])
+                    if t_prev >= late_after:
+                        s[j, _LATE_WORK] += mean_force * (d1 - d0)
                 was = s[j, _CLOSED] > 0.5
                 now = d1 > 0.0
                 if now != was:
@@ -171,8 +178,9 @@ def integrate(
                         rate_in = r0 + acc0 * crossing * dt
                         s[j, _T_ON] = t_cross
                         s[j, _RATE_ON] = rate_in
-                        s[j, _E_LEFT] = before[j]
-                        s[j, _E_RIGHT] = before[j + 1]
+                        s[j, _E_LEFT] = 0.5 * mass[j] * v_old[j] * v_old[j] + 0.5 * stiffness[j] * u_old[j] * u_old[j]
+                        s[j, _E_RIGHT] = (0.5 * mass[j + 1] * v_old[j + 1] * v_old[j + 1]
+                                          + 0.5 * stiffness[j + 1] * u_old[j + 1] * u_old[j + 1])
                         s[j, _ONSETS] += 1.0
                         if t_cross > late_after:
                             s[j, _LATE_ONSETS] += 1.0

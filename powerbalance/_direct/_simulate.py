@@ -17,9 +17,9 @@ from jaxtyping import Array, ArrayLike
 
 from .._limits import check_memory
 from .._scene import Scene, anonymous
-from ._constants import CONTACT_LAWS, DISPLACEMENTS, ContactLaw, Displacements, default_time_step, time_grid
+from ._constants import CONTACT_LAWS, DISPLACEMENTS, ContactLaw, Displacements, default_time_step, onset_cap, row_constants, time_grid
 from .._excitation._envelopes import Stationary
-from ._ground_motion import _envelope, arrival_delays, record_coefficients, record_length, sample_base_motion
+from ._ground_motion import BaseMotion, record_coefficients, record_length
 from ._model import DirectModel
 from ._statistics import ContactStatistics
 from ._result import DirectResult
@@ -70,21 +70,23 @@ def _run_newmark(model, base, offset, steps, save_every, iterations, u0, v0, his
     return jax.vmap(one)(base, offset)
 
 
-def _split_constants(model: DirectModel) -> tuple:
+def _split_constants(scene: Scene, dt: float, contact_law: str, constants: dict | None = None) -> tuple:
     """The scene's constants as the compiled loop takes them (NumPy, one value per oscillator or
-    per contact), computed once per ensemble."""
-    scene, n = model.scene, model.scene.n
-    per = lambda x, size: np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (size,)))
+    per contact, writable: Numba types a read-only array apart and would compile again);
+    ``constants``: the scene's :func:`row_constants`, if known."""
+    n = scene.n
+    c = row_constants(scene) if constants is None else constants
+    per = lambda x, size: np.array(np.broadcast_to(np.asarray(x, dtype=float), (size,)))
     return (
-        per(scene.mass, n), per(scene.stiffness, n), per(model.damping, n), per(scene.gap, n - 1),
-        per(scene.contact_stiffness, n - 1), per(model.contact_damping, n - 1), per(model.cap, n - 1),
-        per(model.reduced_mass, n - 1), model.contact_law == "no_tension", float(model.dt),
+        per(scene.mass, n), per(scene.stiffness, n), per(c["damping"], n), per(scene.gap, n - 1),
+        per(scene.contact_stiffness, n - 1), per(c["contact_damping"], n - 1), per(onset_cap(c["reduced_mass"], dt), n - 1),
+        per(c["reduced_mass"], n - 1), contact_law == "no_tension", float(dt),
     )
 
 
 def _split_batch(constants, base, offset, steps, save_every, late_after, u0, v0, history):
-    """The compiled split Newmark loop of :mod:`._kernel` over one batch; the same outputs as
-    :func:`_run_newmark`, as NumPy arrays."""
+    """The compiled split Newmark loop of :mod:`._kernel` over one batch: its output arrays (for
+    :func:`_split_outputs`)."""
     from ._kernel import STATS, integrate
 
     count, n = base.shape[0], base.shape[1]
@@ -101,6 +103,14 @@ def _split_batch(constants, base, offset, steps, save_every, late_after, u0, v0,
         mass, stiffness, damping, gap, k_c, c_c, cap, m_i, cut, dt, int(steps), int(save_every), float(late_after),
         u0, v0, bool(history), u, v, work, stats, saved, scalars,
     )
+    return u, v, work, stats, saved, scalars
+
+
+def _split_outputs(u, v, work, stats, saved, scalars, history):
+    """The outputs of :func:`_run_newmark` from the arrays of the compiled loop (all batches)."""
+    from ._kernel import STATS
+
+    n = u.shape[-1]
     columns = {name: stats[..., k] for k, name in enumerate(STATS)}
     columns["closed"] = columns["closed"] > 0.5
     for name in ("onsets", "late_onsets", "completed"):
@@ -152,12 +162,26 @@ def _check_size(scene, t1, step, steps, length, realizations, batch, save_every,
 THREADS = max(1, min(4, os.cpu_count() or 1))
 
 
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    """The threads that run batches, kept for the process (new threads would each set up the
+    FFT's plans again)."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="powerbalance-direct")
+    return _POOL
+
+
 def default_batch(scene: Scene, length: int, displacements: str, realizations: int) -> int:
-    """Realisations per batch: their coefficients and base motions in about 64 MB per thread, and
-    at least one batch per thread."""
+    """Realisations per batch: at most 16 (on the 2-core machine 16 per batch measured 1.0 ms a
+    realisation of the reference row against 1.3 ms at 64 and 2.6 ms at 1: large batches leave
+    the caches, small ones pay Python's overhead), their coefficients and base motions in at most
+    64 MB, and at least one batch per thread."""
     records = 1 + (3 if displacements == "absolute" else 0)
     per = scene.n * length * 24.0 * records
-    return max(1, min(math.ceil(realizations / THREADS), int(2**26 // per)))
+    return max(1, min(16, math.ceil(realizations / THREADS), int(2**26 // per)))
 
 
 MOTIONS = ("auto", "record", "random")
@@ -191,7 +215,7 @@ def simulate_direct(
     (:mod:`powerbalance._direct._kernel`); ``"newmark"`` is the fully implicit average
     acceleration of :func:`solvers.newmark.solve_newmark` with ``iterations`` fixed-point
     iterations per step, in JAX (vmapped; the reference of the convergence table in
-    ``docs/model.md`` § 10). Both book the work of every force so that the books close to
+    ``docs/model.md`` § 9). Both book the work of every force so that the books close to
     round-off, and both see the same realisations.
 
     ``dt``: the largest step (default :func:`default_time_step`); the step used is t1/steps,
@@ -227,7 +251,8 @@ def simulate_direct(
         raise ValueError(f"realizations: the record is one realisation (motion='record'); got {realizations!r} (use motion='random' for an ensemble)")
     seed = _check_int("seed", seed, 0)
     t1 = _check_positive("t1", t1)
-    dt_max = default_time_step(scene) if dt is None else _check_positive("dt", dt)
+    constants = row_constants(scene)
+    dt_max = default_time_step(scene, constants) if dt is None else _check_positive("dt", dt)
     contact_law = _check_choice("contact_law", contact_law, CONTACT_LAWS)
     displacements = _check_choice("displacements", displacements, DISPLACEMENTS)
     if save_every is None:
@@ -244,50 +269,52 @@ def simulate_direct(
 
     step, steps = time_grid(t1, dt_max, save_every)
     duration = scene.record.duration if motion == "record" else 0.0
-    length = record_length(steps, step, float(np.max(arrival_delays(scene))), duration)
+    delays = constants["delay"]
+    length = record_length(steps, step, float(np.max(delays)), duration)
     if batch is None:
         batch = default_batch(scene, length, displacements, realizations)
     _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements, bool(history))
-    plain = anonymous(scene)
     record = None
     if motion == "record":
         record = record_coefficients(scene.record, np.asarray(scene.band), length, step)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # said when the scene was built
-            plain = plain.replace(record=None)  # its coefficients go in as an array: one compile per shape
-    model = DirectModel(plain, jnp.asarray(step), contact_law, displacements, jnp.asarray(0.5 * t1))
     zero = np.zeros(scene.n)
-    u0 = zero if u0 is None else np.asarray(u0)
-    v0 = zero if v0 is None else np.asarray(v0)
+    u0 = zero if u0 is None else np.array(u0, dtype=float)
+    v0 = zero if v0 is None else np.array(v0, dtype=float)
     absolute = displacements == "absolute"
     compile_time = _compile_split() if integrator == "split" else float("nan")
     bar = _progress(realizations, progress)
     starts = list(range(0, realizations, batch))
-    envelope = _envelope(plain, step, steps)
+    draw = BaseMotion(scene, step, steps, length, seed, record, absolute, delays).draw
     start, first_batch = time.perf_counter(), 0.0
     if integrator == "split":
-        constants = _split_constants(model)
+        loop = _split_constants(scene, step, contact_law, constants)
 
         def run(first: int):
-            indices = range(first, min(first + batch, realizations))
-            base, offset = sample_base_motion(plain, step, steps, seed, indices, length, record, absolute, envelope=envelope)
-            return _split_batch(constants, base, offset, steps, save_every, 0.5 * t1, u0, v0, bool(history))
+            base, offset = draw(range(first, min(first + batch, realizations)))
+            return _split_batch(loop, base, offset, steps, save_every, 0.5 * t1, u0, v0, bool(history))
 
-        # batches in threads: the FFTs and the compiled loop release the GIL
-        with ThreadPoolExecutor(max_workers=min(THREADS, len(starts))) as pool:
-            futures = [pool.submit(run, first) for first in starts]
-            parts = []
-            for future, first in zip(futures, starts):
-                parts.append(future.result())
+        parts = []
+        if len(starts) == 1:
+            parts.append(run(0))
+            if bar is not None:
+                bar.update(realizations)
+        else:  # batches in threads: the FFTs and the compiled loop release the GIL
+            for part, first in zip(_pool().map(run, starts), starts):
+                parts.append(part)
                 if bar is not None:
                     bar.update(min(batch, realizations - first))
     else:
+        plain = anonymous(scene)
+        if motion == "record":
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # said when the scene was built
+                plain = plain.replace(record=None)  # its coefficients go in as an array: one compile per shape
+        model = DirectModel(plain, jnp.asarray(step), contact_law, displacements, jnp.asarray(0.5 * t1))
         parts = []
         for first in starts:
             count = min(batch, realizations - first)
             tic = time.perf_counter()
-            base, offset = sample_base_motion(plain, step, steps, seed, range(first, first + count), length, record, absolute,
-                                              envelope=envelope)
+            base, offset = draw(range(first, first + count))
             # padded to one batch shape: one compile whatever the number of realisations
             base = np.concatenate([base, np.zeros((batch - count,) + base.shape[1:])])[..., : steps + 1]
             if offset is not None:
@@ -308,6 +335,8 @@ def simulate_direct(
             compile_time = max(first_batch - per_batch, 0.0)
         else:
             compile_time = float("nan")  # one batch: compile and run are not told apart
+    if integrator == "split":
+        parts = [_split_outputs(*(np.concatenate(xs) for xs in zip(*parts)), bool(history))]
     u, v, w_in, w_int, stats, residual, scale, saved = jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
     if saved is not None:  # (R, T, ·) from t₀ = 0 (all zero) on
         saved = {k: np.concatenate([np.zeros_like(x[:, :1]), x], axis=1) for k, x in saved.items()}

@@ -1,11 +1,11 @@
 """How accurate is the power balance? Both models against direct time-history ensembles.
 
-    python -m benchmarks.validation [--realizations 1000] [--t1 60] [--seed 0] [--scenes 24] [--no-diagnostics]
+    python -m benchmarks.validation [--realizations 2000] [--t1 60] [--seed 0] [--scenes 24] [--no-diagnostics]
 
 1. Both models (``model="paper"``, ``model="moments"``) on the four presets and on ``--scenes``
    rows of ``pb.validation_scene`` against the stored direct ensembles of
-   ``benchmarks/direct_ensembles.py`` (computed there first where missing: 1000 realisations of
-   60 s per preset, 500 per generated row): collision work per pair, totals, internal work, the
+   ``benchmarks/direct_ensembles.py`` (computed there first where missing: 2000 realisations of
+   60 s per scene): collision work per pair, totals, internal work, the
    typical factor exp(mean |ln(model/direct)|) and the trends of §5.2–5.4. Writes
    ``benchmarks/results/validation_models.json`` and ``.csv`` and ``docs/validation_models.png``.
 2. Unless ``--no-diagnostics``: for each preset, ``pb.validate`` with each model (per-collision
@@ -77,7 +77,7 @@ def compare_models(count: int, t1: float, seed: int, realizations: int, models=M
             d = direct_ensembles.load(key, scene)
         except (FileNotFoundError, ValueError):
             direct_ensembles.DIRECT.mkdir(parents=True, exist_ok=True)
-            direct_ensembles.store(key, scene, t1, 1000 if key in PRESETS else realizations, seed)
+            direct_ensembles.store(key, scene, t1, realizations, seed)
             d = direct_ensembles.load(key, scene)
         cw, iw = d["collision_work"], d["internal_work"]
         mean, ci = pb.mean_and_ci(cw)
@@ -215,7 +215,7 @@ def plot_models(rows: dict, path: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--realizations", type=int, default=500, help="per generated row (presets: 1000)")
+    parser.add_argument("--realizations", type=int, default=2000, help="per scene, stored ensembles and diagnostics")
     parser.add_argument("--t1", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scenes", type=int, default=24)
@@ -240,7 +240,6 @@ def main() -> None:
     print(scene_table(rows))
     if args.no_diagnostics:
         return
-    args.realizations = 1000
     runs = {}
     for name in PRESETS:
         runs[name] = pb.validate(pb.preset(name), args.t1, args.realizations, args.seed, progress=False)

@@ -225,10 +225,11 @@ def simulate_direct(
     ``batch`` (default: as many as fit in about 256 MB) it runs in. ``initial_displacement``
     and ``initial_velocity`` (n,) replace the start at rest (e.g. a free impact with psd = 0).
 
-    Accuracy at the default dt (reference, 60 s, 1000 realisations): the ensemble-mean collision
-    work per pair is within 0.3 % of its value at dt/8 (``benchmarks/direct_speed.py``,
-    convergence table); single contacts are less accurate (the onset's force jump gives a
-    first-order error), and a quarter of the step brings them below 0.5 %.
+    Accuracy at the default dt (reference, 200 realisations of 30 s): the ensemble-mean collision
+    work per pair is within 0.21 % of its value at dt/8 with the split step, 0.80 % with the
+    implicit one (``benchmarks/direct_speed.py``, convergence table in ``docs/model.md`` § 9);
+    single contacts are less accurate (the onset's force jump gives a first-order error: a free
+    impact's restitution is 1.1 % off at 1/50 of the contact period, 2·10⁻⁴ at 1/4000).
     ``progress`` shows a ``tqdm`` bar over realisations where tqdm is installed.
 
     ``motion``: ``"random"`` draws each realisation from the scene's spectrum and envelope (random

@@ -46,6 +46,7 @@ from numba import njit
 import powerbalance as pb
 from powerbalance._direct import default_time_step, time_grid
 from powerbalance._direct._ground_motion import arrival_delays, band_amplitudes, band_frequencies, realization_rng, record_length
+from powerbalance._direct._kernel import implicit_step, predicted_force
 from powerbalance._direct._simulate import _split_constants
 
 from .scaling import reference_row
@@ -59,8 +60,8 @@ FLOPS_PER_STEP = {"oscillator": 28, "contact": 23}
 
 @njit(cache=True, nogil=True)
 def _lean_loop(record, shift, mass, stiffness, damping, gap, k_c, c_c, cap, dt, steps):
-    """The bare split step over one realisation: base r reads ``record`` ``shift[r]`` samples
-    late; returns the input, damper and collision work (summed)."""
+    """The bare split step (the simulator's own step functions) over one realisation: base r
+    reads ``record`` ``shift[r]`` samples late; returns the input, damper and collision work."""
     n = mass.size
     p = n - 1
     u = np.zeros(n)
@@ -70,32 +71,18 @@ def _lean_loop(record, shift, mass, stiffness, damping, gap, k_c, c_c, cap, dt, 
     F = np.zeros(p)
     F1 = np.zeros(p)
     d = -gap.copy()
-    half, quarter = 0.5 * dt, 0.25 * dt * dt
     w_in = w_d = w_c = 0.0
     for r in range(n):
         fb[r] = -mass[r] * record[max(0 - shift[r], 0)]
         a[r] = fb[r] / mass[r]
     for step in range(1, steps + 1):
         for j in range(p):
-            du = u[j] - u[j + 1]
-            dv = v[j] - v[j + 1]
-            da = a[j] - a[j + 1]
-            delta = du + dt * dv + 0.5 * dt * dt * da - gap[j]
-            f = 0.0
-            if delta > 0:
-                f = max(k_c[j] * delta + min(c_c[j] * (dv + dt * da), cap[j] * delta), 0.0)
-            F1[j] = f
+            F1[j] = predicted_force(u[j] - u[j + 1], v[j] - v[j + 1], a[j] - a[j + 1], gap[j], 0.0, 0.0, dt,
+                                    k_c[j], c_c[j], cap[j], True)
         for r in range(n):
             fb1 = -mass[r] * record[max(step - shift[r], 0)]
-            load = fb1
-            if r < p:
-                load -= F1[r]
-            if r > 0:
-                load += F1[r - 1]
-            a1 = (load - stiffness[r] * (u[r] + dt * v[r] + quarter * a[r]) - damping[r] * (v[r] + half * a[r])) / (
-                mass[r] + half * damping[r] + quarter * stiffness[r])
-            u1 = u[r] + dt * v[r] + quarter * (a[r] + a1)
-            v1 = v[r] + half * (a[r] + a1)
+            load = fb1 - (F1[r] if r < p else 0.0) + (F1[r - 1] if r > 0 else 0.0)
+            a1, u1, v1 = implicit_step(mass[r], stiffness[r], damping[r], u[r], v[r], a[r], load, dt)
             w_in += 0.5 * (fb[r] + fb1) * (u1 - u[r])
             w_d += 0.5 * damping[r] * (v[r] + v1) * (u1 - u[r])
             u[r], v[r], a[r], fb[r] = u1, v1, a1, fb1

@@ -56,6 +56,23 @@ def _force(delta, rate, stiffness, damping, cap, cut):
     return f
 
 
+@njit(cache=True, inline="always")
+def predicted_force(du, dv, da, gap, dx, dvx, dt, stiffness, damping, cap, cut):
+    """F* of one contact at the predicted state, from the pair's relative displacement ``du``,
+    velocity ``dv`` and acceleration ``da`` at tₙ and the base offset ``dx`` and its rate ``dvx``
+    at tₙ₊₁: δ* = du + dt dv + ½dt² da − gap + dx, δ̇* = dv + dt da + dvx."""
+    return _force(du + dt * dv + 0.5 * dt * dt * da - gap + dx, dv + dt * da + dvx, stiffness, damping, cap, cut)
+
+
+@njit(cache=True, inline="always")
+def implicit_step(mass, stiffness, damping, u, v, a, load, dt):
+    """(aₙ₊₁, uₙ₊₁, vₙ₊₁) of one oscillator under ``load`` (its base and contact forces at tₙ₊₁):
+    average acceleration with its own spring and damper implicit, in closed form."""
+    half, quarter = 0.5 * dt, 0.25 * dt * dt
+    a1 = (load - stiffness * (u + dt * v + quarter * a) - damping * (v + half * a)) / (mass + half * damping + quarter * stiffness)
+    return a1, u + dt * v + quarter * (a + a1), v + half * (a + a1)
+
+
 @njit(cache=True, nogil=True)
 def integrate(
     base, offset, absolute, mass, stiffness, damping, gap, contact_stiffness, contact_damping, cap, reduced_mass,
@@ -72,8 +89,6 @@ def integrate(
     defect into ``out_scalars`` (R, 2)."""
     R, n = base.shape[0], base.shape[1]
     p = n - 1
-    half = 0.5 * dt
-    quarter = 0.25 * dt * dt
     for i in range(R):
         u = u0.copy()
         v = v0.copy()
@@ -122,11 +137,8 @@ def integrate(
             for j in range(p):
                 dx = offset[ia, 0, j, step] if absolute else 0.0
                 dv = offset[ia, 1, j, step] if absolute else 0.0
-                du = u[j] - u[j + 1]
-                dvel = v[j] - v[j + 1]
-                dacc = a[j] - a[j + 1]
-                F1[j] = _force(du + dt * dvel + 0.5 * dt * dt * dacc - gap[j] + dx, dvel + dt * dacc + dv,
-                               contact_stiffness[j], contact_damping[j], cap[j], cut)
+                F1[j] = predicted_force(u[j] - u[j + 1], v[j] - v[j + 1], a[j] - a[j + 1], gap[j], dx, dv, dt,
+                                        contact_stiffness[j], contact_damping[j], cap[j], cut)
             # the oscillators, implicit in their own spring and damper
             for r in range(n):
                 u_old[r] = u[r]
@@ -137,10 +149,7 @@ def integrate(
                     load -= F1[r]
                 if r > 0:
                     load += F1[r - 1]
-                a1 = (load - stiffness[r] * (u[r] + dt * v[r] + quarter * a[r]) - damping[r] * (v[r] + half * a[r])) / (
-                    mass[r] + half * damping[r] + quarter * stiffness[r])
-                u1 = u[r] + dt * v[r] + quarter * (a[r] + a1)
-                v1 = v[r] + half * (a[r] + a1)
+                a1, u1, v1 = implicit_step(mass[r], stiffness[r], damping[r], u[r], v[r], a[r], load, dt)
                 dur = u1 - u[r]
                 wb[r] += 0.5 * (fb[r] + fb1) * dur
                 wd[r] += 0.5 * damping[r] * (v[r] + v1) * dur

@@ -144,11 +144,12 @@ def _progress(total: int, enabled: bool):
 
 
 def _check_size(scene, t1, step, steps, length, realizations, batch, save_every, displacements, history=False) -> None:
-    """Refuse an ensemble that cannot fit in memory, before anything is allocated: per batch the
-    complex coefficients and the base motions of each realisation (FFT length L), and in all the
-    saved displacements, velocities and work of every realisation."""
+    """Refuse an ensemble that cannot fit in memory, before anything is allocated: per batch in
+    flight the complex coefficients and the base motions of each realisation (FFT length L), and
+    in all the saved displacements, velocities and work of every realisation."""
     records = 1 + (3 if displacements == "absolute" else 0)
-    per_batch = min(batch, realizations) * scene.n * length * (16.0 * records + 8.0 * records)
+    in_flight = min(THREADS, math.ceil(realizations / batch))  # batches drawn side by side
+    per_batch = in_flight * min(batch, realizations) * scene.n * length * (16.0 * records + 8.0 * records)
     saved = realizations * (steps // save_every + 1) * scene.n * 8.0 * (5 if history else 2)
     check_memory(
         per_batch + saved,

@@ -17,8 +17,10 @@ and then carries a Kelvin–Voigt force Fᵣ = k_c δ + c_c δ̇, cut at zero (`
 "no_tension"``, the default) or not (``"viscoelastic_gap"``, OpenSees' ViscoelasticGap, which
 pulls near the end of a contact). The contact dashpot is c_c = η_c k_c/ω̂_i with ω̂_i the
 contact frequency of eq. (38a), the contact loss factor matched at the frequency of the pair in
-contact. Integration: :func:`solvers.newmark.solve_newmark` (average acceleration), which
-books the work of every force.
+contact. Integration: Newmark's average acceleration, split (:mod:`._kernel`, the default:
+each oscillator's spring and damper implicit in closed form, the contact forces once a step at
+the predicted state, compiled with Numba) or fully implicit (:func:`solvers.newmark.solve_newmark`,
+``integrator="newmark"``); both book the work of every force.
 
 Onset of contact. The Kelvin–Voigt force jumps from 0 to c_c δ̇ as δ crosses 0. The implicit
 step then has no solution when the contact begins in the last fraction ≈ c_c dt/(4m_i) of a step
@@ -27,6 +29,7 @@ is therefore capped, c_c δ̇ → min(c_c δ̇, k_s δ), by a spring of stiffnes
 (:func:`onset_stiffness`, about 68 k_c on the reference): the force is then continuous, every step
 has a solution, the fixed-point iteration contracts by at most ≈ 1/4 per iteration, and the cap
 acts only while δ < c_c δ̇ dt²/m_i, within the first step of a contact. It vanishes as dt → 0.
+The split step keeps it (it would not need it) so that both integrators integrate one law.
 
 Books. With E = Σᵣ(½mᵣu̇ᵣ² + ½kᵣuᵣ²) (eq. 1's oscillator energies),
 

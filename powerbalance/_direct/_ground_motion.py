@@ -188,10 +188,8 @@ class BaseMotion:
         self.lag = (0.5 * length) * np.exp(-2j * np.pi * f[self.window][None, :] * delay[:, None])
         self.record = None if record is None else self.lag * values[self.window]
         self.weight = values[self.window]
-        if absolute:
-            omega = 2 * np.pi * f[self.window]
-            omega[omega == 0] = 1.0  # bin 0 is empty
-            self.integrals = (-1 / omega**2, 1 / (1j * omega))
+        self.omega = 2 * np.pi * f[self.window]
+        self.omega[self.omega == 0] = 1.0  # bin 0 is empty
         self.envelope = _envelope(scene, dt, steps, delay)
 
     def coefficients(self, indices) -> np.ndarray:
@@ -206,6 +204,15 @@ class BaseMotion:
             np.multiply(self.lag, self.weight * np.exp(1j * phase), out=out[b][:, window])
         return out
 
+    def antiderivatives(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The coefficients of the displacement, −cⱼ/ωⱼ², and of the velocity, cⱼ/(iωⱼ), whose
+        acceleration has the coefficients ``c`` (last axis: the bins; zero outside the band)."""
+        w = self.window
+        x, v = np.zeros_like(c), np.zeros_like(c)
+        x[..., w] = -c[..., w] / self.omega**2
+        v[..., w] = c[..., w] / (1j * self.omega)
+        return x, v
+
     def draw(self, indices, workers: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
         """The base accelerations (B, n, L) of the realisations ``indices``, of which the first
         steps + 1 samples are tₙ (under the envelope), and with ``absolute`` the offsets
@@ -214,12 +221,7 @@ class BaseMotion:
         offsets = None
         if self.absolute:
             dc = c[:, :-1] - c[:, 1:]
-            stacked = np.zeros((c.shape[0], 3, self.n - 1, self.bins), dtype=complex)
-            w = self.window
-            stacked[:, 0, :, w] = dc[..., w] * self.integrals[0]
-            stacked[:, 1, :, w] = dc[..., w] * self.integrals[1]
-            stacked[:, 2, :, w] = dc[..., w]
-            offsets = _series(stacked, self.length, workers)
+            offsets = _series(np.stack([*self.antiderivatives(dc), dc], axis=1), self.length, workers)
         acc = _series(c, self.length, workers)
         if self.envelope is not None:
             acc[..., : self.steps + 1] *= self.envelope
@@ -251,8 +253,8 @@ def sample_ground_motion(scene: Scene, dt: float, steps: int, seed: int, index: 
     the one :func:`powerbalance._direct.simulate_direct` draws as that index)."""
     if not isinstance(scene.envelope, Stationary):
         raise ValueError("displacements: 'absolute' takes stationary motion only (the base displacement of a modulated record is not the modulated displacement)")
-    c = BaseMotion(scene, dt, steps, length, seed).coefficients([index])[0]
-    omega = 2 * np.pi * band_frequencies(length, dt)
-    omega[0] = 1.0
-    series = _series(np.stack([c, c / (1j * omega), -c / omega**2]), length)[..., : steps + 1]
-    return GroundMotion(*(jnp.asarray(x.T) for x in series))
+    motion = BaseMotion(scene, dt, steps, length, seed)
+    c = motion.coefficients([index])[0]
+    x, v = motion.antiderivatives(c)
+    series = _series(np.stack([c, v, x]), length)[..., : steps + 1]
+    return GroundMotion(*(jnp.asarray(a.T) for a in series))

@@ -1,15 +1,46 @@
 """Integrators for the power balance: adaptive diffrax solves (explicit, Rosenbrock, and the
 stiffness-switching default), host solvers (SciPy, SUNDIALS), and the paper's fixed-step scheme.
 
-Each returns a :class:`Solution`; none knows anything about collisions.
+Each returns a :class:`Solution`; none knows anything about collisions. The names below are
+imported from their modules at first use (PEP 562): a caller of the paper scheme does not pay
+for diffrax, nor one of diffrax for SciPy.
 """
 
-from ._solution import Solution as Solution, SolveError as SolveError
-from .adaptive import METHODS as METHODS, SOLVERS as SOLVERS, final_state_adaptive as final_state_adaptive
-from .adaptive import is_explicit as is_explicit, solve_adaptive as solve_adaptive
-from .paper import PaperScheme as PaperScheme, final_state_paper as final_state_paper, solve_paper as solve_paper
-from .scipy_ivp import SCIPY_METHODS as SCIPY_METHODS, solve_scipy as solve_scipy
-from .cvode import CVODE_METHODS as CVODE_METHODS, solve_cvode as solve_cvode
-from ._structure import Sparsity as Sparsity
-from .auto import solve_auto as solve_auto
-from .rosenbrock import Rodas4 as Rodas4, Rodas5P as Rodas5P
+import importlib as _importlib
+
+_PUBLIC = {
+    "Solution": "._solution",
+    "SolveError": "._solution",
+    "METHODS": ".adaptive",
+    "SOLVERS": ".adaptive",
+    "final_state_adaptive": ".adaptive",
+    "is_explicit": ".adaptive",
+    "solve_adaptive": ".adaptive",
+    "PaperScheme": ".paper",
+    "final_state_paper": ".paper",
+    "solve_paper": ".paper",
+    "SCIPY_METHODS": ".scipy_ivp",
+    "solve_scipy": ".scipy_ivp",
+    "CVODE_METHODS": ".cvode",
+    "solve_cvode": ".cvode",
+    "Sparsity": "._structure",
+    "solve_auto": ".auto",
+    "Rodas4": ".rosenbrock",
+    "Rodas5P": ".rosenbrock",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str):
+    try:
+        module = _PUBLIC[name]
+    except KeyError:
+        raise AttributeError(f"module 'solvers' has no attribute {name!r}") from None
+    value = getattr(_importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))

@@ -16,11 +16,11 @@ from jaxtyping import Array, Float, PyTree
 from ._flat import flat_field
 from ._solution import Solution, SolveError, check_tolerances
 from ._structure import Sparsity
-from .auto import solve_auto
+from .auto import auto_outputs, auto_run, auto_start, solve_auto
 from .mesh_adjoint import explicit_tableau, final_state_mesh_adjoint
 from .rosenbrock import AbstractRosenbrock, Rodas4, Rodas5P
 
-__all__ = ["METHODS", "SOLVERS", "controller", "final_state_adaptive", "integrate", "is_explicit", "solve_adaptive", "stop_error", "evaluations"]
+__all__ = ["METHODS", "SOLVERS", "controller", "final_state_adaptive", "integrate", "integrate_auto_stage", "is_explicit", "solve_adaptive", "stop_error", "evaluations"]
 
 def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
     """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
@@ -88,11 +88,17 @@ def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
     return sol.ts[0], jax.vmap(unravel)(sol.ys[0]), sol.result, stats
 
 
-def _auto_solve(vector_field, y0, ts, controller, max_steps, sparsity):
+def _auto_solve(vector_field, y0, ts, controller, max_steps, sparsity, stage="whole", carry=None):
     term, flat0, unravel = _flat(vector_field, y0)
-    sol_ts, ys, result, stats = solve_auto(term, flat0, ts, controller, max_steps, sparsity)
+    if stage == "whole":
+        final = auto_run(term, ts, controller, max_steps, auto_start(term, flat0, ts, controller, sparsity), sparsity)
+    elif stage == "explicit":
+        final = auto_run(term, ts, controller, max_steps, auto_start(term, flat0, ts, controller, sparsity), sparsity, explicit_only=True)
+    else:
+        final = auto_run(term, ts, controller, max_steps, carry, sparsity)
+    sol_ts, ys, result, stats = auto_outputs(ts, final)
     stats = {**stats, "y_reached": unravel(stats["y_reached"])}
-    return sol_ts, jax.vmap(unravel)(ys), result, stats
+    return (sol_ts, jax.vmap(unravel)(ys), result, stats), final
 
 
 def controller(rtol, atol, pcoeff=0.0, icoeff=1.0, dcoeff=0.0, dtmin=None) -> diffrax.PIDController:
@@ -113,8 +119,21 @@ def integrate(vector_field, y0, ts, method: str, controller: diffrax.PIDControll
     statistics with ``t_reached`` and ``y_reached``. It can be jitted and vmapped as a whole
     (``powerbalance``'s compiled scene solves and sweeps do both)."""
     if method == "auto":
-        return _auto_solve(vector_field, y0, ts, controller, int(max_steps), sparsity)
+        return _auto_solve(vector_field, y0, ts, controller, int(max_steps), sparsity)[0]
     return _diffeqsolve(vector_field, y0, ts, _solver(method, sparsity), controller, dt0, int(max_steps))
+
+
+def integrate_auto_stage(vector_field, y0, ts, controller: diffrax.PIDController, max_steps: int,
+                         sparsity: Sparsity | None = None, stage: str = "explicit", carry=None):
+    """``integrate(..., method="auto")`` in two programs, so that a scene that never stiffens
+    never compiles Rodas5P (:func:`solvers.auto.auto_run`): ``stage="explicit"`` runs Tsit5's
+    stretch until t1 or the first switch; ``stage="resume"`` goes on from its ``carry`` with both
+    methods. Returns what :func:`integrate` returns and the carry; where the explicit stage
+    stopped to switch (:func:`solvers.auto.needs_implicit` of the carry), its outputs are
+    partial and the resumed stage's are the solve's, equal step for step to the one program's."""
+    if stage not in ("explicit", "resume"):
+        raise ValueError(f"stage: expected 'explicit' or 'resume', got {stage!r}")
+    return _auto_solve(vector_field, y0, ts, controller, int(max_steps), sparsity, stage, carry)
 
 
 _integrate = eqx.filter_jit(integrate)

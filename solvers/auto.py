@@ -44,7 +44,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ._structure import Sparsity
 from .rosenbrock import RODAS5P, AbstractRosenbrock, RosenbrockTableau, rosenbrock_step
 
-__all__ = ["StiffnessAwareTsit5", "StiffnessAwareRodas5P", "solve_auto", "TSIT5_STABILITY_LIMIT"]
+__all__ = ["StiffnessAwareTsit5", "StiffnessAwareRodas5P", "solve_auto", "auto_start", "auto_run", "auto_outputs", "needs_implicit", "TSIT5_STABILITY_LIMIT"]
 
 # The real stability boundary of Tsit5 is |R(z)| = 1 at z = −3.507 (R from its tableau). A step is
 # taken as held by stability above 2.5: on stiff fuzz scenes 62–78 % of Tsit5's accepted steps
@@ -223,17 +223,65 @@ def solve_auto(
     ``num_rejected_steps``, ``num_steps``; ``num_stiff_steps`` accepted and
     ``num_stiff_attempted`` attempted by Rodas5P; ``num_switches``; ``t_reached`` and
     ``y_reached``, where the solve stopped). ``max_steps``
-    bounds each stretch and, checked between stretches, the whole solve."""
+    bounds each stretch and, checked between stretches, the whole solve.
+
+    The same solve in two programs: :func:`auto_start` then :func:`auto_run` with
+    ``explicit_only=True`` (Tsit5's stretch alone, compiled without Rodas5P: it stops where the
+    first switch would be), then, only where it stopped there, :func:`auto_run` again from its
+    carry; :func:`auto_outputs` of the last carry is this function's result, step for step."""
+    carry = auto_start(term, y0, ts, controller, sparsity, explicit, implicit, start_stiff)
+    final = auto_run(term, ts, controller, max_steps, carry, sparsity, explicit, implicit)
+    return auto_outputs(ts, final)
+
+
+def auto_start(
+    term: diffrax.AbstractTerm,
+    y0: Float[Array, " N"],
+    ts: Float[Array, " T"],
+    controller: diffrax.PIDController,
+    sparsity: Sparsity | None = None,
+    explicit: StiffnessAwareTsit5 | None = None,
+    implicit: StiffnessAwareRodas5P | None = None,
+    start_stiff: bool = False,
+) -> _Carry:
+    """The carry of :func:`solve_auto` at ts[0]: nothing saved yet, Tsit5 on (or Rodas5P with
+    ``start_stiff``)."""
     explicit = StiffnessAwareTsit5(sparsity=sparsity) if explicit is None else explicit
     implicit = StiffnessAwareRodas5P(sparsity=sparsity) if implicit is None else implicit
     t0, t_end = ts[0], ts[-1]
     tnext, ctrl_state = controller.init(term, t0, t_end, y0, None, None, explicit.func, 5)
-    carry = _Carry(
+    return _Carry(
         t0, y0, jnp.asarray(tnext - t0, y0.dtype), jnp.asarray(start_stiff),
         explicit.init(term, t0, tnext, y0, None), implicit.init(term, t0, tnext, y0, None), ctrl_state,
         jnp.full(ts.shape + y0.shape, jnp.inf, y0.dtype), jnp.asarray(0), jnp.asarray(0), jnp.asarray(0),
         diffrax.RESULTS.successful, jnp.asarray(False),
     )
+
+
+def needs_implicit(carry: _Carry) -> Bool[Array, ""]:
+    """Whether a carry returned by ``auto_run(..., explicit_only=True)`` stopped to switch to
+    Rodas5P (and must go on with ``explicit_only=False``), rather than at t1 or on a failure."""
+    return carry.stiff & ~carry.done
+
+
+def auto_run(
+    term: diffrax.AbstractTerm,
+    ts: Float[Array, " T"],
+    controller: diffrax.PIDController,
+    max_steps: int,
+    carry: _Carry,
+    sparsity: Sparsity | None = None,
+    explicit: StiffnessAwareTsit5 | None = None,
+    implicit: StiffnessAwareRodas5P | None = None,
+    explicit_only: bool = False,
+) -> _Carry:
+    """The stretches of :func:`solve_auto` from ``carry`` to t1 (or a failure). With
+    ``explicit_only`` (static) only Tsit5's stretch is traced, and the loop also stops where it
+    hands over to Rodas5P (:func:`needs_implicit`): a program that never compiles the implicit
+    method, for the many scenes that never stiffen."""
+    explicit = StiffnessAwareTsit5(sparsity=sparsity) if explicit is None else explicit
+    implicit = StiffnessAwareRodas5P(sparsity=sparsity) if implicit is None else implicit
+    t_end = ts[-1]
 
     def stretch(c: _Carry, stiff: bool) -> _Carry:
         """The stretch of one method, from where the carry stands; of no steps if the carry
@@ -274,6 +322,9 @@ def solve_auto(
         )
         return keep(new, c)
 
+    if explicit_only:
+        return jax.lax.while_loop(lambda c: ~c.done & ~c.stiff, lambda c: stretch(c, False), carry)
+
     def body(c: _Carry) -> _Carry:
         # The explicit stretch runs unconditionally (with no steps when the implicit method is
         # on): inside a `lax.cond` its loop ran 40 % slower per step on the CPU. The implicit
@@ -282,7 +333,11 @@ def solve_auto(
         c = stretch(c, False)
         return jax.lax.cond(c.stiff & ~c.done, lambda c: stretch(c, True), lambda c: c, c)
 
-    final = jax.lax.while_loop(lambda c: ~c.done, body, carry)
+    return jax.lax.while_loop(lambda c: ~c.done, body, carry)
+
+
+def auto_outputs(ts: Float[Array, " T"], final: _Carry) -> tuple[Float[Array, " T"], Float[Array, "T N"], diffrax.RESULTS, dict]:
+    """What :func:`solve_auto` returns, from the carry where the stretches ended."""
     saved_ts = jnp.where(jnp.isfinite(final.ys[:, 0]), ts, jnp.inf)
     accepted = final.explicit.accepted + final.implicit.accepted
     stats = {

@@ -22,7 +22,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from solvers import Sparsity
-from solvers.adaptive import controller, integrate
+from solvers.adaptive import controller, integrate, integrate_auto_stage
 
 from .._models._base import AbstractModel, MomentModel, PaperModel
 from .._models._paper import PowerBalance, row_pattern_sparse
@@ -61,6 +61,11 @@ class Config:
     phase_drift: float = 1.0  # paper model
     bandwidth: int | None = None  # moments model
     closure: str = "truncated"  # moments model
+    # method "auto" only: "whole" (one program, both methods: sweeps), "explicit" (Tsit5's
+    # stretch to t1 or to the first switch, without Rodas5P compiled) or "resume" (both methods,
+    # from the explicit stage's carry): `simulate` compiles the implicit method only for a scene
+    # that stiffens
+    stage: str = "whole"
 
 
 def config_of(spec: AbstractModel, n: int, method: str, max_steps: int, phase_drift: float | None = None) -> Config:
@@ -111,16 +116,24 @@ class Outcome(eqx.Module):
     y_reached: Any
     finite: Array  # every saved value finite
     margin: Float[Array, ""]  # moments: the most negative relative variance at t1 (0: in the domain)
+    carry: Any = None  # Config.stage "explicit": where the auto solve stopped (solvers.auto.auto_run)
 
 
-def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config):
-    """The bound model and the :class:`Outcome` of one scene, traceable (jit, vmap)."""
+def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config, carry=None):
+    """The bound model and the :class:`Outcome` of one scene, traceable (jit, vmap); ``carry``:
+    the explicit stage's, for ``config.stage == "resume"``."""
     model = bind(config, widths, trace_scene(values, config.n))
     y0 = model.initial_state(energy0, phase0)
     sparsity = row_sparsity(config.n) if config.model == "paper" else None
-    sol_ts, ys, result, stats = integrate(
-        model.vector_field, y0, ts, config.method, controller(rtol, atol), config.max_steps, sparsity
-    )
+    if config.method == "auto" and config.stage != "whole":
+        (sol_ts, ys, result, stats), carry = integrate_auto_stage(
+            model.vector_field, y0, ts, controller(rtol, atol), config.max_steps, sparsity, config.stage, carry
+        )
+        carry = carry if config.stage == "explicit" else None
+    else:
+        sol_ts, ys, result, stats = integrate(
+            model.vector_field, y0, ts, config.method, controller(rtol, atol), config.max_steps, sparsity
+        )
     t_reached, y_reached = stats.pop("t_reached"), stats.pop("y_reached")
     stats = {k: v for k, v in stats.items() if jnp.ndim(v) == 0}
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(ys)]))
@@ -128,7 +141,7 @@ def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config
         margin = model.domain_margin(jax.tree_util.tree_map(lambda a: a[-1], ys))
     else:
         margin = jnp.asarray(0.0)
-    return model, Outcome(sol_ts, ys, result, stats, t_reached, y_reached, finite, margin)
+    return model, Outcome(sol_ts, ys, result, stats, t_reached, y_reached, finite, margin, carry)
 
 
 solve_scene = jax.jit(solve_traced, static_argnames="config")

@@ -19,6 +19,7 @@ from solvers import (
 
 from solvers._solution import Solution, check_tolerances
 from solvers.adaptive import evaluations, stop_error
+from solvers.auto import needs_implicit
 
 from .._models._paper import PowerBalance
 from .._limits import check_memory
@@ -138,6 +139,17 @@ def _moment_diagnosis(model, error: SolveError) -> str:
     return str(error)
 
 
+def _per_element(value, size: int, name: str, what: str) -> np.ndarray:
+    """``value`` as ``size`` floats (one number for all, or one per {what}), or an error naming it."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected a number or {size} numbers (one per {what}), got {value!r}") from None
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != size):
+        raise ValueError(f"{name}: expected one number or {size} (one per {what} of the scene), got shape {arr.shape}")
+    return np.broadcast_to(arr, (size,))
+
+
 def simulate(
     scene: Scene,
     t1: float = 12.0,
@@ -222,8 +234,17 @@ def simulate(
             raise ValueError("phase_drift: an option of the paper model, not of model='moments'")
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
+    if moments and np.any(np.asarray(scene.loss_factor) <= 0):
+        undamped = [int(r) + 1 for r in np.flatnonzero(np.asarray(scene.loss_factor) <= 0)]
+        raise ValueError(f"loss_factor: the second-moment model needs every oscillator damped (its input term comes from "
+                         f"the stationary covariance of the row without contacts, which an undamped oscillator does not have); "
+                         f"loss_factor is 0 for oscillator(s) {', '.join(map(str, undamped))}; use model='paper' or give them damping")
+    if isinstance(t1, bool) or not isinstance(t1, (int, float, np.integer, np.floating)) and not (
+            isinstance(t1, (np.ndarray, jax.Array)) and np.ndim(t1) == 0):
+        raise TypeError(f"t1: expected a number of seconds, got {type(t1).__name__} {t1!r}")
     if not (np.isfinite(t1) and t1 > 0):
         raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
+    t1 = float(t1)
     if ts is None:
         if not (isinstance(n_save, (int, np.integer)) and n_save >= 2):
             raise ValueError(f"n_save: must be an integer >= 2, got {n_save!r}")
@@ -237,11 +258,11 @@ def simulate(
         if not np.isclose(ts[-1], t1):
             raise ValueError(f"ts: the last saved time {ts[-1]!r} must equal t1 = {t1!r}")
     if energy0 is not None:
-        e = np.broadcast_to(np.asarray(energy0, dtype=float), (scene.n,))
+        e = _per_element(energy0, scene.n, "energy0", "oscillator")
         if not np.all(np.isfinite(e)) or np.any(e < 0):
             raise ValueError(f"energy0: must be finite and >= 0, got {e.tolist()!r}")
     if phase0 is not None:
-        p = np.broadcast_to(np.asarray(phase0, dtype=float), (scene.n - 1,))
+        p = _per_element(phase0, scene.n - 1, "phase0", "pair")
         if not np.all(np.isfinite(p)):
             raise ValueError(f"phase0: must be finite, got {p.tolist()!r}")
 
@@ -311,7 +332,15 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     e0 = None if energy0 is None else np.broadcast_to(np.asarray(energy0, float), (scene.n,))
     p0 = None if phase0 is None else np.broadcast_to(np.asarray(phase0, float), (scene.n - 1,))
     start = time.perf_counter()
-    model, out = solve_scene(scene_values(scene), widths_of(spec), padded_times(ts), np.float64(rtol), np.float64(atol), e0, p0, config=config)
+    args = (scene_values(scene), widths_of(spec), padded_times(ts), np.float64(rtol), np.float64(atol), e0, p0)
+    if method == "auto":
+        # Tsit5's stretch first, in a program without Rodas5P; the implicit method is compiled
+        # (or loaded) only if this scene stiffens, and the solve goes on from where it stopped.
+        model, out = solve_scene(*args, config=dataclasses.replace(config, stage="explicit"))
+        if bool(needs_implicit(out.carry)):
+            model, out = solve_scene(*args, carry=out.carry, config=dataclasses.replace(config, stage="resume"))
+    else:
+        model, out = solve_scene(*args, config=config)
     out = eqx.tree_at(lambda o: (o.ts, o.ys), out, (out.ts[: len(ts)], jax.tree_util.tree_map(lambda a: a[: len(ts)], out.ys)))
     code, stats, finite, margin, t_reached = jax.device_get((out.result._value, out.stats, out.finite, out.margin, out.t_reached))
     wall = time.perf_counter() - start

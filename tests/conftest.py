@@ -16,6 +16,17 @@ if "POWERBALANCE_TEST_CACHE" not in os.environ:
 os.environ["NUMBA_CACHE_DIR"] = os.path.join(os.environ["POWERBALANCE_TEST_CACHE"], "numba")
 os.environ["POWERBALANCE_CACHE"] = os.path.join(os.environ["POWERBALANCE_TEST_CACHE"], "jax")
 
+# The suite shares compiled programs between its workers and its tests through JAX's persistent
+# cache in the same throwaway directory: the two xdist workers would otherwise each compile the
+# reference solve, the sweeps' chunks and the moments model's program. JAX caches no program that
+# holds a host callback, and equinox's runtime checks are host callbacks unless EQX_ON_ERROR
+# says otherwise; as the command line does (powerbalance._cli._use_cache), they give NaN
+# instead, which every solve's device-side finiteness check turns into a SolveError (no test
+# depends on the callback form).
+os.environ.setdefault("EQX_ON_ERROR", "nan")
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", os.path.join(os.environ["POWERBALANCE_TEST_CACHE"], "jax"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

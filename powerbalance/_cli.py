@@ -9,6 +9,8 @@ import os
 import sys
 import warnings
 
+from ._paths import check_output_path
+
 __all__ = ["main"]
 
 
@@ -24,7 +26,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--solver", default=None, help="auto (default: Tsit5, Rodas5P where stiff), tsit5, rodas5p, dopri5, dopri8, kvaerno5, ..., scipy-LSODA, ..., cvode-BDF, cvode-Adams, or paper")
     run.add_argument("--rtol", type=float, default=None, help="relative tolerance of an adaptive solver")
     run.add_argument("--atol", type=float, default=None, help="absolute tolerance of an adaptive solver")
-    run.add_argument("--max-steps", type=int, default=None, help="step budget (adaptive default 100000)")
+    run.add_argument("--max-steps", type=int, default=None, help="step budget of an adaptive solver (default: auto and the implicit methods 4194304; explicit methods 1000 steps per cycle of the fastest oscillator, at least 8192)")
     run.add_argument("--refinement", type=int, default=None, help="paper scheme: K, steps of dt/K (default 1)")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     run.add_argument("--plot", metavar="FILE.png", help="write the paper's Figs. 7-9 as one PNG")
@@ -106,7 +108,16 @@ def _use_cache(off: bool) -> None:
         return
     import jax
 
-    os.makedirs(path, exist_ok=True)
+    try:  # a cache that cannot be written is no reason to fail: one warning, then on without it
+        os.makedirs(path, exist_ok=True)
+        import tempfile
+
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".probe-"):
+            pass
+    except OSError as error:
+        print(f"powerbalance: warning: the compilation cache {path!r} cannot be used ({error.strerror or error}); "
+              f"running without it (set POWERBALANCE_CACHE to another folder, or to off)", file=sys.stderr)
+        return
     jax.config.update("jax_compilation_cache_dir", path)
     # JAX keeps no program with a host callback in the cache, and equinox's runtime checks are
     # host callbacks unless EQX_ON_ERROR says otherwise. The only ones traced into a solve are
@@ -181,6 +192,8 @@ def _run(args) -> int:
         options["refinement"] = args.refinement
     if solver.startswith("scipy-") and "max_steps" in options:
         raise ValueError(f"--max-steps: scipy.integrate.solve_ivp has no step budget; not an option of {solver}")
+    if args.plot:
+        check_output_path(args.plot, "--plot")
     result = simulate(scene, args.t1, model=args.model, solver=solver, **options)
     summary = result.summary()
     print(json.dumps(summary) if args.json else _table(summary))
@@ -194,36 +207,48 @@ def _run(args) -> int:
 
 
 def _spec(text: str):
-    """The values of one ``--vary FIELD=SPEC``."""
+    """The values of one ``--vary FIELD=SPEC``, refused by name where a count is not a positive
+    integer or a value is not a finite number."""
     import numpy as np
 
     field, sep, spec = text.partition("=")
     field = field.strip().replace("-", "_")
     if not sep or not field or not spec:
         raise ValueError(f"--vary: expected FIELD=start:stop:count[:log] or FIELD=v1,v2,..., got {text!r}")
-    try:
-        if ":" in spec:
-            parts = spec.split(":")
-            if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] not in ("log", "lin")):
-                raise ValueError
-            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-            if count < 1:
-                raise ValueError
-            if len(parts) == 4 and parts[3] == "log":
-                if start <= 0 or stop <= 0:
-                    raise ValueError(f"--vary {field}: a log axis needs start and stop > 0, got {spec!r}")
-                return field, np.geomspace(start, stop, count)
-            return field, np.linspace(start, stop, count)
-        return field, np.array([float(v) for v in spec.split(",")])
-    except ValueError as error:
-        if str(error).startswith("--vary"):
-            raise
-        raise ValueError(f"--vary {field}: expected start:stop:count[:log] or v1,v2,..., got {spec!r}") from None
+    syntax = f"--vary {field}: expected start:stop:count[:log] or v1,v2,..., got {spec!r}"
+
+    def number(word: str, what: str) -> float:
+        try:
+            value = float(word)
+        except ValueError:
+            raise ValueError(f"{syntax} ({what} {word!r} is not a number)") from None
+        if not math.isfinite(value):
+            raise ValueError(f"--vary {field}: {what} must be a finite number, got {word.strip()!r}")
+        return value
+
+    if ":" in spec:
+        parts = spec.split(":")
+        if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] not in ("log", "lin")):
+            raise ValueError(syntax)
+        start, stop = number(parts[0], "start"), number(parts[1], "stop")
+        try:
+            count = int(parts[2])
+        except ValueError:
+            raise ValueError(f"--vary {field}: the count must be a positive integer, got {parts[2]!r}") from None
+        if count < 1:
+            raise ValueError(f"--vary {field}: the count must be a positive integer, got {count}")
+        if len(parts) == 4 and parts[3] == "log":
+            if start <= 0 or stop <= 0:
+                raise ValueError(f"--vary {field}: a log axis needs start and stop > 0, got {spec!r}")
+            return field, np.geomspace(start, stop, count)
+        return field, np.linspace(start, stop, count)
+    return field, np.array([number(v, "value") for v in spec.split(",")])
 
 
 def _sweep(args) -> int:
     import numpy as np
 
+    from ._analysis._chunk import STATUS
     from ._analysis._sweep import sweep
 
     scene = _scene(args)
@@ -232,6 +257,14 @@ def _sweep(args) -> int:
     axes = dict(_spec(v) for v in args.vary)
     if len(axes) != len(args.vary):
         raise ValueError("--vary: each field once")
+    if args.output:
+        from ._analysis._sweep import OUTPUTS
+
+        check_output_path(args.output, "--output", OUTPUTS)
+    if args.plot:
+        check_output_path(args.plot, "--plot")
+        if len(axes) > 2:
+            raise ValueError(f"--plot: draws a sweep over one or two axes, got {len(axes)} ({', '.join(axes)})")
     ds = sweep(scene, args.t1, model=args.model, solver=args.solver, rtol=args.rtol, atol=args.atol,
                chunk_size=args.chunk_size, order=args.order, output=args.output,
                progress=not args.json and sys.stderr.isatty(), **axes)
@@ -241,7 +274,7 @@ def _sweep(args) -> int:
     summary = {
         "scene": scene.name, "model": attrs["model"], "solver": attrs["solver"], "t1": args.t1,
         "axes": {k: [float(np.min(v)), float(np.max(v)), int(len(v))] for k, v in axes.items()},
-        "scenes": int(status.size), "failed": int(np.sum(status != 0)),
+        "scenes": int(status.size), "failed": int(np.sum(status != 0)), "status_meanings": {str(k): v for k, v in STATUS.items()},
         "status_counts": {str(k): int(np.sum(status == k)) for k in np.unique(status)},
         "total_collision_work_range": [float(np.nanmin(total)), float(np.nanmax(total))] if np.any(np.isfinite(total)) else None,
         "wall_time_s": float(attrs["wall_time_s"]), "scenes_per_s": float(attrs["scenes_per_s"]),
@@ -259,6 +292,8 @@ def _sweep(args) -> int:
             print(f"total collision work {lo:.6g} ... {hi:.6g} J")
         print(f"wall time           {summary['wall_time_s']:.3g} s ({summary['scenes_per_s']:.4g} scenes/s, including compilation)")
         print(f"chunks              {summary['chunks']} (imbalance {summary['imbalance']:.3g})")
+        if summary["failed"]:
+            print("status              " + ", ".join(f"{c} x {STATUS[int(k)]} ({k})" for k, c in summary["status_counts"].items()))
         if args.output:
             print(f"Dataset written to {args.output}")
     if args.plot:
@@ -267,6 +302,11 @@ def _sweep(args) -> int:
         plot_sweep(ds, args.plot)
         if not args.json:
             print(f"plot written to {args.plot}")
+    if summary["failed"] == summary["scenes"]:
+        first = next(iter(summary["status_counts"]))
+        print(f"powerbalance: solve failed: every scene of the sweep failed ({STATUS[int(first)]}); "
+              f"simulate one of them (powerbalance run) to see why", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -334,6 +374,9 @@ def _validate(args) -> int:
     from ._analysis._validate import validate
 
     scene = _scene(args)
+    for option, path in (("--plot", args.plot), ("--plot-history", args.plot_history)):
+        if path:
+            check_output_path(path, option)
     v = validate(scene, args.t1, args.realizations, args.seed, model=args.model, contact_law=args.contact_law,
                  displacements=args.displacements, progress=not args.json and sys.stderr.isatty())
     if args.json:
@@ -360,7 +403,29 @@ def _validate(args) -> int:
     return 0
 
 
+def _joined(argv: list[str]) -> list[str]:
+    """``--option -1e-6`` as ``--option=-1e-6``: argparse reads a word that starts with a dash and
+    is not a plain negative number (``-1e-6``, ``-inf``) as an option, and exits with its own
+    "expected one argument"; joined, the value reaches the check that names it."""
+    out, i = [], 0
+    while i < len(argv):
+        word = argv[i]
+        if word.startswith("--") and "=" not in word and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            try:
+                float(argv[i + 1])
+            except ValueError:
+                pass
+            else:
+                out.append(f"{word}={argv[i + 1]}")
+                i += 2
+                continue
+        out.append(word)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = _joined(list(sys.argv[1:] if argv is None else argv))
     args = _parser().parse_args(argv)
     command = args.command or "run"
     if command == "run" and args.command is None:

@@ -136,6 +136,8 @@ def load_scene(path: str | Path) -> Scene:
         text = path.read_text(encoding="utf-8-sig")  # a byte-order mark, as some editors write, is not TOML
     except OSError as e:
         raise ValueError(f"scene file {str(path)!r}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"scene file {str(path)!r}: not a text file (byte {e.start} is not UTF-8); a scene is a TOML file") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._paths import check_output_path
 from ._result import Result
 
 __all__ = ["plot_history", "plot_result", "plot_sweep", "plot_validation"]
@@ -14,6 +15,7 @@ __all__ = ["plot_history", "plot_result", "plot_sweep", "plot_validation"]
 def plot_result(result: Result, path: str | Path) -> Path:
     """Write three panels: difference phases (Fig. 7), oscillator and difference energies
     (Fig. 8), internal and collision work (Fig. 9), against time."""
+    check_output_path(path, "path")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -56,6 +58,7 @@ def plot_validation(validations, path: str | Path) -> Path:
     """Collision work per pair, the direct ensemble (bars, 95 % confidence interval) against the
     power balance (dots), one panel per :class:`powerbalance.Validation` (one, or a dict of
     them by name)."""
+    check_output_path(path, "path")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,6 +87,7 @@ def plot_sweep(ds, path: str | Path) -> Path:
     """The collision work of each pair over a sweep (``pb.sweep``'s Dataset): a heatmap per pair
     over two swept axes, or one line per pair over one axis (log scales where the axis spans more
     than a decade). Failed scenes are blank."""
+    check_output_path(path, "path")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -156,12 +160,19 @@ def plot_history(validations, path: str | Path) -> Path:
     realisations (light band), the power balance of each validation (one per model) as lines, and
     a record's own run where there is one. ``validations``: one :class:`Validation` or several of
     the same scene (the direct ensemble of the first is drawn)."""
+    check_output_path(path, "path")
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if isinstance(validations, Result):
+        # one solve has no ensemble to draw against: its own histories (Figs. 7-9)
+        return plot_result(validations, path)
     validations = list(validations) if isinstance(validations, (list, tuple)) else [validations]
+    for i, v in enumerate(validations):
+        if not hasattr(v, "direct"):
+            raise TypeError(f"validations[{i}]: expected a powerbalance.Validation (pb.validate) or a Result, got {type(v).__name__}")
     first = validations[0]
     direct = first.direct
     if direct.work_history is None:

@@ -3,7 +3,8 @@ list of scenes, each lane's values made on demand (a grid of 10⁶ scenes is nev
 
 Each swept value is checked once, by building the base scene with it (the checks of
 :class:`~powerbalance.Scene`, with their messages); every field is checked element by element,
-so a grid of checked values holds only valid scenes.
+so a grid of checked values holds only valid scenes. A long axis (more than ``CHECK_EACH``
+values) is checked as an array: 10⁶ values in milliseconds, not an hour.
 """
 
 from __future__ import annotations
@@ -57,17 +58,53 @@ def _axis(field: str, values: Any, base: Scene) -> Axis:
     return Axis(field, arr)
 
 
+# An axis of up to this many values is checked value by value; a longer one as an array (below).
+CHECK_EACH = 64
+
+
+def _representatives(axis: Axis) -> tuple[np.ndarray, np.ndarray]:
+    """The values of ``axis`` that stand for all of it in the checks, and their indices: every
+    value of a short axis; of a long one its distinct values if few, else its smallest and largest
+    (element by element for a per-element axis). Every check of a Scene on one field is a bound
+    on each element (finite, positive, within a range), met by all values if met by these;
+    the band's ordering f_lo < f_hi, the one check that ties two elements, is made on every row."""
+    values = axis.values
+    if len(values) <= CHECK_EACH:
+        return values, np.arange(len(values))
+    distinct, first = np.unique(values, axis=0, return_index=True)
+    if len(distinct) <= CHECK_EACH:
+        return distinct, first
+    if axis.field == "band":
+        return values[[np.argmin(values[:, 0]), np.argmax(values[:, 1])]], np.array([np.argmin(values[:, 0]), np.argmax(values[:, 1])])
+    lo, hi = np.min(values, axis=0), np.max(values, axis=0)
+    where = np.array([np.argmin(values.reshape(len(values), -1).min(axis=1)), np.argmax(values.reshape(len(values), -1).max(axis=1))])
+    return np.stack([lo, hi]), where
+
+
 def _check(base: Scene, axes: Sequence[Axis]) -> None:
-    """Build the base scene with every swept value (each value's own checks and messages);
-    ValidityWarnings are gathered into one."""
+    """Build the base scene with every swept value (each value's own checks and messages), or,
+    for a long axis, check it as an array (finite everywhere; the band ordered on every row) and
+    build the scene with its representatives (:func:`_representatives`); ValidityWarnings are
+    gathered into one."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ValidityWarning)
         for axis in axes:
-            for i, value in enumerate(axis.values):
+            flat = axis.values.reshape(len(axis.values), -1)
+            bad = np.flatnonzero(~np.all(np.isfinite(flat), axis=1))
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(f"{axis.field}[{i}] of the sweep: {axis.field}: must be finite, got {axis.values[i].tolist()!r}")
+            if axis.field == "band":
+                bad = np.flatnonzero(~(flat[:, 0] < flat[:, 1]))
+                if bad.size:
+                    i = int(bad[0])
+                    raise ValueError(f"band[{i}] of the sweep: band: expected f_lo < f_hi, got {axis.values[i].tolist()!r}")
+            values, where = _representatives(axis)
+            for i, value in zip(where, values):
                 try:
                     base.replace(**{axis.field: value if axis.per_element else float(value)})
                 except ValueError as error:
-                    raise ValueError(f"{axis.field}[{i}] of the sweep: {error}") from None
+                    raise ValueError(f"{axis.field}[{int(i)}] of the sweep: {error}") from None
     said = sorted({str(w.message) for w in caught if issubclass(w.category, ValidityWarning)})
     if said:
         warnings.warn(f"{len(said)} swept value(s) lie outside the paper's ranges, e.g. {said[0]}", ValidityWarning,

@@ -30,6 +30,7 @@ from ._program import DOMAIN_TOLERANCE, config_of, widths_of
 from ._simulate import budget_for_cycles, state_size
 from ._sinks import MemorySink, ZarrSink, write_file
 from .._limits import check_memory
+from .._paths import check_output_path
 
 __all__ = ["sweep", "ORDERS", "PILOT_RTOL"]
 
@@ -173,8 +174,13 @@ def sweep(
         raise ValueError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
     if not (order in ORDERS or order in FIELD_DIMS):
         raise ValueError(f"order: expected 'auto', 'pilot', 'given' or a scene field, got {order!r}")
-    if output is not None and not str(output).endswith(OUTPUTS):
-        raise ValueError(f"output: expected a file name ending in {', '.join(OUTPUTS)}, got {output!r}")
+    if output is not None:
+        output = check_output_path(output, "output", OUTPUTS)
+        if output.endswith(".zarr"):
+            try:
+                import zarr  # noqa: F401
+            except ImportError:
+                raise ValueError(f"output: writing {output!r} needs the zarr package: pip install 'powerbalance[scale]'") from None
     if client is not None and not hasattr(client, "submit"):
         raise TypeError(f"client: expected a dask.distributed.Client, got {type(client).__name__}")
     if progress not in (None, True, False):
@@ -194,7 +200,17 @@ def sweep(
                 f"{' and a record' if one.record is not None else ''}; sweep takes white, stationary scenes "
                 "only (simulate and validate take the others)"
             )
+    if isinstance(scene, (str, bytes)):
+        raise TypeError(f"scene: expected a powerbalance.Scene or a list of them, got the string {scene!r} "
+                        f"(a preset by name: pb.sweep(pb.preset({scene!r}), ...))")
     lanes = lanes_of(scene, axes)
+    n_max = max(n for n, _ in lanes.groups())
+    if output is None or not output.endswith(".zarr"):
+        # what the returned Dataset holds: a value per pair and oscillator (three per oscillator,
+        # with the gradients) and a dozen per lane, at each saved time; twice over while it is built
+        per_result = 8.0 * (3 * n_max + 12 + len(gradients) * n_max) * (1 if n_save is None else n_save)
+        check_memory(2 * lanes.size * per_result, f"a sweep of {lanes.size} scenes held in memory",
+                     "write it to a Zarr store as it runs (output='grid.zarr') or sweep fewer values")
     t1s = _horizons(t1, lanes)
     if n_save is not None and np.ptp(t1s) > 0:
         raise ValueError("n_save: the histories need one t1 for every scene")

@@ -79,9 +79,12 @@ def _unit_factor(where: str, units: str) -> float:
 
 def _read_text(path: Path) -> str:
     try:
-        return path.read_text(encoding="utf-8-sig", errors="replace")
+        data = path.read_bytes()
     except OSError as e:
         raise ValueError(f"record file {str(path)!r}: {e.strerror}") from None
+    if b"\x00" in data[:4096]:
+        raise ValueError(f"record file {str(path)!r}: not a text file (it holds NUL bytes); a record is an .AT2 file or two columns of numbers")
+    return data.decode("utf-8-sig", errors="replace")
 
 
 _NPTS_DT = re.compile(r"NPTS\s*=\s*(\d+)\s*,?\s*DT\s*=\s*([-+0-9.EeDd]+)", re.IGNORECASE)
@@ -152,11 +155,13 @@ def read_two_column(path: str | Path, units: str) -> Record:
         raise ValueError(f"{where}: expected at least 2 rows of (time, acceleration), got {len(rows)}")
     t, a = np.asarray(rows).T
     steps = np.diff(t)
-    step = float(np.mean(steps))
-    bad = np.abs(steps - step) > 1e-6 * max(step, 1e-300)
-    if step <= 0 or bad.any():
+    typical = float(np.median(steps))  # a step that differs is measured against most steps, not a mean it has pulled
+    bad = ~(np.abs(steps - typical) <= 1e-6 * abs(typical)) | (steps <= 0)
+    if typical <= 0 or bad.any():
         i = int(np.argmax(bad)) if bad.any() else 0
-        raise ValueError(f"{where}: times must be uniformly spaced and increasing; step {i + 1} is {steps[i]!r} s, the mean {step!r} s")
+        raise ValueError(f"{where}: times must be uniformly spaced and increasing; step {i + 1} (from {float(t[i]):g} s to "
+                         f"{float(t[i + 1]):g} s) is {float(steps[i]):g} s where most steps are {typical:g} s")
+    step = float(np.mean(steps))
     return Record(a * factor, step, name=path.stem, source=path.name, path=str(path))
 
 
@@ -177,6 +182,11 @@ def arias_intensity(record: Record) -> np.ndarray:
     return math.pi / (2 * GRAVITY) * cumulative
 
 
+# The fewest samples a record's envelope is fitted to (three parameters, least squares on the
+# Husid curve: fewer leaves the fit undetermined or exactly interpolating).
+MIN_FIT_SAMPLES = 8
+
+
 def _fit_envelope(record: Record) -> RiseHoldDecay:
     """The rise–hold–decay envelope whose normalised ∫₀ᵗ e² matches the record's normalised Arias
     intensity (Husid curve) in least squares, started from the 5 %–95 % significant duration."""
@@ -184,6 +194,11 @@ def _fit_envelope(record: Record) -> RiseHoldDecay:
 
     t = record.times
     husid = arias_intensity(record)
+    if not husid[-1] > 0:
+        raise ValueError(f"record {record.name!r}: every sample is zero; a record with no motion has no envelope to fit")
+    if record.acceleration.size < MIN_FIT_SAMPLES:
+        raise ValueError(f"record {record.name!r}: {record.acceleration.size} samples are too few to fit its envelope "
+                         f"(three parameters); give at least {MIN_FIT_SAMPLES}")
     husid = husid / husid[-1]
     t5, t95 = np.interp([0.05, 0.95], husid, t)
 

@@ -24,6 +24,13 @@ that conditional alone costs as much as a Tsit5 step (measured: 1.5–1.9× the 
 the reference scene). Under ``vmap`` each lane keeps its own method (both stretches are then
 evaluated, and each lane takes its own).
 
+Two programs. Most scenes never stiffen (the reference never does), and Rodas5P's half is most
+of the compile (reference: tracing and XLA compile 9.7 s for both halves, 3.2 s for Tsit5's
+alone). :func:`auto_run` with ``explicit_only=True`` traces Tsit5's stretch alone and stops
+where the first switch would be; only a scene that got there (:func:`needs_implicit`) runs the
+program with both halves, from that carry. ``powerbalance.simulate`` and ``sweep`` do this; the
+steps, and so the answers, are those of :func:`solve_auto`'s one program.
+
 Measured on the reference scene against a plain Tsit5 solve of the same steps (same process,
 interleaved, minimum of 15): 1.36×, of which the stiffness probe is about a third and the rest
 the stretch bookkeeping; on a fuzz scene of 755 steps 1.11×. On stiff scenes it takes fewer

@@ -7,6 +7,7 @@ runs until its slowest lane is done, so the sweep puts lanes of alike cost in on
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Any
 
@@ -15,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from solvers.auto import needs_implicit
 from solvers import final_state_adaptive
 
 from ._program import DOMAIN_TOLERANCE, Config, bind, row_sparsity, solve_traced, trace_scene
@@ -31,8 +33,8 @@ STATUS = {
 }
 
 
-def _lane(values, widths, ts, rtol, atol, config: Config) -> dict[str, Any]:
-    model, out = solve_traced(values, widths, ts, rtol, atol, None, None, config)
+def _lane(values, widths, ts, rtol, atol, config: Config, carry=None) -> tuple[dict[str, Any], Any]:
+    model, out = solve_traced(values, widths, ts, rtol, atol, None, None, config, carry)
     ys = out.ys
     energy = model.energy(ys)
     balance = (
@@ -58,14 +60,42 @@ def _lane(values, widths, ts, rtol, atol, config: Config) -> dict[str, Any]:
         "stiff_steps": out.stats.get("num_stiff_steps", jnp.asarray(0)),
         "t_reached": out.t_reached,
         "status": status,
-    }
+    }, out.carry
 
 
 @functools.partial(jax.jit, static_argnames="config")
-def solve_chunk(values, widths, ts, rtol, atol, config: Config) -> dict[str, Any]:
+def solve_chunk(values, widths, ts, rtol, atol, config: Config, carry=None) -> tuple[dict[str, Any], Any]:
     """Every lane of ``values`` (scene fields, leading axis: lane) with its saved times ``ts``
-    (lane, T); one compile per Config and chunk size."""
-    return jax.vmap(lambda v, t: _lane(v, widths, t, rtol, atol, config))(values, ts)
+    (lane, T), and (``config.stage == "explicit"``) each lane's carry; ``carry``: the lanes'
+    carries for ``config.stage == "resume"``. One compile per Config and chunk size."""
+    if carry is None:
+        return jax.vmap(lambda v, t: _lane(v, widths, t, rtol, atol, config))(values, ts)
+    return jax.vmap(lambda v, t, c: _lane(v, widths, t, rtol, atol, config, c))(values, ts, carry)
+
+
+def _take(tree, rows: np.ndarray):
+    return jax.tree_util.tree_map(lambda a: a[rows], tree)
+
+
+def _solve(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndarray]:
+    """The chunk's outputs on the host. With the method "auto", as ``simulate``: Tsit5's stretch
+    for every lane in a program without Rodas5P, then only the lanes that stiffened, from where
+    they stopped, in a second program (the chunk's shape again: one compile), their outputs
+    replacing the first stage's. A sweep that never stiffens never compiles the implicit method."""
+    args = (np.float64(rtol), np.float64(atol))
+    if config.method != "auto":
+        out, _ = solve_chunk(values, widths, ts, *args, config=config)
+        return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+    out, carry = solve_chunk(values, widths, ts, *args, config=dataclasses.replace(config, stage="explicit"))
+    out = {k: np.array(v) for k, v in jax.device_get(out).items()}
+    stiff = np.flatnonzero(np.asarray(jax.device_get(needs_implicit(carry))))
+    if stiff.size:
+        rows = np.concatenate([stiff, np.full(len(ts) - stiff.size, stiff[-1])])  # padded: the chunk's own shape
+        again, _ = solve_chunk({k: v[rows] for k, v in values.items()}, widths, ts[rows], *args, carry=_take(carry, rows),
+                               config=dataclasses.replace(config, stage="resume"))
+        for k, v in jax.device_get(again).items():
+            out[k][stiff] = np.asarray(v)[: stiff.size]
+    return out
 
 
 def run_chunk(values: dict[str, np.ndarray], widths, ts: np.ndarray, rtol: float, atol: float, config: Config,
@@ -73,8 +103,7 @@ def run_chunk(values: dict[str, np.ndarray], widths, ts: np.ndarray, rtol: float
     """:func:`solve_chunk` on host arrays, back as NumPy arrays, failed lanes' values NaN; with
     ``gradients = (method, fields)`` also :func:`gradient_chunk`'s derivatives, as
     ``grad_<field>``. A plain function of plain arguments: what a Dask worker runs."""
-    out = jax.device_get(solve_chunk(values, widths, np.asarray(ts, float), np.float64(rtol), np.float64(atol), config=config))
-    out = {k: np.asarray(v) for k, v in out.items()}
+    out = _solve(values, widths, np.asarray(ts, float), rtol, atol, config)
     bad = out["status"] != 0
     if bad.any():
         for k in ("collision_work", "internal_work", "input_work", "energy", "balance_error"):

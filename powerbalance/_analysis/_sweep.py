@@ -214,7 +214,10 @@ def sweep(
     t1s = _horizons(t1, lanes)
     if n_save is not None and np.ptp(t1s) > 0:
         raise ValueError("n_save: the histories need one t1 for every scene")
-    chunk_size = int(min(chunk_size, lanes.size))
+    # Every chunk has chunk_size lanes, the last one and a sweep of fewer scenes padded with copies
+    # of their last lane: one compiled program per row length, model, solver and step budget,
+    # whatever the number of scenes (a sweep of 8 and one of 128 share it).
+    chunk_size = int(chunk_size)
     moments = isinstance(spec, MomentModel)
     per_lane = max(state_size(n, spec) for n, _ in lanes.groups()) * (2 if n_save is None else n_save)
     check_memory(8.0 * 3 * chunk_size * per_lane, f"chunks of {chunk_size} lanes", "lower chunk_size or n_save")

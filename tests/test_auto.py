@@ -98,6 +98,7 @@ def test_width_check_on_the_reference_is_flat():
     assert np.isnan(pb.simulate(pb.preset("reference"), 12.0, n_save=2).width_change)  # not pinned: not checked
 
 
+@pytest.mark.slow  # over 12 s on 2 cores: the default suite stays within 5 minutes
 def test_width_check_warns_on_a_width_dependent_row():
     """A fuzz row whose pinned phase makes the collision work width-dependent: −13 % at a tenth
     of the width (measured), above WIDTH_TOLERANCE, so the default run warns, at the caller's line."""

@@ -168,6 +168,7 @@ def test_one_oscillator_solve_is_the_free_oscillator():
     assert abs(float(r.balance_error[-1])) < 1e-13
 
 
+@pytest.mark.slow  # over 12 s on 2 cores: the default suite stays within 5 minutes
 def test_random_scenes_solve_with_energies_non_negative_and_books_closed():
     rng = np.random.default_rng(3)
     for _ in range(4):

@@ -16,6 +16,7 @@ def designed(objective):
     return pb.design(REF, 12.0, objective=objective)
 
 
+@pytest.mark.slow  # over 12 s on 2 cores: the default suite stays within 5 minutes
 def test_minimising_collision_work_finds_the_soft_lossless_corner():
     """The model's answer: the softest, least damped infill allowed (lower ε loss, eq. 43 and
     A.8): the largest per-pair collision work falls from 0.199 J to 0.0087 J."""
@@ -50,6 +51,7 @@ def test_design_errors_are_named():
         pb.design(REF, objective="nothing", max_steps=1, grid=False)
 
 
+@pytest.mark.slow  # 13 s on 2 cores: the default suite stays within 5 minutes
 def test_design_cli_prints_the_table(capsys):
     assert main(["design", "--steps", "3"]) == 0
     out = capsys.readouterr().out

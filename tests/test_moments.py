@@ -294,6 +294,7 @@ def test_the_jacobian_is_finite_at_rest_and_continuous():
     assert changes[1] < 0.2 * changes[0]  # Lipschitz: a tenth of the step, a tenth of the change
 
 
+@pytest.mark.slow  # over 12 s on 2 cores: the default suite stays within 5 minutes
 def test_vmap_over_scenes_matches_one_by_one():
     base = anonymous(_row(3))
     gaps = jnp.asarray([0.02, 0.05, 0.1])

@@ -58,6 +58,7 @@ def _worst_dip(case, **options):
 @pytest.mark.xfail(strict=True, reason="measured -1.84e-9 of the input on fuzz seed 4355 at the default rtol 1e-8: "
                    "the integration error of the step across a sharp collision onset (37 of 10^4 fuzz scenes "
                    "beyond 1e-12, benchmarks/results/robustness.csv)")
+@pytest.mark.slow  # 18 s on 2 cores: the default suite stays within 5 minutes
 def test_collision_work_never_dips_at_the_default_tolerance():
     assert _worst_dip(pb.random_case(4355)) >= -1e-12
 

@@ -90,6 +90,7 @@ def test_default_solver_accuracy():
     assert abs(_total(r) - exact) / exact < 1e-6
 
 
+@pytest.mark.slow  # over 12 s on 2 cores: the default suite stays within 5 minutes
 def test_failed_solve_raises_with_reason_and_place():
     with pytest.raises(pb.SolveError, match=r"maximum number of solver steps.*max_steps = 5\)"):
         pb.simulate(REF, 12.0, solver="tsit5", max_steps=5, n_save=2)

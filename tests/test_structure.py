@@ -56,7 +56,7 @@ def test_compressed_jacobian_reproduces_the_dense_one():
     np.testing.assert_allclose(np.asarray(lin.passive_block()), dense[np.ix_(sp.passive, sp.coupled)], rtol=1e-12, atol=1e-12 * np.abs(dense).max())
 
 
-@pytest.mark.parametrize("n", [5, 60])
+@pytest.mark.parametrize("n", [5, pytest.param(60, marks=pytest.mark.slow)])  # n = 60: 15 s
 def test_factorised_solve_matches_a_dense_solve(n):
     """(σI − J)x = r, dense inverse (n = 5) or banded LU (n = 60), with the accumulators' rows
     solved exactly: agrees with numpy's dense solve, and the residual is round-off."""

@@ -19,7 +19,9 @@ import numpy as np
 from solvers.auto import needs_implicit
 from solvers import final_state_adaptive
 
-from ._program import DOMAIN_TOLERANCE, Config, bind, row_sparsity, solve_traced, trace_scene
+from .._excitation._envelopes import Stationary
+from .._excitation._spectra import WhiteNoise
+from ._program import DOMAIN_TOLERANCE, Config, bind, row_sparsity, solve_scene, solve_traced, trace_scene
 
 __all__ = ["STATUS", "run_chunk", "solve_chunk", "gradient_chunk", "run_gradient_chunk"]
 
@@ -35,6 +37,11 @@ STATUS = {
 
 def _lane(values, widths, ts, rtol, atol, config: Config, carry=None) -> tuple[dict[str, Any], Any]:
     model, out = solve_traced(values, widths, ts, rtol, atol, None, None, config, carry)
+    return _outputs(model, out), out.carry
+
+
+def _outputs(model, out) -> dict[str, Any]:
+    """A lane's values from its bound model and :class:`Outcome`."""
     ys = out.ys
     energy = model.energy(ys)
     balance = (
@@ -60,7 +67,10 @@ def _lane(values, widths, ts, rtol, atol, config: Config, carry=None) -> tuple[d
         "stiff_steps": out.stats.get("num_stiff_steps", jnp.asarray(0)),
         "t_reached": out.t_reached,
         "status": status,
-    }, out.carry
+    }
+
+
+_outputs_compiled = jax.jit(_outputs)
 
 
 @functools.partial(jax.jit, static_argnames="config")
@@ -73,6 +83,11 @@ def solve_chunk(values, widths, ts, rtol, atol, config: Config, carry=None) -> t
     return jax.vmap(lambda v, t, c: _lane(v, widths, t, rtol, atol, config, c))(values, ts, carry)
 
 
+# The share of a chunk's lanes above which the lanes that stiffened resume together (the chunk's
+# vmapped program with both methods), below which one by one (simulate's program).
+RESUME_ONE_BY_ONE = 0.25
+
+
 def _take(tree, rows: np.ndarray):
     return jax.tree_util.tree_map(lambda a: a[rows], tree)
 
@@ -80,8 +95,8 @@ def _take(tree, rows: np.ndarray):
 def _solve(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndarray]:
     """The chunk's outputs on the host. With the method "auto", as ``simulate``: Tsit5's stretch
     for every lane in a program without Rodas5P, then only the lanes that stiffened, from where
-    they stopped, in a second program (the chunk's shape again: one compile), their outputs
-    replacing the first stage's. A sweep that never stiffens never compiles the implicit method."""
+    they stopped, their outputs replacing the first stage's: together in the chunk's vmapped
+    program with both methods where many did, else one by one in ``simulate``'s own. A sweep that never stiffens never compiles the implicit method."""
     args = (np.float64(rtol), np.float64(atol))
     if config.method != "auto":
         out, _ = solve_chunk(values, widths, ts, *args, config=config)
@@ -89,12 +104,22 @@ def _solve(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndarr
     out, carry = solve_chunk(values, widths, ts, *args, config=dataclasses.replace(config, stage="explicit"))
     out = {k: np.array(v) for k, v in jax.device_get(out).items()}
     stiff = np.flatnonzero(np.asarray(jax.device_get(needs_implicit(carry))))
-    if stiff.size:
+    resume = dataclasses.replace(config, stage="resume")
+    if stiff.size > RESUME_ONE_BY_ONE * len(ts):
         rows = np.concatenate([stiff, np.full(len(ts) - stiff.size, stiff[-1])])  # padded: the chunk's own shape
         again, _ = solve_chunk({k: v[rows] for k, v in values.items()}, widths, ts[rows], *args, carry=_take(carry, rows),
-                               config=dataclasses.replace(config, stage="resume"))
+                               config=resume)
         for k, v in jax.device_get(again).items():
             out[k][stiff] = np.asarray(v)[: stiff.size]
+    else:
+        # a few lanes: one by one through the compiled solve of `simulate` (the same program, so
+        # a sweep and a simulate of the same row length compile it once between them)
+        excitation = {"spectrum": WhiteNoise(), "envelope": Stationary()}
+        for i in stiff:
+            lane = {**{k: v[i] for k, v in values.items()}, **excitation}
+            model, one = solve_scene(lane, widths, ts[i], *args, None, None, carry=_take(carry, i), config=resume)
+            for k, v in jax.device_get(_outputs_compiled(model, one)).items():
+                out[k][i] = np.asarray(v)
     return out
 
 

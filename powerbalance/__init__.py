@@ -68,6 +68,7 @@ _PUBLIC = {
     "plot_result": ("._plot", "plot_result"),
     "plot_sweep": ("._plot", "plot_sweep"),
     "plot_validation": ("._plot", "plot_validation"),
+    "plot_separation": ("._plot", "plot_separation"),
     "PaperScheme": ("solvers", "PaperScheme"),
     "SolveError": ("solvers", "SolveError"),
     "CloughPenzien": ("._excitation", "CloughPenzien"),
@@ -87,6 +88,13 @@ _PUBLIC = {
     "record_excitation": ("._excitation", "record_excitation"),
     "resonant_input_power": ("._excitation", "resonant_input_power"),
     "stationary_input_power": ("._excitation", "stationary_input_power"),
+    "Pounding": ("._analysis._pounding", "Pounding"),
+    "Separation": ("._analysis._pounding", "Separation"),
+    "pounding_probability": ("._analysis._pounding", "pounding_probability"),
+    "separation": ("._analysis._pounding", "separation"),
+    "RelativeMotion": ("._excitation._response", "RelativeMotion"),
+    "relative_motion": ("._excitation._response", "relative_motion"),
+    "crossing": ("._relations._crossing", None),
 }
 
 __all__ = sorted(_PUBLIC)

@@ -1,4 +1,4 @@
-"""Command line: ``powerbalance run``, ``sweep``, ``sensitivity``, ``design``, ``validate`` and ``presets``."""
+"""Command line: ``powerbalance run``, ``sweep``, ``sensitivity``, ``design``, ``validate``, ``separation`` and ``presets``."""
 
 from __future__ import annotations
 
@@ -79,6 +79,14 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--plot", metavar="FILE.png", help="collision work per pair, direct against the model")
     val.add_argument("--plot-history", metavar="FILE.png",
                      help="energies and work against time, the model against the ensemble's mean and band (modulated or recorded motion)")
+    sep = sub.add_parser("separation", help="the probability of pounding, and the gap that keeps it below a target")
+    sep.add_argument("scene", nargs="?", help="scene TOML file")
+    sep.add_argument("--preset", help="a built-in scene (default: reference)")
+    sep.add_argument("--t1", type=float, default=60.0, help="duration in s (default 60)")
+    sep.add_argument("--probability", type=float, default=0.1, help="target probability of at least one contact by t1 (default 0.1)")
+    sep.add_argument("--rule", default="vanmarcke", choices=["vanmarcke", "poisson"], help="first-passage rule (default vanmarcke)")
+    sep.add_argument("--json", action="store_true", help="print one JSON object")
+    sep.add_argument("--plot", metavar="FILE.png", help="pounding probability of each pair against its gap, the required gap and the rules marked")
     sub.add_parser("presets", help="list the built-in scenes")
     for command in sub.choices.values():
         command.add_argument("--no-cache", action="store_true",
@@ -370,6 +378,38 @@ def _design(args) -> int:
     return 0
 
 
+def _separation(args) -> int:
+    from ._analysis._pounding import pounding_probability, separation
+
+    scene = _scene(args)
+    if args.plot:
+        check_output_path(args.plot, "--plot")
+    sep = separation(scene, args.t1, args.probability, rule=args.rule)
+    now = pounding_probability(scene, args.t1, rule=args.rule)
+    if args.json:
+        out = sep.to_dict()
+        out["gap"] = [float(g) for g in scene.gap]
+        out["probability_at_gap"] = now.final.tolist()
+        out["mean_contacts_at_gap"] = now.mean_contacts[-1].tolist()
+        print(json.dumps(out))
+    else:
+        print(f"scene {scene.name}  t1 = {args.t1:g} s  target probability {args.probability:g}  rule {args.rule}\n")
+        print(f"{'pair':>6} {'gap (m)':>9} {'P(contact)':>11} {'mean contacts':>14}")
+        for r in range(scene.n - 1):
+            print(f"{f'{r + 1}-{r + 2}':>6} {float(scene.gap[r]):>9.4g} {now.final[r]:>11.3f} {now.mean_contacts[-1, r]:>14.3g}")
+        print()
+        print(sep.table())
+        print("\nrequired gap: P(at least one contact by t1) = the target, from the contact-free relative motion; "
+              "ABS, SRSS, double difference: from each building's peak at the same probability")
+    if args.plot:
+        from ._plot import plot_separation
+
+        plot_separation(scene, args.t1, sep, args.plot)
+        if not args.json:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
 def _validate(args) -> int:
     from ._analysis._validate import validate
 
@@ -453,6 +493,8 @@ def main(argv: list[str] | None = None) -> int:
                 return _design(args)
             if command == "validate":
                 return _validate(args)
+            if command == "separation":
+                return _separation(args)
             return _run(args)
     except Exception as e:  # one clear line, non-zero exit
         from solvers import SolveError

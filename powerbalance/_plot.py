@@ -9,7 +9,7 @@ import numpy as np
 from ._paths import check_output_path
 from ._result import Result
 
-__all__ = ["plot_history", "plot_result", "plot_sweep", "plot_validation"]
+__all__ = ["plot_history", "plot_result", "plot_separation", "plot_sweep", "plot_validation"]
 
 
 def plot_result(result: Result, path: str | Path) -> Path:
@@ -208,6 +208,40 @@ def plot_history(validations, path: str | Path) -> Path:
     axes[0].set_title(f"{first.scene.name}: {first.scene.spectrum.name} spectrum, {first.scene.envelope.name} envelope")
     axes[0].legend(fontsize=7, loc="best")
     axes[-1].set_xlabel("time (s)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_separation(scene, t1: float, separation, path: str | Path, gaps=None) -> Path:
+    """The pounding probability by ``t1`` of each pair against its own gap (the others held), with
+    the target, the required gap and the ABS, SRSS and double-difference gaps of ``separation``
+    (:func:`powerbalance.separation`) marked: what a designer reads to choose a separation."""
+    check_output_path(path, "path")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._analysis._pounding import probability_against_gap
+
+    p = scene.n - 1
+    top = 1.3 * float(np.max(np.concatenate([separation.abs_rule, separation.required_gap])))
+    gaps = np.linspace(0.02 * top, top, 40) if gaps is None else np.asarray(gaps, float)
+    curves = probability_against_gap(scene, t1, gaps, rule=separation.rule)
+    fig, axes = plt.subplots(1, p, figsize=(3.3 * p + 0.6, 3.4), sharey=True, constrained_layout=True, squeeze=False)
+    for r, ax in enumerate(axes[0]):
+        ax.plot(gaps, curves[:, r], color="k", lw=2, label="P(contact by t1)")
+        ax.axhline(separation.probability, color="0.6", lw=1, ls=":")
+        marks = (("required", separation.required_gap, "C3"), ("ABS", separation.abs_rule, "C0"),
+                 ("SRSS", separation.srss_rule, "C1"), ("double diff.", separation.double_difference_rule, "C2"))
+        for label, values, color in marks:
+            ax.axvline(values[r], color=color, lw=1.5, label=f"{label} {values[r]:.3g} m")
+        ax.set_title(f"pair {r + 1}-{r + 2}")
+        ax.set_xlabel("gap (m)")
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel(f"P(at least one contact by {t1:g} s)")
+    fig.suptitle(f"{scene.name}: separation for P = {separation.probability:g} ({separation.rule})", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)

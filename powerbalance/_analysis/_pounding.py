@@ -1,0 +1,254 @@
+"""Will the buildings pound, and what gap avoids it? The probability that each pair touches at
+least once by t1, from the contact-free relative motion (``docs/model.md`` § 13), the gap at
+which that probability equals a target, and the code rules (ABS, SRSS, double difference)
+computed from the same statistics."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._excitation._envelopes import Stationary
+from .._excitation._response import RelativeMotion, amplitudes, relative_motion
+from .._relations._crossing import FIRST_PASSAGE_RULES, first_passage_hazard, upcrossing_rate
+from .._scene import Scene
+
+__all__ = ["Pounding", "Separation", "pounding_probability", "probability_against_gap", "separation", "TIME_STEP"]
+
+# The time step (s) of the hazard's integral ∫h dt (trapezoidal); the motion's moments are exact
+# at each step (closed form, or exact steps of the envelope).
+TIME_STEP = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class Pounding:
+    """The pounding probability of each pair by each time of ``ts``: ``probability`` (T, n−1),
+    at least one contact of pair r by t; ``mean_contacts`` (T, n−1), the mean number of
+    up-crossings of the gap by the contact-free relative motion (the mean number of contacts
+    while they are rare); ``rule`` the first-passage rule; ``motion`` the moments it used."""
+
+    scene: Scene
+    ts: np.ndarray
+    probability: np.ndarray
+    mean_contacts: np.ndarray
+    rule: str
+    motion: RelativeMotion
+
+    @property
+    def final(self) -> np.ndarray:
+        """The probability by t1 of each pair."""
+        return self.probability[-1]
+
+
+def _check(scene, t1, rule):
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
+    if isinstance(t1, bool) or not isinstance(t1, (int, float, np.integer, np.floating)):
+        raise TypeError(f"t1: expected a number of seconds, got {type(t1).__name__} {t1!r}")
+    if not (np.isfinite(t1) and t1 > 0):
+        raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
+    if rule not in FIRST_PASSAGE_RULES:
+        raise ValueError(f"rule: expected one of {', '.join(FIRST_PASSAGE_RULES)}, got {rule!r}")
+    if scene.n < 2:
+        raise ValueError(f"scene: a row of n = {scene.n} has no pair to pound")
+    if np.any(np.asarray(scene.loss_factor) <= 0):
+        raise ValueError("loss_factor: the contact-free response needs every oscillator damped, got "
+                         f"{np.asarray(scene.loss_factor).tolist()!r}")
+
+
+def _times(t1: float) -> np.ndarray:
+    steps = max(8, int(np.ceil(t1 / TIME_STEP)))
+    return np.linspace(0.0, float(t1), steps + 1)
+
+
+@functools.partial(jax.jit, static_argnames=("t1", "rule"))
+def _probability(scene, t1, rule):
+    ts = _times(t1)  # concrete: the moments are stepped exactly on them
+    motion = relative_motion(scene, ts)
+    ts = jnp.asarray(ts)
+    level = scene.gap[None, :]
+    hazard = first_passage_hazard(level, motion.relative_variance, motion.relative_velocity_variance,
+                                  motion.relative_displacement_velocity, motion.relative_moment1, rule)
+    rate = upcrossing_rate(level, motion.relative_variance, motion.relative_velocity_variance,
+                           motion.relative_displacement_velocity)
+    dt = jnp.diff(ts)[:, None]
+    cumulative = lambda h: jnp.concatenate([jnp.zeros((1, h.shape[1])), jnp.cumsum(0.5 * (h[1:] + h[:-1]) * dt, 0)])
+    return -jnp.expm1(-cumulative(hazard)), cumulative(rate), motion
+
+
+def pounding_probability(scene: Scene, t1: float, *, rule: str = "vanmarcke") -> Pounding:
+    """The probability that each pair of ``scene`` touches at least once by ``t1`` (s), from the
+    contact-free relative motion δᵣ = uᵣ − uᵣ₊₁ from rest (its variances under the scene's
+    spectrum, envelope and travelling wave, exact) and a first-passage ``rule`` over the gap
+    Δᵣ: ``"vanmarcke"`` (default: crossings of a narrow-band motion come in clumps) or
+    ``"poisson"`` (independent crossings); ``docs/model.md`` § 13 gives both and which the direct
+    simulation supports. A recorded motion enters through its fitted spectrum and envelope (the
+    ensemble it stands for)."""
+    _check(scene, t1, rule)
+    probability, mean, motion = _probability(scene, float(t1), rule)
+    return Pounding(scene, _times(float(t1)), np.asarray(probability), np.asarray(mean), rule, motion)
+
+
+@dataclasses.dataclass(frozen=True)
+class Separation:
+    """Per pair (n−1,): ``required_gap``, the gap at which the pounding probability by t1 equals
+    ``probability``; beside it the code rules from the peak displacements ``peak`` (n,) (the
+    level each oscillator's own displacement exceeds with that probability by t1, the same
+    first-passage rule) and the correlation ``correlation`` of neighbours at t1: ``abs_rule``
+    uᵣ + uᵣ₊₁, ``srss_rule`` √(uᵣ² + uᵣ₊₁²), ``double_difference_rule``
+    √(uᵣ² + uᵣ₊₁² − 2ρuᵣuᵣ₊₁)."""
+
+    scene: Scene
+    t1: float
+    probability: float
+    rule: str
+    required_gap: np.ndarray
+    peak: np.ndarray
+    correlation: np.ndarray
+    abs_rule: np.ndarray
+    srss_rule: np.ndarray
+    double_difference_rule: np.ndarray
+
+    def table(self) -> str:
+        lines = [f"{'pair':>6} {'required gap (m)':>17} {'ABS':>10} {'SRSS':>10} {'double diff.':>13} {'rho':>7}"]
+        for r in range(len(self.required_gap)):
+            lines.append(f"{f'{r + 1}-{r + 2}':>6} {self.required_gap[r]:>17.4g} {self.abs_rule[r]:>10.4g} "
+                         f"{self.srss_rule[r]:>10.4g} {self.double_difference_rule[r]:>13.4g} {self.correlation[r]:>7.3f}")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return {
+            "scene": self.scene.name, "t1": self.t1, "probability": self.probability, "rule": self.rule,
+            "required_gap": self.required_gap.tolist(), "peak": self.peak.tolist(), "correlation": self.correlation.tolist(),
+            "abs": self.abs_rule.tolist(), "srss": self.srss_rule.tolist(), "double_difference": self.double_difference_rule.tolist(),
+        }
+
+
+def _survival_log(level, var, vvar, dv, m1, ts, rule):
+    """−log P(no up-crossing of ``level`` by t1) = ∫h dt, per column."""
+    h = first_passage_hazard(level, var, vvar, dv, m1, rule)
+    return jnp.sum(0.5 * (h[1:] + h[:-1]) * jnp.diff(ts)[:, None], 0)
+
+
+def _root(excess, hi, iterations):
+    """The root of ``excess`` (positive near 0, negative at ``hi``) by the Illinois method (regula
+    falsi that halves the weight of an end kept twice), on x = level², where log ∫h dt is nearly
+    linear; vectorised over the leading axis of ``hi``."""
+    x_lo, x_hi = (1e-5 * hi) ** 2, hi**2  # not 0: Vanmarcke's hazard is 0/0 there
+    f_lo, f_hi = excess(jnp.sqrt(x_lo)), excess(hi)
+
+    def body(_, state):
+        x_lo, f_lo, x_hi, f_hi, side = state
+        x = jnp.clip((x_lo * f_hi - x_hi * f_lo) / (f_hi - f_lo), x_lo, x_hi)
+        f = excess(jnp.sqrt(x))
+        low = f > 0  # the root lies above x
+        f_hi = jnp.where(low & (side > 0), 0.5 * f_hi, f_hi)
+        f_lo = jnp.where(~low & (side < 0), 0.5 * f_lo, f_lo)
+        x_lo, f_lo = jnp.where(low, x, x_lo), jnp.where(low, f, f_lo)
+        x_hi, f_hi = jnp.where(low, x_hi, x), jnp.where(low, f_hi, f)
+        return x_lo, f_lo, x_hi, f_hi, jnp.where(low, 1, -1)
+
+    x_lo, f_lo, x_hi, f_hi, _ = jax.lax.fori_loop(0, iterations, body, (x_lo, f_lo, x_hi, f_hi, jnp.zeros(hi.shape, int)))
+    return jnp.sqrt(jnp.where(jnp.abs(f_lo) < jnp.abs(f_hi), x_lo, x_hi))
+
+
+# Illinois iterations of the level searches (each: one evaluation of the hazard's integral).
+ROOT_ITERATIONS = 16
+
+
+def _log_excess(level, var, vvar, dv, m1, ts, rule, target):
+    """log ∫h dt − log target (per column): positive below the level sought."""
+    return jnp.log(jnp.maximum(_survival_log(level, var, vvar, dv, m1, ts, rule), 1e-300)) - jnp.log(target)
+
+
+@functools.partial(jax.jit, static_argnames=("t1", "rule"))
+def _separation(scene, t1, target, rule):
+    """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
+    other gaps held) and each oscillator's peak, by the Illinois method."""
+    n = scene.n
+    ts_np = _times(t1)
+    ts = jnp.asarray(ts_np)
+    base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
+    motion = relative_motion(scene, ts_np)
+    scale = jnp.sqrt(jnp.max(motion.displacement_variance, 0))
+    peak = _root(lambda b: _log_excess(b[None, :], motion.displacement_variance, motion.velocity_variance,
+                                       motion.displacement_velocity, motion.moment1, ts, rule, target),
+                 40.0 * scale, ROOT_ITERATIONS)
+    stationary = isinstance(scene.envelope, Stationary)
+    if stationary:  # the delay is a phase on the node amplitudes: computed once, at zero delay
+        w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n))
+        disp, vel = jnp.moveaxis(disp, -1, 0), jnp.moveaxis(vel, -1, 0)  # (n, T, W): a pair's columns contiguous
+
+    def pair(r):
+        # ∫h dt of δᵣ over the level Δ, the delay across the pair Δ/c
+        def excess(gap):
+            gap = gap[0]
+            if stationary:
+                turn = jnp.exp(-1j * w * gap / scene.wave_speed)[None, :]
+                rd, rv = disp[r] - disp[r + 1] * turn, vel[r] - vel[r + 1] * turn
+                var = jnp.sum(weights * jnp.abs(rd) ** 2, 1)[:, None]
+                vvar = jnp.sum(weights * jnp.abs(rv) ** 2, 1)[:, None]
+                dv = jnp.sum(weights * jnp.real(rd * jnp.conj(rv)), 1)[:, None]
+                m1 = jnp.sum(weights * w * jnp.abs(rd) ** 2, 1)[:, None]
+            else:
+                delays = base.at[r + 1].set(base[r] + gap / scene.wave_speed)
+                m = relative_motion(_pair_scene(scene, r), ts_np, delays[r : r + 2])
+                var, vvar, dv, m1 = m.relative_variance, m.relative_velocity_variance, m.relative_displacement_velocity, m.relative_moment1
+            return _log_excess(jnp.reshape(gap, (1, 1)), var, vvar, dv, m1, ts, rule, target)
+
+        hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))
+        return _root(excess, jnp.reshape(hi, (1,)), ROOT_ITERATIONS)[0]
+
+    required = jnp.stack([pair(r) for r in range(n - 1)])
+    return required, peak, motion.correlation[-1]
+
+
+def _pair_scene(scene: Scene, r: int) -> Scene:
+    """Oscillators r and r + 1 of ``scene`` as a row of two (traced values kept)."""
+    return Scene(
+        mass=scene.mass[r : r + 2], stiffness=scene.stiffness[r : r + 2], loss_factor=scene.loss_factor[r : r + 2],
+        gap=scene.gap[r : r + 1], contact_stiffness=scene.contact_stiffness[r : r + 1],
+        contact_loss_factor=scene.contact_loss_factor[r : r + 1], psd=scene.psd, band=scene.band, wave_speed=scene.wave_speed,
+        spectrum=scene.spectrum, envelope=scene.envelope, n=2,
+    )
+
+
+def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str = "vanmarcke") -> Separation:
+    """Per pair, the gap at which the probability of at least one contact by ``t1`` equals
+    ``probability`` (its own gap varied, which moves the level and the wave's delay across it),
+    and beside it ABS, SRSS and the double-difference rule from the peak displacements of the
+    same probability (:class:`Separation`)."""
+    _check(scene, t1, rule)
+    if isinstance(probability, bool) or not isinstance(probability, (int, float, np.floating)) or not 0 < probability < 1:
+        raise ValueError(f"probability: must be in (0, 1), got {probability!r}")
+    target = -np.log1p(-float(probability))
+    required, peak, rho = (np.asarray(x) for x in _separation(scene, float(t1), target, rule))
+    u1, u2 = peak[:-1], peak[1:]
+    return Separation(
+        scene, float(t1), float(probability), rule, required, peak, rho, u1 + u2, np.sqrt(u1**2 + u2**2),
+        np.sqrt(np.maximum(u1**2 + u2**2 - 2 * rho * u1 * u2, 0.0)),
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("t1", "rule"))
+def _against_gap(scene, t1, gaps, rule):
+    def one(r, g):
+        moved = eqx.tree_at(lambda s: s.gap, scene, scene.gap.at[r].set(g))
+        return _probability(moved, t1, rule)[0][-1, r]
+
+    return jnp.stack([jax.vmap(lambda g: one(r, g))(gaps) for r in range(scene.n - 1)], -1)
+
+
+def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "vanmarcke") -> np.ndarray:
+    """P(at least one contact by ``t1``) of each pair (columns) at each of ``gaps`` (rows, m),
+    that pair's gap set to the value and the others held (vmapped: one compiled program)."""
+    _check(scene, t1, rule)
+    gaps = np.asarray(gaps, dtype=float)
+    if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
+        raise ValueError(f"gaps: expected positive finite gaps, got {gaps.tolist()!r}")
+    return np.asarray(_against_gap(scene, float(t1), jnp.asarray(gaps), rule))

@@ -1,0 +1,229 @@
+"""The contact-free response of the row from rest: the second moments of every oscillator's
+displacement and velocity, and of each pair's relative displacement, at any time, under the
+scene's spectrum, envelope and travelling wave (``docs/model.md`` § 13).
+
+Oscillator r, alone on its base, driven by the base acceleration aᵣ(t) = e(t − τᵣ) x(t − τᵣ)
+(x stationary with one-sided PSD G(f), e the envelope, τᵣ the wave's delay), from rest:
+
+    üᵣ + 2ζᵣωᵣu̇ᵣ + ωᵣ²uᵣ = −aᵣ(t).
+
+Written as x = Σⱼ Aⱼ cos(ωⱼt + φⱼ) with independent phases (A²ⱼ/2 = G(fⱼ)Δf), the response is
+uᵣ = Σⱼ Aⱼ Re[zᵣ(ωⱼ, t) e^{iφⱼ}], zᵣ the response to the complex forcing e(t − τᵣ)e^{iω(t − τᵣ)},
+so that
+
+    E[uᵣ uₛ](t) = ∫ G(f) Re[zᵣ(ω, t) z̄ₛ(ω, t)] df,   E[u̇ᵣ u̇ₛ](t) = ∫ G(f) Re[żᵣ ż̄ₛ] df,
+
+exactly (Priestley's evolutionary spectrum), by the quadrature of :func:`spectral_nodes`. With
+zᵣ = Yᵣ e^{iωt}, Yᵣ obeys Ÿ + (2ζωᵣ + 2iω)Ẏ + (ωᵣ² − ω² + 2iζωᵣω)Y = −e(t − τᵣ)e^{−iωτᵣ}: constant
+coefficients, forced by the envelope alone. Under a stationary envelope the forcing is constant
+from t = 0 and Y(t) = A⁻¹(e^{At} − I)b in closed form; under any other it is stepped exactly for
+an envelope linear over each step (first-order hold; the step resolves the envelope, not the
+oscillation, which the substitution took out). The moments at t are the evolutionary spectral
+moments λₖ(t) = ∫ ωᵏ G |Y|² df of each displacement; Vanmarcke's bandwidth uses λ₀, λ₁, λ₂.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._relations import _oscillator as osc
+from ._envelopes import Stationary
+from ._stationary import QUADRATURE, resonance_breaks, spectral_nodes
+
+__all__ = ["RelativeMotion", "amplitudes", "relative_motion", "ENVELOPE_STEP"]
+
+# The step (s) over which a non-stationary envelope is taken as linear (first-order hold).
+ENVELOPE_STEP = 0.02
+
+
+class RelativeMotion(eqx.Module):
+    """Second moments of the contact-free row at the times ``ts`` (T,): per oscillator (T, n)
+    ``displacement_variance`` σᵤ², ``velocity_variance`` σᵥ², ``displacement_velocity``
+    E[u u̇], ``moment1`` λ₁ of u; per pair r (T, n−1) the same of the relative displacement
+    δᵣ = uᵣ − uᵣ₊₁ (``relative_*``) and ``correlation``, the correlation coefficient of uᵣ and
+    uᵣ₊₁."""
+
+    ts: Float[Array, " T"]
+    displacement_variance: Float[Array, "T n"]
+    velocity_variance: Float[Array, "T n"]
+    displacement_velocity: Float[Array, "T n"]
+    moment1: Float[Array, "T n"]
+    relative_variance: Float[Array, "T p"]
+    relative_velocity_variance: Float[Array, "T p"]
+    relative_displacement_velocity: Float[Array, "T p"]
+    relative_moment1: Float[Array, "T p"]
+    correlation: Float[Array, "T p"]
+
+
+def _nodes(scene, omega, zeta):
+    peaks = jax.vmap(lambda w, z: resonance_breaks(w, z, QUADRATURE["PEAK_LEVELS"]))(omega, zeta).ravel()
+    return spectral_nodes(scene, peaks)
+
+
+def _system(omega_r, zeta_r, w):
+    """The 2×2 matrix A of (Y, Ẏ) for every node and oscillator (W, n, 2, 2), complex."""
+    kappa = omega_r**2 - w**2 + 2j * zeta_r * omega_r * w
+    beta = 2 * zeta_r * omega_r + 2j * w
+    zero, one = jnp.zeros_like(kappa), jnp.ones_like(kappa)
+    return jnp.stack([jnp.stack([zero, one], -1), jnp.stack([-kappa, -beta], -1)], -2), kappa, beta
+
+
+def _expm(a, mu1, mu2, h):
+    """e^{Ah} of a 2×2 A with distinct eigenvalues μ₁, μ₂ (Sylvester)."""
+    eye = jnp.eye(2, dtype=a.dtype)
+    e1, e2 = jnp.exp(mu1 * h)[..., None, None], jnp.exp(mu2 * h)[..., None, None]
+    m1, m2 = mu1[..., None, None], mu2[..., None, None]
+    return (e1 * (a - m2 * eye) - e2 * (a - m1 * eye)) / (m1 - m2)
+
+
+def _matvec(m, v):
+    """m v for 2×2 blocks m (..., 2, 2) and v (..., 2), written out (a batched complex einsum
+    is several times slower on the CPU)."""
+    return jnp.stack([m[..., 0, 0] * v[..., 0] + m[..., 0, 1] * v[..., 1], m[..., 1, 0] * v[..., 0] + m[..., 1, 1] * v[..., 1]], -1)
+
+
+def _solve2(a, v):
+    """A⁻¹v for 2×2 A (..., 2, 2) and v (..., 2)."""
+    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    x0 = (a[..., 1, 1] * v[..., 0] - a[..., 0, 1] * v[..., 1]) / det
+    x1 = (-a[..., 1, 0] * v[..., 0] + a[..., 0, 0] * v[..., 1]) / det
+    return jnp.stack([x0, x1], -1)
+
+
+def _moments(scene, y, w, weights):
+    """The moments at one time from the node amplitudes y (W, n, 2): (Y, Ẏ) per node, oscillator."""
+    disp = y[..., 0]
+    vel = y[..., 1] + 1j * w[:, None] * disp
+    wt = weights[:, None]
+    var = jnp.sum(wt * jnp.abs(disp) ** 2, 0)
+    vvar = jnp.sum(wt * jnp.abs(vel) ** 2, 0)
+    dv = jnp.sum(wt * jnp.real(disp * jnp.conj(vel)), 0)
+    m1 = jnp.sum(wt * w[:, None] * jnp.abs(disp) ** 2, 0)
+    rd, rv = disp[:, :-1] - disp[:, 1:], vel[:, :-1] - vel[:, 1:]
+    rvar = jnp.sum(wt * jnp.abs(rd) ** 2, 0)
+    rvvar = jnp.sum(wt * jnp.abs(rv) ** 2, 0)
+    rdv = jnp.sum(wt * jnp.real(rd * jnp.conj(rv)), 0)
+    rm1 = jnp.sum(wt * w[:, None] * jnp.abs(rd) ** 2, 0)
+    cross = jnp.sum(wt * jnp.real(disp[:, :-1] * jnp.conj(disp[:, 1:])), 0)
+    corr = jnp.where(var[:-1] * var[1:] > 0, cross / jnp.sqrt(jnp.maximum(var[:-1] * var[1:], 1e-300)), 0.0)
+    return var, vvar, dv, m1, rvar, rvvar, rdv, rm1, corr
+
+
+def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None):
+    """(ω nodes (W,), weights (W,), Y (T, W, n), V (T, W, n)): the node amplitudes of every
+    oscillator's displacement and velocity at ``ts`` under a stationary envelope (closed form),
+    so that E[uᵣuₛ] = Σ weights·Re(Yᵣ Ȳₛ). With zero ``delays``, a delay τᵣ is the factor
+    e^{−iωτᵣ} on oscillator r's column: what a search over a gap (which moves the delay across
+    it) evaluates without solving again."""
+    if not isinstance(scene.envelope, Stationary):
+        raise ValueError("amplitudes: the closed form is for a stationary envelope")
+    uniform = _uniform(ts)
+    dt = float(np.asarray(ts)[1] - np.asarray(ts)[0]) if uniform else None
+    ts = jnp.asarray(ts, dtype=float)
+    if delays is None:
+        delays = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
+    omega = osc.natural_frequency(scene.mass, scene.stiffness)
+    rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass
+    zeta = 0.5 * rate / omega
+    w, weights = _nodes(scene, omega, zeta)
+    a, kappa, beta = _system(omega[None, :], zeta[None, :], w[:, None])
+    root = 1j * omega * jnp.sqrt(1 - zeta**2)
+    mu1 = (-zeta * omega)[None, :] - 1j * w[:, None] + root[None, :]
+    mu2 = (-zeta * omega)[None, :] - 1j * w[:, None] - root[None, :]
+    b = jnp.stack([jnp.zeros(kappa.shape, complex), -jnp.exp(-1j * w[:, None] * delays[None, :])], -1)
+
+    split = lambda y: (y[..., 0], y[..., 1] + 1j * w[:, None] * y[..., 0])
+    if uniform:  # exact steps of dt: Y ← ΦY + A⁻¹(Φ − I)b
+        phi = _expm(a, mu1, mu2, dt)
+        g0 = _solve2(a, _matvec(phi - jnp.eye(2, dtype=complex), b))
+        step = lambda y, _: (_matvec(phi, y) + g0, split(_matvec(phi, y) + g0))
+        y0 = jnp.zeros(b.shape, complex)
+        _, (disp, vel) = jax.lax.scan(step, y0, None, length=ts.shape[0] - 1)
+        zero = jnp.zeros((1,) + b.shape[:-1], complex)
+        return w, weights, jnp.concatenate([zero, disp]), jnp.concatenate([zero, vel])
+
+    def at(t):
+        return split(_solve2(a, _matvec(_expm(a, mu1, mu2, t), b) - b))
+
+    disp, vel = jax.lax.map(at, ts, batch_size=16)
+    return w, weights, disp, vel
+
+
+def relative_motion(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None) -> RelativeMotion:
+    """The contact-free second moments of ``scene``'s row at the times ``ts`` (increasing, from
+    0), from rest (module docstring). ``delays``: the wave's delay τᵣ at each base (default
+    xᵣ/c with xᵣ the cumulative gaps, as the direct simulation). Traceable and differentiable."""
+    uniform = _uniform(ts)
+    ts_np = np.asarray(ts, float) if uniform else None
+    ts = jnp.asarray(ts, dtype=float)
+    if delays is None:
+        delays = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
+    omega = osc.natural_frequency(scene.mass, scene.stiffness)
+    rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass
+    zeta = 0.5 * rate / omega
+    w, weights = _nodes(scene, omega, zeta)
+    a, kappa, beta = _system(omega[None, :], zeta[None, :], w[:, None])
+    root = 1j * omega * jnp.sqrt(1 - zeta**2)
+    mu1 = (-zeta * omega)[None, :] - 1j * w[:, None] + root[None, :]
+    mu2 = (-zeta * omega)[None, :] - 1j * w[:, None] - root[None, :]
+    b = jnp.stack([jnp.zeros(kappa.shape, complex), -jnp.exp(-1j * w[:, None] * delays[None, :])], -1)  # (W, n, 2)
+
+    if isinstance(scene.envelope, Stationary) and not uniform:
+        # forcing constant from t = 0: Y(t) = A⁻¹(e^{At} − I) b
+        def at(t):
+            phi = _expm(a, mu1, mu2, t)
+            y = _solve2(a, _matvec(phi, b) - b)
+            return _moments(scene, y, w, weights)
+
+        out = jax.lax.map(at, ts, batch_size=16)
+    else:  # evenly spaced times: exact steps (a constant envelope is linear over any step)
+        if not uniform:
+            raise ValueError("ts: a non-stationary envelope is stepped on evenly spaced (concrete) times from 0")
+        out = _stepped(scene, ts_np, a, mu1, mu2, b, delays, w, weights)
+    return RelativeMotion(ts, *out)
+
+
+def _uniform(ts) -> bool:
+    """Whether ``ts`` (concrete) are at least two evenly spaced times from 0."""
+    try:
+        t = np.asarray(ts, float)
+    except jax.errors.TracerArrayConversionError:
+        return False
+    return t.size >= 2 and t[0] == 0.0 and bool(np.allclose(np.diff(t), t[1] - t[0], rtol=1e-9, atol=0.0))
+
+
+def _stepped(scene, ts, a, mu1, mu2, b, delays, w, weights):
+    """Exact steps for an envelope linear over each step (at most ENVELOPE_STEP; any step for a
+    stationary one), on the saved times ``ts``, evenly spaced from 0 (each interval k equal steps)."""
+    ts_np = np.asarray(ts, float)
+    dt = float(ts_np[1] - ts_np[0])
+    stationary = isinstance(scene.envelope, Stationary)
+    k = 1 if stationary else max(1, int(np.ceil(dt / ENVELOPE_STEP - 1e-9)))
+    h = dt / k
+    eye = jnp.eye(2, dtype=complex)
+    phi = _expm(a, mu1, mu2, h)
+    g0 = _solve2(a, _matvec(phi - eye, b))  # A⁻¹(Φ − I)b
+    g1 = _solve2(a, g0 / h - b)  # A⁻¹(A⁻¹(Φ − I)/h − I)b
+
+    def sub(j, carry):
+        y, t0 = carry
+        t = t0 + j * h
+        e0 = scene.envelope(t - delays)
+        e1 = scene.envelope(t + h - delays)
+        return _matvec(phi, y) + g0 * e0[None, :, None] + g1 * (e1 - e0)[None, :, None], t0
+
+    def interval(y, t0):
+        if stationary:
+            y = _matvec(phi, y) + g0
+        else:
+            y = jax.lax.fori_loop(0, k, sub, (y, t0))[0]
+        return y, _moments(scene, y, w, weights)
+
+    y0 = jnp.zeros(b.shape, complex)
+    first = _moments(scene, y0, w, weights)
+    _, rest = jax.lax.scan(interval, y0, jnp.asarray(ts_np[:-1]))
+    return tuple(jnp.concatenate([f[None], r]) for f, r in zip(first, rest))

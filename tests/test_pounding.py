@@ -1,0 +1,156 @@
+"""Pounding probability and separation (docs/model.md § 13): the contact-free relative motion
+against closed forms, Der Kiureghian's correlation against the Lyapunov covariance, the limits
+(identical neighbours never pound, more gap less pounding), the root found where it should be,
+bad input refused by name, and the probability against the direct simulation."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+import powerbalance as pb
+from powerbalance._cli import main
+from powerbalance._excitation import _response
+from powerbalance._relations._crossing import der_kiureghian_correlation, first_passage_hazard, upcrossing_rate
+
+REF = pb.preset("reference")
+
+
+@pytest.mark.parametrize("w1, w2, z1, z2", [(3.0, 3.5, 0.05, 0.05), (3.16, 3.74, 0.05, 0.02), (2.0, 6.0, 0.1, 0.03), (3.0, 3.0, 0.05, 0.05)])
+def test_der_kiureghian_is_the_lyapunov_correlation_of_two_oscillators(w1, w2, z1, z2):
+    """Two oscillators on one base under ideal white noise: their displacement correlation from
+    A C + C Aᵀ + B Bᵀ = 0 is Der Kiureghian's closed form, to 1e-8."""
+    a = np.zeros((4, 4))
+    for k, (w, z) in enumerate(((w1, z1), (w2, z2))):
+        a[2 * k, 2 * k + 1] = 1.0
+        a[2 * k + 1, 2 * k] = -(w**2)
+        a[2 * k + 1, 2 * k + 1] = -2 * z * w
+    b = np.array([[0.0], [-1.0], [0.0], [-1.0]])
+    c = scipy.linalg.solve_continuous_lyapunov(a, -b @ b.T)
+    rho = c[0, 2] / np.sqrt(c[0, 0] * c[2, 2])
+    assert abs(float(der_kiureghian_correlation(w1, w2, z1, z2)) - rho) < 1e-8
+
+
+def test_long_time_moments_are_the_stationary_spectral_integrals():
+    """Far from the start the contact-free moments are ∫G|H|²df (displacement), ∫Gω²|H|²df
+    (velocity) and ∫G Re(HᵣH̄ₛ)df (neighbours, no wave delay), by SciPy's quad, to 1e-8."""
+    scene = REF.replace(wave_speed=1e12)
+    m = _response.relative_motion(scene, np.linspace(0.0, 400.0, 801))
+    omega = np.sqrt(np.asarray(scene.stiffness))
+    zeta = 0.05
+    h = lambda f, w: 1.0 / (w**2 - (2 * np.pi * f) ** 2 + 2j * zeta * w * 2 * np.pi * f)
+    quad = lambda g, w: scipy.integrate.quad(g, 0.0, 5.0, points=sorted({float(x) / (2 * np.pi) for x in w}), limit=400,
+                                             epsabs=0, epsrel=1e-12)[0]
+    for r in range(scene.n):
+        var = quad(lambda f: 0.1 * abs(h(f, omega[r])) ** 2, [omega[r]])
+        vvar = quad(lambda f: 0.1 * (2 * np.pi * f) ** 2 * abs(h(f, omega[r])) ** 2, [omega[r]])
+        assert abs(float(m.displacement_variance[-1, r]) / var - 1) < 1e-8
+        assert abs(float(m.velocity_variance[-1, r]) / vvar - 1) < 1e-8
+    for r in range(scene.n - 1):
+        w = omega[r : r + 2]
+        cross = quad(lambda f: 0.1 * (h(f, w[0]) * np.conj(h(f, w[1]))).real, w)
+        rel = quad(lambda f: 0.1 * abs(h(f, w[0]) - h(f, w[1])) ** 2, w)
+        var = np.asarray(m.displacement_variance[-1, r : r + 2])
+        assert abs(float(m.correlation[-1, r]) - cross / np.sqrt(var[0] * var[1])) < 1e-8
+        assert abs(float(m.relative_variance[-1, r]) / rel - 1) < 1e-8
+
+
+def test_exact_steps_equal_the_closed_form():
+    """Evenly spaced times are stepped (Y ← ΦY + A⁻¹(Φ − I)b), others use the closed form
+    A⁻¹(e^{At} − I)b: the same moments to round-off."""
+    ts = np.linspace(0.0, 20.0, 81)
+    stepped = _response.relative_motion(REF, ts)
+    closed = _response.relative_motion(REF, np.concatenate([ts[:-1], [ts[-1] * (1 + 1e-15)]]))  # not evenly spaced
+    for field in ("relative_variance", "relative_velocity_variance", "relative_displacement_velocity", "displacement_variance"):
+        a, b = np.asarray(getattr(stepped, field))[:-1], np.asarray(getattr(closed, field))[:-1]
+        assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b)), field
+
+
+def test_envelope_steps_converge_at_second_order(monkeypatch):
+    """A modulated scene's moments with the envelope linear over steps of h: halving h divides
+    the change by about four (first-order hold, exact oscillator)."""
+    quake = pb.preset("kanai_tajimi").replace(envelope=pb.RiseHoldDecay(rise=2.0, hold=4.0, decay=3.0))
+    ts = np.linspace(0.0, 12.0, 25)
+    runs = []
+    for step in (0.1, 0.05, 0.025):
+        monkeypatch.setattr(_response, "ENVELOPE_STEP", step)
+        runs.append(np.asarray(_response.relative_motion(quake, ts).relative_variance))
+    d1, d2 = np.max(np.abs(runs[0] - runs[1])), np.max(np.abs(runs[1] - runs[2]))
+    assert 3.0 < d1 / d2 < 5.0, d1 / d2
+
+
+def test_stationary_upcrossing_rate_is_rices():
+    rate = upcrossing_rate(0.3, 0.04, 0.5)
+    assert abs(float(rate) - np.sqrt(0.5 / 0.04) / (2 * np.pi) * np.exp(-0.3**2 / (2 * 0.04))) < 1e-15
+
+
+def test_vanmarcke_tends_to_poisson_for_broad_band_motion_at_high_levels():
+    """q = 1 (λ₁ = 0) and a high level: the clumping correction vanishes."""
+    args = (6.0, 1.0, 2.0, 0.0, 0.0)
+    ratio = float(first_passage_hazard(*args, rule="vanmarcke") / first_passage_hazard(*args, rule="poisson"))
+    assert abs(ratio - 1.0) < 1e-6
+
+
+def test_identical_neighbours_without_wave_delay_never_pound():
+    same = REF.replace(stiffness=12.0, wave_speed=1e12)
+    p = pb.pounding_probability(same, 30.0)
+    assert np.all(p.probability == 0.0) and np.all(p.mean_contacts == 0.0)
+
+
+def test_probability_falls_as_the_gap_grows():
+    from powerbalance._analysis._pounding import probability_against_gap
+
+    gaps = np.linspace(0.05, 0.6, 12)
+    p = probability_against_gap(REF, 30.0, gaps)
+    assert np.all(np.diff(p, axis=0) <= 1e-12) and p[0].min() > 0.9 and p[-1].max() < 0.05
+
+
+def test_separation_puts_the_target_probability_at_the_required_gap():
+    sep = pb.separation(REF, 30.0, 0.2)
+    for r, gap in enumerate(sep.required_gap):
+        gaps = np.array(REF.gap, float)
+        gaps[r] = gap
+        assert abs(pb.pounding_probability(REF.replace(gap=gaps.tolist()), 30.0).final[r] - 0.2) < 1e-6
+    assert np.all(sep.abs_rule >= sep.srss_rule) and np.all(sep.srss_rule >= sep.double_difference_rule - 1e-12)
+    assert np.all(np.abs(sep.correlation) <= 1)
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: pb.separation(REF, 30.0, 1.5), "probability: must be in (0, 1), got 1.5"),
+        (lambda: pb.separation(REF, 30.0, 0.0), "probability: must be in (0, 1), got 0.0"),
+        (lambda: pb.pounding_probability(REF, 0.0), "t1: must be > 0 and finite, got 0.0"),
+        (lambda: pb.pounding_probability(REF, -3), "t1: must be > 0 and finite, got -3"),
+        (lambda: pb.pounding_probability(REF, 10.0, rule="gumbel"), "rule: expected one of vanmarcke, poisson, got 'gumbel'"),
+        (lambda: pb.pounding_probability(REF.replace(loss_factor=[0.1, 0, 0.1, 0.1, 0.1]), 10.0), "loss_factor"),
+    ],
+)
+def test_bad_input_is_refused_by_name(call, message):
+    with pytest.raises((ValueError, TypeError)) as caught:
+        call()
+    assert message in str(caught.value)
+
+
+def test_separation_cli_json(capsys):
+    assert main(["separation", "--t1", "30", "--probability", "0.2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["probability"] == 0.2 and len(out["required_gap"]) == 4 and len(out["probability_at_gap"]) == 4
+    assert set(out) >= {"abs", "srss", "double_difference", "correlation", "peak", "mean_contacts_at_gap"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("r, gap", [(0, 0.25), (1, 0.3), (2, 0.3)])
+def test_the_probability_is_the_direct_fraction_on_an_isolated_pair(r, gap):
+    """Only pair r can touch (the other gaps 100 m): the fraction of 2000 direct realisations
+    with a contact by 60 s against the single-barrier Vanmarcke rule, within 0.03 (measured:
+    0.007, 0.004, 0.010 apart)."""
+    gaps = [100.0] * 4
+    gaps[r] = gap
+    scene = REF.replace(gap=gaps)
+    direct = pb.simulate_direct(scene, 60.0, 2000, progress=False)
+    fraction = float(np.mean(np.asarray(direct.contacts.onsets)[:, r] >= 1))
+    assert abs(pb.pounding_probability(scene, 60.0).final[r] - fraction) < 0.03

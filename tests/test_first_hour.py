@@ -285,3 +285,11 @@ def test_a_corrupt_cache_entry_is_compiled_again(tmp_path):
 
     a, b = json.loads(first.stdout), json.loads(again.stdout)
     assert a["collision_work"] == b["collision_work"]
+
+
+def test_moments_early_saved_states_outside_the_domain_warn():
+    """The reference over 12 s: the final state is in the domain, but the transient from rest
+    dips below zero early (measured: 19 of the 241 saved states, to -1 of the largest, up to
+    t ~ 1 s); the result comes with a warning naming when to read it from."""
+    with pytest.warns(pb.ValidityWarning, match=r"saved states up to t = [0-9.]+ s hold a negative variance"):
+        pb.simulate(pb.preset("reference"), 12.0, model="moments")

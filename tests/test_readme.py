@@ -42,10 +42,19 @@ def test_the_readme_has_the_blocks_this_test_runs():
     assert len(blocks("python")) >= 5 and len(blocks("toml")) >= 2 and len(blocks("bash")) >= 2
 
 
-def test_python_blocks_run_in_order(tmp_path):
-    script = "\n\n".join(blocks("python"))
+def _scripts() -> list[str]:
+    """The Python blocks as scripts: those that read like one session, in order, as one; a block
+    with its own ``if __name__ == "__main__":`` (Dask's workers import the file that starts them)
+    on its own."""
+    python = blocks("python")
+    session = [b for b in python if "__main__" not in b]
+    return ["\n\n".join(session)] + [b for b in python if "__main__" in b]
+
+
+@pytest.mark.parametrize("k", range(len(_scripts())))
+def test_python_blocks_run(k, tmp_path):
     work = _scratch(tmp_path)
-    (work / "readme.py").write_text(script, encoding="utf-8")
+    (work / "readme.py").write_text(_scripts()[k], encoding="utf-8")
     out = subprocess.run([sys.executable, "readme.py"], cwd=work, capture_output=True, text=True, env=_env(tmp_path))
     assert out.returncode == 0, out.stderr[-3000:]
 

@@ -116,6 +116,7 @@ class Outcome(eqx.Module):
     y_reached: Any
     finite: Array  # every saved value finite
     margin: Float[Array, ""]  # moments: the most negative relative variance at t1 (0: in the domain)
+    saved_margin: Float[Array, " T"] | None = None  # moments: the same at every saved time
     carry: Any = None  # Config.stage "explicit": where the auto solve stopped (solvers.auto.auto_run)
 
 
@@ -139,9 +140,10 @@ def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(ys)]))
     if config.model == "moments":
         margin = model.domain_margin(jax.tree_util.tree_map(lambda a: a[-1], ys))
+        saved_margin = jax.vmap(model.domain_margin)(ys)
     else:
-        margin = jnp.asarray(0.0)
-    return model, Outcome(sol_ts, ys, result, stats, t_reached, y_reached, finite, margin, carry)
+        margin, saved_margin = jnp.asarray(0.0), None
+    return model, Outcome(sol_ts, ys, result, stats, t_reached, y_reached, finite, margin, saved_margin=saved_margin, carry=carry)
 
 
 solve_scene = jax.jit(solve_traced, static_argnames="config")

@@ -354,6 +354,16 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
         raise SolveError(f"{method}: the solution holds NaN or infinity although the solver reported success")
     if float(margin) < -DOMAIN_TOLERANCE:
         raise SolveError(_domain_message(model, jax.tree_util.tree_map(lambda a: a[-1], out.ys), float(ts[-1])), reason="domain")
+    if out.saved_margin is not None:
+        early = np.asarray(out.saved_margin)[: len(ts)]
+        bad = np.flatnonzero(early < -DOMAIN_TOLERANCE)
+        if bad.size:
+            k = int(bad[-1])
+            warnings.warn(
+                f"the second-moment model's saved states up to t = {float(ts[k]):.4g} s hold a negative variance "
+                f"(at worst {float(early.min()):.2g} of the largest; the final state is in the domain): the transient "
+                f"from rest under its input term dips below zero (docs/model.md § 11.7); read the histories after "
+                f"t = {float(ts[min(k + 1, len(ts) - 1)]):.4g} s only", ValidityWarning, stacklevel=caller_stacklevel())
     sol = Solution(
         ts=out.ts, ys=out.ys, steps=stats["num_accepted_steps"], rejected=stats["num_rejected_steps"],
         nfev=evaluations(method, stats, row_sparsity(scene.n) if config.model == "paper" else None, state_size(scene.n, spec)),

@@ -1,0 +1,175 @@
+"""Pounding probability and required gaps against the direct simulation.
+
+    python -m benchmarks.pounding [--realizations 2000] [--rows 8]
+
+For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Tajimi row, El Centro's
+random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds
+1000 + k, not used elsewhere):
+
+- **isolated pairs**: only pair r can touch (the other gaps 100 m): the fraction of direct
+  realisations with at least one contact by t1 (its 95 % Wilson interval) at six gaps against
+  ``pb.pounding_probability`` with both first-passage rules: the rule itself, measured;
+- **the whole row**: every gap equal to Δ, six values: the same fractions, now with the
+  neighbours' contacts pushing on each pair (which the contact-free model does not see);
+- **required gaps**: the gap of pair r (others 100 m) at which the direct fraction crosses 0.1
+  and 0.5, by bisection on direct ensembles (``HALVINGS`` halvings of [0.5σ, 6σ]), against
+  ``pb.separation`` and the ABS, SRSS and double-difference rules;
+- **cost**: ``pb.separation`` of the row against the direct bisection, same process.
+
+Results: ``benchmarks/results/pounding.json`` and ``pounding.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+import warnings
+
+import numpy as np
+
+import powerbalance as pb
+
+RESULTS = os.path.join(os.path.dirname(__file__), "results")
+# halvings of the direct bisection's bracket [0.5σ, 6σ] (σ: the pair's contact-free relative
+# displacement at t1): 6 leave it 0.09σ wide, about 3 % of a required gap of 3σ
+HALVINGS = 6
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(centre - half), float(centre + half)
+
+
+def scenes(rows: int) -> list[tuple[str, pb.Scene, float]]:
+    kt = pb.preset("kanai_tajimi")
+    out = [
+        ("reference", pb.preset("reference"), 60.0),
+        ("kanai_tajimi", kt, 40.0),
+        ("kanai_tajimi rise-hold-decay", kt.replace(envelope=pb.RiseHoldDecay(rise=2.0, hold=8.0, decay=6.0)), 40.0),
+        ("el_centro (random phases)", pb.preset("el_centro"), 40.0),
+    ]
+    for k in range(rows):
+        out.append((f"row {1000 + k}", pb.validation_scene(1000 + k), 60.0))
+    return out
+
+
+def _ensemble(scene, t1, n, seed=0):
+    # a recorded scene: its random-phase ensemble (the process its fitted spectrum and envelope describe)
+    motion = {"motion": "random"} if scene.record is not None else {}
+    d = pb.simulate_direct(scene, t1, n, seed=seed, progress=False, **motion)
+    return np.asarray(d.contacts.onsets) >= 1
+
+
+def _isolated(scene, r, gap):
+    gaps = np.full(scene.n - 1, 100.0)
+    gaps[r] = gap
+    return scene.replace(gap=gaps.tolist())
+
+
+def _scale(scene, t1):
+    """A gap scale per pair: the contact-free relative displacement's standard deviation at t1."""
+    m = pb.pounding_probability(scene.replace(gap=np.full(scene.n - 1, 100.0).tolist()), t1).motion
+    return np.sqrt(np.asarray(m.relative_variance[-1]))
+
+
+def measure(realizations: int, rows: int) -> dict:
+    out = {"scenes": []}
+    for name, scene, t1 in scenes(rows):
+        print(name, flush=True)
+        sigma = _scale(scene, t1)
+        entry = {"name": name, "n": scene.n, "t1": t1, "isolated": [], "row": [], "required": []}
+        multipliers = np.array([1.5, 2.0, 2.5, 3.0, 3.5, 4.0])
+        # isolated pairs
+        for r in range(scene.n - 1):
+            for g in multipliers * sigma[r]:
+                s = _isolated(scene, r, float(g))
+                hit = _ensemble(s, t1, realizations)[:, r]
+                k = int(hit.sum())
+                entry["isolated"].append({
+                    "pair": r + 1, "gap": float(g), "direct": k / realizations, "ci": wilson(k, realizations),
+                    "vanmarcke": float(pb.pounding_probability(s, t1, rule="vanmarcke").final[r]),
+                    "poisson": float(pb.pounding_probability(s, t1, rule="poisson").final[r]),
+                })
+        # the whole row, every gap the same
+        for g in multipliers * float(np.median(sigma)):
+            s = scene.replace(gap=float(g))
+            hit = _ensemble(s, t1, realizations)
+            pv = pb.pounding_probability(s, t1, rule="vanmarcke").final
+            pp = pb.pounding_probability(s, t1, rule="poisson").final
+            for r in range(scene.n - 1):
+                k = int(hit[:, r].sum())
+                entry["row"].append({"pair": r + 1, "gap": float(g), "direct": k / realizations, "ci": wilson(k, realizations),
+                                     "vanmarcke": float(pv[r]), "poisson": float(pp[r])})
+        # required gaps, isolated pairs: bisection on direct ensembles
+        base = scene.replace(gap=np.full(scene.n - 1, 100.0).tolist())
+        for p in (0.1, 0.5):
+            start = time.perf_counter()
+            sep = pb.separation(base, t1, p)
+            model_s = time.perf_counter() - start
+            start = time.perf_counter()
+            sep = pb.separation(base, t1, p)
+            model_warm_s = time.perf_counter() - start
+            for r in range(scene.n - 1):
+                start = time.perf_counter()
+                lo, hi = 0.5 * sigma[r], 6.0 * sigma[r]
+                for _ in range(HALVINGS):
+                    mid = 0.5 * (lo + hi)
+                    frac = float(_ensemble(_isolated(scene, r, mid), t1, realizations)[:, r].mean())
+                    lo, hi = (mid, hi) if frac > p else (lo, mid)
+                direct_gap = 0.5 * (lo + hi)
+                entry["required"].append({
+                    "pair": r + 1, "probability": p, "direct": direct_gap, "bracket": [lo, hi],
+                    "model": float(sep.required_gap[r]), "abs": float(sep.abs_rule[r]), "srss": float(sep.srss_rule[r]),
+                    "double_difference": float(sep.double_difference_rule[r]),
+                    "direct_bisection_s": time.perf_counter() - start, "separation_s": model_s, "separation_warm_s": model_warm_s,
+                })
+        out["scenes"].append(entry)
+    return out
+
+
+def summary(out: dict) -> str:
+    lines = ["| scene | isolated: max abs(P − direct), Vanmarcke | Poisson | row: Vanmarcke | Poisson | required gap p = 0.1, worst model/direct | p = 0.5 | ABS unsafe / SRSS unsafe / double diff. unsafe (of pairs × 2) | separation (warm) / direct bisection |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |"]
+    for e in out["scenes"]:
+        iso = e["isolated"]
+        row = e["row"]
+        dv = max(abs(x["vanmarcke"] - x["direct"]) for x in iso)
+        dp = max(abs(x["poisson"] - x["direct"]) for x in iso)
+        rv = max(abs(x["vanmarcke"] - x["direct"]) for x in row)
+        rp = max(abs(x["poisson"] - x["direct"]) for x in row)
+        req = e["required"]
+        worst = {p: max((x["model"] / x["direct"] for x in req if x["probability"] == p), key=lambda v: abs(np.log(v))) for p in (0.1, 0.5)}
+        unsafe = {k: sum(x[k] < x["direct"] for x in req) for k in ("abs", "srss", "double_difference")}
+        cost = np.mean([x["separation_warm_s"] for x in req]) / np.sum([x["direct_bisection_s"] for x in req if x["probability"] == 0.1])
+        lines.append(f"| {e['name']} | {dv:.3f} | {dp:.3f} | {rv:.3f} | {rp:.3f} | {worst[0.1]:.3f} | {worst[0.5]:.3f} | "
+                     f"{unsafe['abs']} / {unsafe['srss']} / {unsafe['double_difference']} of {len(req)} | {cost:.3g} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--realizations", type=int, default=2000)
+    parser.add_argument("--rows", type=int, default=8)
+    args = parser.parse_args()
+    warnings.simplefilter("ignore", pb.ValidityWarning)
+    start = time.perf_counter()
+    out = measure(args.realizations, args.rows)
+    out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
+    out["realizations"] = args.realizations
+    out["wall_s"] = time.perf_counter() - start
+    os.makedirs(RESULTS, exist_ok=True)
+    with open(os.path.join(RESULTS, "pounding.json"), "w") as f:
+        json.dump(out, f, indent=1)
+    text = summary(out)
+    with open(os.path.join(RESULTS, "pounding.md"), "w") as f:
+        f.write(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

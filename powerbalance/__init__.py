@@ -92,6 +92,8 @@ _PUBLIC = {
     "Separation": ("._analysis._pounding", "Separation"),
     "pounding_probability": ("._analysis._pounding", "pounding_probability"),
     "separation": ("._analysis._pounding", "separation"),
+    "gap_tradeoff": ("._analysis._pounding", "gap_tradeoff"),
+    "plot_gap_tradeoff": ("._plot", "plot_gap_tradeoff"),
     "RelativeMotion": ("._excitation._response", "RelativeMotion"),
     "relative_motion": ("._excitation._response", "relative_motion"),
     "crossing": ("._relations._crossing", None),

@@ -9,7 +9,7 @@ import numpy as np
 from ._paths import check_output_path
 from ._result import Result
 
-__all__ = ["plot_history", "plot_result", "plot_separation", "plot_sweep", "plot_validation"]
+__all__ = ["plot_gap_tradeoff", "plot_history", "plot_result", "plot_separation", "plot_sweep", "plot_validation"]
 
 
 def plot_result(result: Result, path: str | Path) -> Path:
@@ -242,6 +242,36 @@ def plot_separation(scene, t1: float, separation, path: str | Path, gaps=None) -
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel(f"P(at least one contact by {t1:g} s)")
     fig.suptitle(f"{scene.name}: separation for P = {separation.probability:g} ({separation.rule})", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_gap_tradeoff(ds, path: str | Path) -> Path:
+    """:func:`powerbalance.gap_tradeoff`'s Dataset on one figure per pair: the collision work by
+    t1 (left axis) and the pounding probability (right axis) against the gap."""
+    check_output_path(path, "path")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pairs = list(ds["pair"].values)
+    fig, axes = plt.subplots(1, len(pairs), figsize=(3.3 * len(pairs) + 0.8, 3.4), constrained_layout=True, squeeze=False)
+    gaps = np.asarray(ds["gap"].values)
+    for r, ax in enumerate(axes[0]):
+        ax.plot(gaps, np.asarray(ds["collision_work"].values)[:, r], color="C3", lw=2)
+        ax.set_xlabel("gap (m)")
+        ax.set_title(f"pair {pairs[r]}")
+        ax.tick_params(axis="y", colors="C3")
+        twin = ax.twinx()
+        twin.plot(gaps, np.asarray(ds["probability"].values)[:, r], color="k", lw=1.5, ls="--")
+        twin.set_ylim(-0.02, 1.02)
+        if r == 0:
+            ax.set_ylabel("collision work by t1 (J)", color="C3")
+        if r == len(pairs) - 1:
+            twin.set_ylabel("P(at least one contact by t1)")
+    fig.suptitle(f"{ds.attrs.get('scene', '')}: collision work ({ds.attrs.get('model', '')}) and pounding probability against the gap", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)

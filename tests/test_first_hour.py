@@ -293,3 +293,19 @@ def test_moments_early_saved_states_outside_the_domain_warn():
     t ~ 1 s); the result comes with a warning naming when to read it from."""
     with pytest.warns(pb.ValidityWarning, match=r"saved states up to t = [0-9.]+ s hold a negative variance"):
         pb.simulate(pb.preset("reference"), 12.0, model="moments")
+
+
+def test_a_long_full_band_moments_solve_warns_first(monkeypatch):
+    """n = 80 with bandwidth=None (4n(2n − 1) + 5n − 1 = 51 279 values): the warning comes before anything is traced (the solve itself
+    is stopped here by a trap)."""
+    from powerbalance._analysis import _simulate
+
+    def trap(*args, **kwargs):
+        raise RuntimeError("solve reached")
+
+    monkeypatch.setattr(_simulate, "_solve_compiled", trap)
+    row = pb.Scene(mass=1.0, stiffness=12.0, loss_factor=0.1, gap=0.1, contact_stiffness=100.0, contact_loss_factor=1.0,
+                   psd=0.1, band=[0, 5], wave_speed=1.0, n=80)
+    with pytest.warns(pb.ValidityWarning, match=r"full band \(bandwidth=None\) on n = 80 carries 5.13e\+04 values"):
+        with pytest.raises(RuntimeError, match="solve reached"):
+            pb.simulate(row, 1.0, model="moments")

@@ -154,3 +154,18 @@ def test_the_probability_is_the_direct_fraction_on_an_isolated_pair(r, gap):
     direct = pb.simulate_direct(scene, 60.0, 2000, progress=False)
     fraction = float(np.mean(np.asarray(direct.contacts.onsets)[:, r] >= 1))
     assert abs(pb.pounding_probability(scene, 60.0).final[r] - fraction) < 0.03
+
+
+@pytest.mark.slow
+def test_gap_tradeoff_is_the_sweep_and_the_probability_side_by_side(tmp_path):
+    gaps = [0.05, 0.15, 0.3]
+    ds = pb.gap_tradeoff(REF, 6.0, gaps, model="paper", progress=False)
+    assert ds["collision_work"].shape == (3, 4) and ds["probability"].shape == (3, 4)
+    for k, g in enumerate(gaps):
+        one = pb.simulate(REF.replace(gap=g), 6.0, n_save=2)
+        np.testing.assert_allclose(ds["collision_work"].values[k], np.asarray(one.collision_work[-1]), rtol=1e-10, atol=1e-15)
+        np.testing.assert_allclose(ds["probability"].values[k], pb.pounding_probability(REF.replace(gap=g), 6.0).final, rtol=1e-12)
+    assert np.all(np.diff(ds["probability"].values, axis=0) <= 0)
+    path = tmp_path / "tradeoff.png"
+    pb.plot_gap_tradeoff(ds, path)
+    assert path.stat().st_size > 10_000

@@ -18,7 +18,7 @@ from .._excitation._response import RelativeMotion, amplitudes, relative_motion
 from .._relations._crossing import FIRST_PASSAGE_RULES, first_passage_hazard, upcrossing_rate
 from .._scene import Scene
 
-__all__ = ["Pounding", "Separation", "pounding_probability", "probability_against_gap", "separation", "TIME_STEP"]
+__all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "probability_against_gap", "separation", "TIME_STEP"]
 
 # The time step (s) of the hazard's integral ∫h dt (trapezoidal); the motion's moments are exact
 # at each step (closed form, or exact steps of the envelope).
@@ -252,3 +252,34 @@ def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "vanma
     if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
         raise ValueError(f"gaps: expected positive finite gaps, got {gaps.tolist()!r}")
     return np.asarray(_against_gap(scene, float(t1), jnp.asarray(gaps), rule))
+
+
+def gap_tradeoff(scene: Scene, t1: float, gaps, *, model: str = "moments", rule: str = "vanmarcke", progress: bool | None = None):
+    """What a smaller gap costs: for every gap of ``gaps`` (m; all pairs at that gap) the
+    collision work per pair by ``t1`` (``model``, through :func:`powerbalance.sweep` for a white,
+    stationary scene, else one :func:`powerbalance.simulate` per gap) and the pounding
+    probability per pair, as an ``xarray.Dataset`` (dims ``gap``, ``pair``): the picture behind
+    choosing between separating and filling the gap (:func:`powerbalance.plot_gap_tradeoff`)."""
+    import xarray as xr
+
+    _check(scene, t1, rule)
+    gaps = np.asarray(gaps, dtype=float)
+    if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
+        raise ValueError(f"gaps: expected positive finite gaps, got {gaps.tolist()!r}")
+    if scene.stationary:
+        from ._sweep import sweep
+
+        ds = sweep(scene, t1, model=model, gap=gaps, progress=progress)
+        work = np.asarray(ds["collision_work"].values)
+    else:
+        from ._simulate import simulate
+
+        work = np.stack([np.asarray(simulate(scene.replace(gap=float(g)), t1, model=model, n_save=2).collision_work[-1]) for g in gaps])
+    probability = np.stack([pounding_probability(scene.replace(gap=float(g)), t1, rule=rule).final for g in gaps])
+    pairs = [f"{r + 1}-{r + 2}" for r in range(scene.n - 1)]
+    return xr.Dataset(
+        {"collision_work": (("gap", "pair"), work, {"units": "J", "long_name": f"collision work by t1 ({model} model)"}),
+         "probability": (("gap", "pair"), probability, {"long_name": f"P(at least one contact by t1) ({rule})"})},
+        coords={"gap": ("gap", gaps, {"units": "m"}), "pair": pairs},
+        attrs={"scene": scene.name, "t1_s": float(t1), "model": model, "rule": rule},
+    )

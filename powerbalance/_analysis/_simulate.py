@@ -33,6 +33,10 @@ __all__ = ["simulate", "step_budget", "DEFAULT_SOLVER", "STEPS_PER_CYCLE", "WIDT
 
 DEFAULT_SOLVER = "auto"
 
+# State size of the second-moment model with the full band above which simulate warns that the
+# solve will be long (n = 50 holds 2.0e4 values).
+FULL_BAND_WARNING = 25_000
+
 
 # Solvers that factorise a dense Jacobian of the whole state (diffrax's implicit methods, and the
 # host solvers' implicit methods).
@@ -276,6 +280,12 @@ def simulate(
     if (solver.startswith("scipy-") or solver.startswith("cvode-") or solver == "paper") and solver_options:
         raise ValueError(f"{next(iter(solver_options))}: not an option of solver={solver!r}")
     _check_size(scene.n, len(ts), solver, state_size(scene.n, spec))
+    if moments and spec.bandwidth is None and state_size(scene.n, spec) > FULL_BAND_WARNING:
+        warnings.warn(
+            f"model: the second-moment model with the full band (bandwidth=None) on n = {scene.n} carries "
+            f"{state_size(scene.n, spec):.3g} values and its rates cost ~n^3 per step, minutes or more without a progress "
+            f"report; pb.MomentModel(bandwidth=3) keeps the neighbours that matter (docs/model.md § 11.6)",
+            ValidityWarning, stacklevel=caller_stacklevel())
     if phase_drift is None and not moments and spec.phase_drift != 1.0 and solver != "paper":
         phase_drift = spec.phase_drift
     if solver in METHODS:

@@ -113,6 +113,23 @@ def _moments(scene, y, w, weights):
     return var, vvar, dv, m1, rvar, rvvar, rdv, rm1, corr
 
 
+def _setup(scene, delays):
+    """The delays, the nodes and weights, A (W, n, 2, 2), its eigenvalues μ₁, μ₂ and the
+    forcing b (W, n, 2) of every node and oscillator."""
+    if delays is None:
+        delays = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
+    omega = osc.natural_frequency(scene.mass, scene.stiffness)
+    rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass
+    zeta = 0.5 * rate / omega
+    w, weights = _nodes(scene, omega, zeta)
+    a, kappa, _ = _system(omega[None, :], zeta[None, :], w[:, None])
+    root = 1j * omega * jnp.sqrt(1 - zeta**2)
+    mu1 = (-zeta * omega)[None, :] - 1j * w[:, None] + root[None, :]
+    mu2 = (-zeta * omega)[None, :] - 1j * w[:, None] - root[None, :]
+    b = jnp.stack([jnp.zeros(kappa.shape, complex), -jnp.exp(-1j * w[:, None] * delays[None, :])], -1)
+    return delays, w, weights, a, mu1, mu2, b
+
+
 def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None):
     """(ω nodes (W,), weights (W,), Y (T, W, n), V (T, W, n)): the node amplitudes of every
     oscillator's displacement and velocity at ``ts`` under a stationary envelope (closed form),
@@ -124,17 +141,7 @@ def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None 
     uniform = _uniform(ts)
     dt = float(np.asarray(ts)[1] - np.asarray(ts)[0]) if uniform else None
     ts = jnp.asarray(ts, dtype=float)
-    if delays is None:
-        delays = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
-    omega = osc.natural_frequency(scene.mass, scene.stiffness)
-    rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass
-    zeta = 0.5 * rate / omega
-    w, weights = _nodes(scene, omega, zeta)
-    a, kappa, beta = _system(omega[None, :], zeta[None, :], w[:, None])
-    root = 1j * omega * jnp.sqrt(1 - zeta**2)
-    mu1 = (-zeta * omega)[None, :] - 1j * w[:, None] + root[None, :]
-    mu2 = (-zeta * omega)[None, :] - 1j * w[:, None] - root[None, :]
-    b = jnp.stack([jnp.zeros(kappa.shape, complex), -jnp.exp(-1j * w[:, None] * delays[None, :])], -1)
+    delays, w, weights, a, mu1, mu2, b = _setup(scene, delays)
 
     split = lambda y: (y[..., 0], y[..., 1] + 1j * w[:, None] * y[..., 0])
     if uniform:  # exact steps of dt: Y ← ΦY + A⁻¹(Φ − I)b
@@ -160,17 +167,7 @@ def relative_motion(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | 
     uniform = _uniform(ts)
     ts_np = np.asarray(ts, float) if uniform else None
     ts = jnp.asarray(ts, dtype=float)
-    if delays is None:
-        delays = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
-    omega = osc.natural_frequency(scene.mass, scene.stiffness)
-    rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass
-    zeta = 0.5 * rate / omega
-    w, weights = _nodes(scene, omega, zeta)
-    a, kappa, beta = _system(omega[None, :], zeta[None, :], w[:, None])
-    root = 1j * omega * jnp.sqrt(1 - zeta**2)
-    mu1 = (-zeta * omega)[None, :] - 1j * w[:, None] + root[None, :]
-    mu2 = (-zeta * omega)[None, :] - 1j * w[:, None] - root[None, :]
-    b = jnp.stack([jnp.zeros(kappa.shape, complex), -jnp.exp(-1j * w[:, None] * delays[None, :])], -1)  # (W, n, 2)
+    delays, w, weights, a, mu1, mu2, b = _setup(scene, delays)
 
     if isinstance(scene.envelope, Stationary) and not uniform:
         # forcing constant from t = 0: Y(t) = A⁻¹(e^{At} − I) b

@@ -20,9 +20,16 @@ from .._scene import Scene
 
 __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "probability_against_gap", "separation", "TIME_STEP"]
 
-# The time step (s) of the hazard's integral ∫h dt (trapezoidal); the motion's moments are exact
-# at each step (closed form, or exact steps of the envelope).
+# The time step (s) of the hazard's integral ∫h dt (trapezoidal) in the probability, and in the
+# separation's searches; the motion's moments are exact at each step (closed form, or exact steps
+# of the envelope). The quadrature of the moments over the spectrum: 8 Gauss-Legendre nodes per
+# panel and 16 equal panels, not the input power's 16 and 32. Measured: on the reference (60 s,
+# p = 0.1) the required gaps and peaks with 0.1 s and 16 nodes, with 0.25 s, and with 8 nodes
+# agree to 5 digits; the probabilities at gaps 0.2 and 0.3 m (40 s) move by at most 2.7e-6
+# (reference) and 2.4e-4 (Kanai-Tajimi) from the full quadrature's.
 TIME_STEP = 0.1
+SEARCH_TIME_STEP = 0.25
+POUNDING_QUADRATURE = {"GL_NODES": 8, "UNIFORM_PANELS": 16}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,15 +68,15 @@ def _check(scene, t1, rule):
                          f"{np.asarray(scene.loss_factor).tolist()!r}")
 
 
-def _times(t1: float) -> np.ndarray:
-    steps = max(8, int(np.ceil(t1 / TIME_STEP)))
+def _times(t1: float, step: float | None = None) -> np.ndarray:
+    steps = max(8, int(np.ceil(t1 / (TIME_STEP if step is None else step))))
     return np.linspace(0.0, float(t1), steps + 1)
 
 
 @functools.partial(jax.jit, static_argnames=("t1", "rule"))
 def _probability(scene, t1, rule):
     ts = _times(t1)  # concrete: the moments are stepped exactly on them
-    motion = relative_motion(scene, ts)
+    motion = relative_motion(scene, ts, quadrature=POUNDING_QUADRATURE)
     ts = jnp.asarray(ts)
     level = scene.gap[None, :]
     hazard = first_passage_hazard(level, motion.relative_variance, motion.relative_velocity_variance,
@@ -158,7 +165,7 @@ def _root(excess, hi, iterations):
 
 
 # Illinois iterations of the level searches (each: one evaluation of the hazard's integral).
-ROOT_ITERATIONS = 16
+ROOT_ITERATIONS = 12
 
 
 def _log_excess(level, var, vvar, dv, m1, ts, rule, target):
@@ -171,17 +178,17 @@ def _separation(scene, t1, target, rule):
     """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
     other gaps held) and each oscillator's peak, by the Illinois method."""
     n = scene.n
-    ts_np = _times(t1)
+    ts_np = _times(t1, SEARCH_TIME_STEP)
     ts = jnp.asarray(ts_np)
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
-    motion = relative_motion(scene, ts_np)
+    motion = relative_motion(scene, ts_np, quadrature=POUNDING_QUADRATURE)
     scale = jnp.sqrt(jnp.max(motion.displacement_variance, 0))
     peak = _root(lambda b: _log_excess(b[None, :], motion.displacement_variance, motion.velocity_variance,
                                        motion.displacement_velocity, motion.moment1, ts, rule, target),
                  40.0 * scale, ROOT_ITERATIONS)
     stationary = isinstance(scene.envelope, Stationary)
     if stationary:  # the delay is a phase on the node amplitudes: computed once, at zero delay
-        w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n))
+        w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n), POUNDING_QUADRATURE)
         disp, vel = jnp.moveaxis(disp, -1, 0), jnp.moveaxis(vel, -1, 0)  # (n, T, W): a pair's columns contiguous
 
     def pair(r):
@@ -197,7 +204,7 @@ def _separation(scene, t1, target, rule):
                 m1 = jnp.sum(weights * w * jnp.abs(rd) ** 2, 1)[:, None]
             else:
                 delays = base.at[r + 1].set(base[r] + gap / scene.wave_speed)
-                m = relative_motion(_pair_scene(scene, r), ts_np, delays[r : r + 2])
+                m = relative_motion(_pair_scene(scene, r), ts_np, delays[r : r + 2], POUNDING_QUADRATURE)
                 var, vvar, dv, m1 = m.relative_variance, m.relative_velocity_variance, m.relative_displacement_velocity, m.relative_moment1
             return _log_excess(jnp.reshape(gap, (1, 1)), var, vvar, dv, m1, ts, rule, target)
 

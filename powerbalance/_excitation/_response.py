@@ -59,9 +59,10 @@ class RelativeMotion(eqx.Module):
     correlation: Float[Array, "T p"]
 
 
-def _nodes(scene, omega, zeta):
-    peaks = jax.vmap(lambda w, z: resonance_breaks(w, z, QUADRATURE["PEAK_LEVELS"]))(omega, zeta).ravel()
-    return spectral_nodes(scene, peaks)
+def _nodes(scene, omega, zeta, quadrature=None):
+    q = dict(QUADRATURE, **(quadrature or {}))
+    peaks = jax.vmap(lambda w, z: resonance_breaks(w, z, q["PEAK_LEVELS"]))(omega, zeta).ravel()
+    return spectral_nodes(scene, peaks, q)
 
 
 def _system(omega_r, zeta_r, w):
@@ -113,7 +114,7 @@ def _moments(scene, y, w, weights):
     return var, vvar, dv, m1, rvar, rvvar, rdv, rm1, corr
 
 
-def _setup(scene, delays):
+def _setup(scene, delays, quadrature=None):
     """The delays, the nodes and weights, A (W, n, 2, 2), its eigenvalues μ₁, μ₂ and the
     forcing b (W, n, 2) of every node and oscillator."""
     if delays is None:
@@ -121,7 +122,7 @@ def _setup(scene, delays):
     omega = osc.natural_frequency(scene.mass, scene.stiffness)
     rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass
     zeta = 0.5 * rate / omega
-    w, weights = _nodes(scene, omega, zeta)
+    w, weights = _nodes(scene, omega, zeta, quadrature)
     a, kappa, _ = _system(omega[None, :], zeta[None, :], w[:, None])
     root = 1j * omega * jnp.sqrt(1 - zeta**2)
     mu1 = (-zeta * omega)[None, :] - 1j * w[:, None] + root[None, :]
@@ -130,7 +131,7 @@ def _setup(scene, delays):
     return delays, w, weights, a, mu1, mu2, b
 
 
-def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None):
+def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None, quadrature: dict | None = None):
     """(ω nodes (W,), weights (W,), Y (T, W, n), V (T, W, n)): the node amplitudes of every
     oscillator's displacement and velocity at ``ts`` under a stationary envelope (closed form),
     so that E[uᵣuₛ] = Σ weights·Re(Yᵣ Ȳₛ). With zero ``delays``, a delay τᵣ is the factor
@@ -141,7 +142,7 @@ def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None 
     uniform = _uniform(ts)
     dt = float(np.asarray(ts)[1] - np.asarray(ts)[0]) if uniform else None
     ts = jnp.asarray(ts, dtype=float)
-    delays, w, weights, a, mu1, mu2, b = _setup(scene, delays)
+    delays, w, weights, a, mu1, mu2, b = _setup(scene, delays, quadrature)
 
     split = lambda y: (y[..., 0], y[..., 1] + 1j * w[:, None] * y[..., 0])
     if uniform:  # exact steps of dt: Y ← ΦY + A⁻¹(Φ − I)b
@@ -160,14 +161,16 @@ def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None 
     return w, weights, disp, vel
 
 
-def relative_motion(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None) -> RelativeMotion:
+def relative_motion(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None,
+                    quadrature: dict | None = None) -> RelativeMotion:
     """The contact-free second moments of ``scene``'s row at the times ``ts`` (increasing, from
     0), from rest (module docstring). ``delays``: the wave's delay τᵣ at each base (default
-    xᵣ/c with xᵣ the cumulative gaps, as the direct simulation). Traceable and differentiable."""
+    xᵣ/c with xᵣ the cumulative gaps, as the direct simulation). ``quadrature``: options of
+    :data:`QUADRATURE` (default: its own). Traceable and differentiable."""
     uniform = _uniform(ts)
     ts_np = np.asarray(ts, float) if uniform else None
     ts = jnp.asarray(ts, dtype=float)
-    delays, w, weights, a, mu1, mu2, b = _setup(scene, delays)
+    delays, w, weights, a, mu1, mu2, b = _setup(scene, delays, quadrature)
 
     if isinstance(scene.envelope, Stationary) and not uniform:
         # forcing constant from t = 0: Y(t) = A⁻¹(e^{At} − I) b

@@ -109,13 +109,11 @@ def test_probability_falls_as_the_gap_grows():
 
 
 def test_separation_puts_the_target_probability_at_the_required_gap():
-    """The search integrates the hazard on a 0.25 s grid, pounding_probability on 0.1 s: the
-    probability at the required gap is the target within 1e-4 (measured 3.2e-5)."""
     sep = pb.separation(REF, 30.0, 0.2)
     for r, gap in enumerate(sep.required_gap):
         gaps = np.array(REF.gap, float)
         gaps[r] = gap
-        assert abs(pb.pounding_probability(REF.replace(gap=gaps.tolist()), 30.0).final[r] - 0.2) < 1e-4
+        assert abs(pb.pounding_probability(REF.replace(gap=gaps.tolist()), 30.0).final[r] - 0.2) < 1e-6
     assert np.all(sep.abs_rule >= sep.srss_rule) and np.all(sep.srss_rule >= sep.double_difference_rule - 1e-12)
     assert np.all(np.abs(sep.correlation) <= 1)
 

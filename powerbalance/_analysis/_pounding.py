@@ -20,15 +20,15 @@ from .._scene import Scene
 
 __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "probability_against_gap", "separation", "TIME_STEP"]
 
-# The time step (s) of the hazard's integral ∫h dt (trapezoidal) in the probability, and in the
-# separation's searches; the motion's moments are exact at each step (closed form, or exact steps
-# of the envelope). The quadrature of the moments over the spectrum: 8 Gauss-Legendre nodes per
-# panel and 16 equal panels, not the input power's 16 and 32. Measured: on the reference (60 s,
-# p = 0.1) the required gaps and peaks with 0.1 s and 16 nodes, with 0.25 s, and with 8 nodes
-# agree to 5 digits; the probabilities at gaps 0.2 and 0.3 m (40 s) move by at most 2.7e-6
-# (reference) and 2.4e-4 (Kanai-Tajimi) from the full quadrature's.
-TIME_STEP = 0.1
-SEARCH_TIME_STEP = 0.25
+# The time step (s) of the hazard's integral ∫h dt (trapezoidal), for the probability and the
+# separation's searches alike; the motion's moments are exact at each step (closed form, or exact
+# steps of the envelope). The quadrature of the moments over the spectrum: 8 Gauss-Legendre nodes
+# per panel and 16 equal panels, not the input power's 16 and 32. Measured: on the reference
+# (60 s, p = 0.1) the required gaps and peaks with 0.1 s and 16 nodes, with 0.25 s, and with 8
+# nodes agree to 5 digits; a probability moves by at most 1.2e-4 from 0.1 s to 0.25 s (reference,
+# 30 s, p = 0.2), and by at most 2.4e-4 from the full quadrature's (Kanai-Tajimi, gaps 0.2 and
+# 0.3 m), against a 95 % interval of ±0.02 on 2000 direct realisations.
+TIME_STEP = 0.25
 POUNDING_QUADRATURE = {"GL_NODES": 8, "UNIFORM_PANELS": 16}
 
 
@@ -178,7 +178,7 @@ def _separation(scene, t1, target, rule):
     """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
     other gaps held) and each oscillator's peak, by the Illinois method."""
     n = scene.n
-    ts_np = _times(t1, SEARCH_TIME_STEP)
+    ts_np = _times(t1)
     ts = jnp.asarray(ts_np)
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
     motion = relative_motion(scene, ts_np, quadrature=POUNDING_QUADRATURE)

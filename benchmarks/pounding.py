@@ -6,12 +6,13 @@ For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Ta
 random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds
 1000 + k, not used elsewhere):
 
-- **isolated pairs**: only pair r can touch (the other gaps 100 m): the fraction of direct
+- **isolated pairs**: only pair r can touch (the other gaps ``FAR`` times the largest relative
+  standard deviation: no contact there, and a delay the wave crosses in seconds): the fraction of direct
   realisations with at least one contact by t1 (its 95 % Wilson interval) at six gaps against
   ``pb.pounding_probability`` with both first-passage rules: the rule itself, measured;
 - **the whole row**: every gap equal to Δ, six values: the same fractions, now with the
   neighbours' contacts pushing on each pair (which the contact-free model does not see);
-- **required gaps**: the gap of pair r (others 100 m) at which the direct fraction crosses 0.1
+- **required gaps**: the gap of pair r (others far) at which the direct fraction crosses 0.1
   and 0.5, by bisection on direct ensembles (``HALVINGS`` halvings of [0.5σ, 6σ]), against
   ``pb.separation`` and the ABS, SRSS and double-difference rules;
 - **cost**: ``pb.separation`` of the row against the direct bisection, same process.
@@ -36,6 +37,8 @@ RESULTS = os.path.join(os.path.dirname(__file__), "results")
 # halvings of the direct bisection's bracket [0.5σ, 6σ] (σ: the pair's contact-free relative
 # displacement at t1): 6 leave it 0.09σ wide, about 3 % of a required gap of 3σ
 HALVINGS = 6
+# the other gaps of an isolated pair, in units of the largest contact-free relative standard deviation
+FAR = 30.0
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -65,16 +68,17 @@ def _ensemble(scene, t1, n, seed=0):
     return np.asarray(d.contacts.onsets) >= 1
 
 
-def _isolated(scene, r, gap):
-    gaps = np.full(scene.n - 1, 100.0)
+def _isolated(scene, r, gap, far):
+    gaps = np.full(scene.n - 1, far)
     gaps[r] = gap
     return scene.replace(gap=gaps.tolist())
 
 
 def _scale(scene, t1):
-    """A gap scale per pair: the contact-free relative displacement's standard deviation at t1."""
-    m = pb.pounding_probability(scene.replace(gap=np.full(scene.n - 1, 100.0).tolist()), t1).motion
-    return np.sqrt(np.asarray(m.relative_variance[-1]))
+    """A gap scale per pair: the contact-free relative displacement's largest standard deviation
+    over [0, t1] (with the scene's own delays)."""
+    m = pb.pounding_probability(scene, t1).motion
+    return np.sqrt(np.max(np.asarray(m.relative_variance), axis=0))
 
 
 def measure(realizations: int, rows: int) -> dict:
@@ -82,12 +86,13 @@ def measure(realizations: int, rows: int) -> dict:
     for name, scene, t1 in scenes(rows):
         print(name, flush=True)
         sigma = _scale(scene, t1)
+        far = FAR * float(np.max(sigma))
         entry = {"name": name, "n": scene.n, "t1": t1, "isolated": [], "row": [], "required": []}
         multipliers = np.array([1.5, 2.0, 2.5, 3.0, 3.5, 4.0])
         # isolated pairs
         for r in range(scene.n - 1):
             for g in multipliers * sigma[r]:
-                s = _isolated(scene, r, float(g))
+                s = _isolated(scene, r, float(g), far)
                 hit = _ensemble(s, t1, realizations)[:, r]
                 k = int(hit.sum())
                 entry["isolated"].append({
@@ -106,7 +111,7 @@ def measure(realizations: int, rows: int) -> dict:
                 entry["row"].append({"pair": r + 1, "gap": float(g), "direct": k / realizations, "ci": wilson(k, realizations),
                                      "vanmarcke": float(pv[r]), "poisson": float(pp[r])})
         # required gaps, isolated pairs: bisection on direct ensembles
-        base = scene.replace(gap=np.full(scene.n - 1, 100.0).tolist())
+        base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
         for p in (0.1, 0.5):
             start = time.perf_counter()
             sep = pb.separation(base, t1, p)
@@ -119,7 +124,7 @@ def measure(realizations: int, rows: int) -> dict:
                 lo, hi = 0.5 * sigma[r], 6.0 * sigma[r]
                 for _ in range(HALVINGS):
                     mid = 0.5 * (lo + hi)
-                    frac = float(_ensemble(_isolated(scene, r, mid), t1, realizations)[:, r].mean())
+                    frac = float(_ensemble(_isolated(scene, r, mid, far), t1, realizations)[:, r].mean())
                     lo, hi = (mid, hi) if frac > p else (lo, mid)
                 direct_gap = 0.5 * (lo + hi)
                 entry["required"].append({
@@ -129,7 +134,14 @@ def measure(realizations: int, rows: int) -> dict:
                     "direct_bisection_s": time.perf_counter() - start, "separation_s": model_s, "separation_warm_s": model_warm_s,
                 })
         out["scenes"].append(entry)
+        _write(out)  # what is measured so far survives an interrupted run
     return out
+
+
+def _write(out: dict) -> None:
+    os.makedirs(RESULTS, exist_ok=True)
+    with open(os.path.join(RESULTS, "pounding.json"), "w") as f:
+        json.dump(out, f, indent=1)
 
 
 def summary(out: dict) -> str:

@@ -210,6 +210,7 @@ def test_sweep_of_a_preset_name_says_how_to_load_it():
         pb.sweep("reference", gap=[0.1])
 
 
+@pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
 def test_plot_history_of_a_result_draws_its_histories(tmp_path):
     result = pb.simulate(pb.preset("reference"), 1.0, solver="paper")
     path = tmp_path / "history.png"
@@ -233,6 +234,7 @@ def test_moments_with_an_undamped_oscillator_is_refused_by_name():
         pb.simulate(scene, 1.0, model="moments")
 
 
+@pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
 @pytest.mark.xfail(strict=True, reason="measured: refused, 'pair 1-2's relative displacement variance is negative (-1 of the "
                    "largest)' at t = 0.5 s: the Lyapunov transient from rest under the white-noise-equivalent input term "
                    "dips below zero (docs/model.md § 11.7); the positive input of the moments-accuracy issue removes it")
@@ -287,6 +289,7 @@ def test_a_corrupt_cache_entry_is_compiled_again(tmp_path):
     assert a["collision_work"] == b["collision_work"]
 
 
+@pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
 def test_moments_early_saved_states_outside_the_domain_warn():
     """The reference over 12 s: the final state is in the domain, but the transient from rest
     dips below zero early (measured: 19 of the 241 saved states, to -1 of the largest, up to

@@ -34,6 +34,7 @@ def test_der_kiureghian_is_the_lyapunov_correlation_of_two_oscillators(w1, w2, z
     assert abs(float(der_kiureghian_correlation(w1, w2, z1, z2)) - rho) < 1e-8
 
 
+@pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
 def test_long_time_moments_are_the_stationary_spectral_integrals():
     """Far from the start the contact-free moments are ∫G|H|²df (displacement), ∫Gω²|H|²df
     (velocity) and ∫G Re(HᵣH̄ₛ)df (neighbours, no wave delay), by SciPy's quad, to 1e-8."""
@@ -69,6 +70,7 @@ def test_exact_steps_equal_the_closed_form():
         assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b)), field
 
 
+@pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
 def test_envelope_steps_converge_at_second_order(monkeypatch):
     """A modulated scene's moments with the envelope linear over steps of h: halving h divides
     the change by about four (first-order hold, exact oscillator)."""
@@ -135,6 +137,7 @@ def test_bad_input_is_refused_by_name(call, message):
     assert message in str(caught.value)
 
 
+@pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
 def test_separation_cli_json(capsys):
     assert main(["separation", "--t1", "30", "--probability", "0.2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

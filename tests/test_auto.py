@@ -38,7 +38,7 @@ FORMER = [
     *(pytest.param(name, marks=pytest.mark.xfail(
         strict=True, reason="2.0e-8 relative (1.1e-10 J) on pairs 2-3 and 3-4, measured: round-off spread to the "
         "size of rtol 1e-8 by the accept/reject decisions")) if name == SOFT
-      else pytest.param(name, marks=pytest.mark.slow) if name in ("n = 2", "gap never closes")  # compiles of their own, 11-28 s
+      else pytest.param(name, marks=pytest.mark.slow) if name == "n = 2"  # a compile of its own, 28 s
       else name for name in NOT_STIFF),
 ]
 

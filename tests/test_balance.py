@@ -79,7 +79,6 @@ def _random_scene(rng, n):
     )
 
 
-@pytest.mark.slow  # 10-18 s on 2 cores: the default suite stays within 5 minutes
 def test_rhs_smooth_and_books_exact_at_random_states_and_scenes():
     """Random admissible scenes (unequal masses, zero loss factors, no excitation, a band that
     leaves some oscillators out, gaps 1e-4 to 1 m, contacts 0.1 to 1e6 N/m) and states: the
@@ -143,7 +142,6 @@ def test_books_close_at_loose_tolerance():
     assert abs(float(r.balance_error[-1])) <= 1e-12 * float(jnp.sum(r.input_work[-1]))
 
 
-@pytest.mark.slow  # 10-18 s on 2 cores: the default suite stays within 5 minutes
 def test_no_collisions_gives_the_free_oscillator():
     """A gap that never closes: E(t) = (P/ηω)(1 − exp(−ηωt)), to 1e-8 relative."""
     scene = REF.replace(gap=100.0)
@@ -225,7 +223,6 @@ def test_regularisation_widths_plateau():
     assert max(phase) - min(phase) < 3e-4 * phase[0], phase
 
 
-@pytest.mark.slow  # 10-18 s on 2 cores: the default suite stays within 5 minutes
 @pytest.mark.xfail(strict=True, reason="measured: with phase_width 1e-9 (Kvaerno5) the collision work is 0.0 J, "
                    "against 0.5556 J at the default 1e-3: in the zero-width limit the phase equation of eqs. "
                    "(63)-(65) pins every phase at 0 from rest (energy enters unequal oscillators in phase) "

@@ -20,7 +20,6 @@ def test_run_json_has_the_documented_keys(capsys):
     assert abs(closing) < 1e-12 and abs(out["balance_error"]) < 1e-12
 
 
-@pytest.mark.slow  # 10-18 s on 2 cores: the default suite stays within 5 minutes
 def test_run_with_the_moment_model_has_the_same_keys(capsys):
     assert main(["run", "--preset", "reference", "--json", "--t1", "12"]) == 0
     paper = json.loads(capsys.readouterr().out)

@@ -333,7 +333,6 @@ def _gradient_and_differences() -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(sens.jacobian["gap"]), np.asarray(fd)
 
 
-@pytest.mark.slow  # 10-18 s on 2 cores: the default suite stays within 5 minutes
 def test_gradient_matches_central_differences():
     """Measured: 4e-9 (pair 1) and 2.2e-5 (pair 2) relative. The forward-mode derivative is that
     of the discrete solution; it is the same at rtol 1e-10 and 1e-12 and with steps capped at

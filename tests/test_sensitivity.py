@@ -61,7 +61,6 @@ def test_gap_and_stiffness_jacobians_match_finite_differences(name):
             assert np.all(np.abs(fd - ad)[~big] <= 1e-6 * scale), (field, j, fd, ad)
 
 
-@pytest.mark.slow  # 10-18 s on 2 cores: the default suite stays within 5 minutes
 def test_forward_and_reverse_agree():
     """At the default rtol 1e-10 (measured 3e-12 apart; at rtol 1e-12, with four times the
     steps, round-off in the two accumulations leaves 5e-10)."""
@@ -83,7 +82,6 @@ def test_labels_say_which_derivative_is_which():
     assert np.allclose(d["jacobian"]["gap"], sens.jacobian["gap"])
 
 
-@pytest.mark.slow  # 10-18 s on 2 cores: the default suite stays within 5 minutes
 def test_auto_mode_and_other_outputs():
     total = pb.sensitivity(REF, 12.0, of="total_collision_work", wrt=("gap", "contact_stiffness", "psd"))
     assert total.mode == "reverse" and total.jacobian["gap"].shape == (4,)

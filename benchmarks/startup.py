@@ -10,7 +10,9 @@ The split comes from JAX's own monitoring events, recorded inside the process
 ``import`` is ``import powerbalance`` (or ``import jax`` for the baselines: the public names are
 imported at first use, so what a command needs beyond them, diffrax, SciPy, Numba, is in "the
 rest" with the run and the printing); ``total`` is the process's wall time seen from outside,
-interpreter start included. Each configuration's median
+interpreter start included. JAX reports the tracing of a program nested in another inside the
+outer one's, so where much is nested "the rest" can come out a little below zero (moments, cold).
+Each configuration's median
 over ``--repeats`` runs, cold runs each in a new cache directory. Numba's cache (the direct
 simulator of ``validate``) follows the JAX cache: empty when cold, warm when warm.
 """
@@ -71,6 +73,16 @@ elif mode == "second-solve":
         pb.simulate(scene.replace(gap=0.05 + 0.005 * k), 12.0).collision_work.block_until_ready()
         times.append(time.perf_counter() - start)
     spent["second_solve"] = statistics.median(times)
+elif mode in ("sweep-128", "loop-128"):
+    import numpy as np
+    import powerbalance as pb
+    spent["import"] = time.perf_counter() - t0
+    scene, gaps = pb.preset("reference"), np.linspace(0.01, 0.3, 128)
+    if mode == "sweep-128":
+        work = pb.sweep(scene, 12.0, gap=gaps, progress=False).collision_work.values
+    else:
+        work = np.stack([np.asarray(pb.simulate(scene.replace(gap=g), 12.0, n_save=2).collision_work[-1]) for g in gaps])
+    spent["work_checksum"] = float(np.sum(work))
 else:
     import jax
     jax.monitoring.register_event_duration_secs_listener(listener)
@@ -136,6 +148,19 @@ def measure(repeats: int) -> dict:
     return rows
 
 
+def first_sweep(repeats: int) -> dict:
+    """The first pb.sweep of 128 gaps of the reference against a loop of pb.simulate over the same
+    gaps, each in a new process with no compilation cache, compile included; the two must give
+    the same collision work."""
+    out = {}
+    for mode in ("sweep-128", "loop-128"):
+        out[mode] = _median([_one(mode, [], None) for _ in range(repeats)])
+        print(f"{mode}: {out[mode]['total']:.2f} s", file=sys.stderr)
+    assert abs(out["sweep-128"]["work_checksum"] - out["loop-128"]["work_checksum"]) <= 1e-10 * abs(out["loop-128"]["work_checksum"])
+    out["ratio_loop_to_sweep"] = out["loop-128"]["total"] / out["sweep-128"]["total"]
+    return out
+
+
 def table(rows: dict) -> str:
     lines = ["| command | cache | total (s) | × trivial | import | trace + lower | compile | cache load | the rest: imports on first use, run, print |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
@@ -154,8 +179,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "startup.json"))
+    parser.add_argument("--part", choices=["all", "commands", "first-sweep"], default="all",
+                        help="measure only the commands or only the first sweep against the loop (merged into --out)")
     args = parser.parse_args()
-    rows = measure(args.repeats)
+    previous = {}
+    if args.part != "all" and os.path.exists(args.out):
+        with open(args.out) as f:
+            previous = json.load(f)
+    rows = measure(args.repeats) if args.part != "first-sweep" else previous["rows"]
+    sweep_vs_loop = first_sweep(args.repeats) if args.part != "commands" else previous.get("first_sweep")
     import jax
 
     result = {
@@ -164,13 +196,19 @@ def main() -> None:
         "repeats": args.repeats,
         "date": time.strftime("%Y-%m-%d"),
         "rows": rows,
+        "first_sweep": sweep_vs_loop,
     }
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)
     md = os.path.splitext(args.out)[0] + ".md"
+    text = table(rows)
+    if sweep_vs_loop:
+        text += (f"\nThe first `pb.sweep` of 128 gaps (new process, no cache, compile included): "
+                 f"{sweep_vs_loop['sweep-128']['total']:.2f} s; a loop of `pb.simulate` over the same gaps: "
+                 f"{sweep_vs_loop['loop-128']['total']:.2f} s ({sweep_vs_loop['ratio_loop_to_sweep']:.2f}× the sweep).")
     with open(md, "w") as f:
-        f.write(table(rows) + "\n")
-    print(table(rows))
+        f.write(text + "\n")
+    print(text)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from ._excitation._envelopes import Envelope, Stationary
 from ._excitation._records import Record
 from ._excitation._spectra import Spectrum, WhiteNoise
 
-__all__ = ["Scene", "ValidityWarning", "anonymous"]
+__all__ = ["Scene", "ValidityWarning", "anonymous", "check_horizon"]
 
 # (field, per what, must be strictly positive)
 _OSCILLATOR_FIELDS = (("mass", True), ("stiffness", True), ("loss_factor", False))
@@ -48,6 +48,17 @@ def caller_stacklevel() -> int:
             return level
         frame, level = frame.f_back, level + 1
     return level
+
+
+def check_horizon(t1: Any) -> float:
+    """``t1`` (s) as a float, or a one-line error naming it: a TypeError for what is not a number
+    (a string, None, a list), a ValueError for a number that is not finite and > 0."""
+    if isinstance(t1, bool) or not isinstance(t1, (int, float, np.integer, np.floating)) and not (
+            isinstance(t1, (np.ndarray, jax.Array)) and np.ndim(t1) == 0):
+        raise TypeError(f"t1: expected a number of seconds, got {type(t1).__name__} {t1!r}")
+    if not (np.isfinite(t1) and t1 > 0):
+        raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
+    return float(t1)
 
 
 def _is_concrete(x: Any) -> bool:

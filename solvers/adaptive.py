@@ -90,12 +90,8 @@ def _diffeqsolve(vector_field, y0, ts, solver, controller, dt0, max_steps):
 
 def _auto_solve(vector_field, y0, ts, controller, max_steps, sparsity, stage="whole", carry=None):
     term, flat0, unravel = _flat(vector_field, y0)
-    if stage == "whole":
-        final = auto_run(term, ts, controller, max_steps, auto_start(term, flat0, ts, controller, sparsity), sparsity)
-    elif stage == "explicit":
-        final = auto_run(term, ts, controller, max_steps, auto_start(term, flat0, ts, controller, sparsity), sparsity, explicit_only=True)
-    else:
-        final = auto_run(term, ts, controller, max_steps, carry, sparsity)
+    start = auto_start(term, flat0, ts, controller, sparsity) if carry is None else carry
+    final = auto_run(term, ts, controller, max_steps, start, sparsity, explicit_only=stage == "explicit")
     sol_ts, ys, result, stats = auto_outputs(ts, final)
     stats = {**stats, "y_reached": unravel(stats["y_reached"])}
     return (sol_ts, jax.vmap(unravel)(ys), result, stats), final

@@ -16,7 +16,7 @@ import numpy as np
 from .._excitation._envelopes import Stationary
 from .._excitation._response import RelativeMotion, amplitudes, relative_motion
 from .._relations._crossing import FIRST_PASSAGE_RULES, first_passage_hazard, upcrossing_rate
-from .._scene import Scene
+from .._scene import Scene, check_horizon
 
 __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "probability_against_gap", "separation", "TIME_STEP"]
 
@@ -55,10 +55,7 @@ class Pounding:
 def _check(scene, t1, rule):
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
-    if isinstance(t1, bool) or not isinstance(t1, (int, float, np.integer, np.floating)):
-        raise TypeError(f"t1: expected a number of seconds, got {type(t1).__name__} {t1!r}")
-    if not (np.isfinite(t1) and t1 > 0):
-        raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
+    check_horizon(t1)
     if rule not in FIRST_PASSAGE_RULES:
         raise ValueError(f"rule: expected one of {', '.join(FIRST_PASSAGE_RULES)}, got {rule!r}")
     if scene.n < 2:

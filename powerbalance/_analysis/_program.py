@@ -139,8 +139,8 @@ def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config
     stats = {k: v for k, v in stats.items() if jnp.ndim(v) == 0}
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(ys)]))
     if config.model == "moments":
-        margin = model.domain_margin(jax.tree_util.tree_map(lambda a: a[-1], ys))
         saved_margin = jax.vmap(model.domain_margin)(ys)
+        margin = saved_margin[-1]
     else:
         margin, saved_margin = jnp.asarray(0.0), None
     return model, Outcome(sol_ts, ys, result, stats, t_reached, y_reached, finite, margin, saved_margin=saved_margin, carry=carry)

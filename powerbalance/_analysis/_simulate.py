@@ -25,7 +25,7 @@ from .._models._paper import PowerBalance
 from .._limits import check_memory
 from .._models._base import AbstractModel, MomentModel, as_model
 from .._result import Result
-from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel
+from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel, check_horizon
 from .._relations._smooth import Regularisation
 from ._program import DOMAIN_TOLERANCE, config_of, row_sparsity, scene_values, solve_scene, widths_of
 
@@ -243,12 +243,7 @@ def simulate(
         raise ValueError(f"loss_factor: the second-moment model needs every oscillator damped (its input term comes from "
                          f"the stationary covariance of the row without contacts, which an undamped oscillator does not have); "
                          f"loss_factor is 0 for oscillator(s) {', '.join(map(str, undamped))}; use model='paper' or give them damping")
-    if isinstance(t1, bool) or not isinstance(t1, (int, float, np.integer, np.floating)) and not (
-            isinstance(t1, (np.ndarray, jax.Array)) and np.ndim(t1) == 0):
-        raise TypeError(f"t1: expected a number of seconds, got {type(t1).__name__} {t1!r}")
-    if not (np.isfinite(t1) and t1 > 0):
-        raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
-    t1 = float(t1)
+    t1 = check_horizon(t1)
     if ts is None:
         if not (isinstance(n_save, (int, np.integer)) and n_save >= 2):
             raise ValueError(f"n_save: must be an integer >= 2, got {n_save!r}")

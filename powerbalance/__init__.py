@@ -38,6 +38,8 @@ _PUBLIC = {
     "simulate": ("._analysis._simulate", "simulate"),
     "step_budget": ("._analysis._simulate", "step_budget"),
     "sweep": ("._analysis._sweep", "sweep"),
+    "SteadyState": ("._analysis._steady", "SteadyState"),
+    "steady_state": ("._analysis._steady", "steady_state"),
     "Sensitivity": ("._analysis._sensitivity", "Sensitivity"),
     "sensitivity": ("._analysis._sensitivity", "sensitivity"),
     "Design": ("._analysis._design", "Design"),

@@ -9,6 +9,8 @@ import os
 import sys
 import warnings
 
+import numpy as np
+
 from ._paths import check_output_path
 
 __all__ = ["main"]
@@ -87,6 +89,12 @@ def _parser() -> argparse.ArgumentParser:
     sep.add_argument("--rule", default="vanmarcke", choices=["vanmarcke", "poisson"], help="first-passage rule (default vanmarcke)")
     sep.add_argument("--json", action="store_true", help="print one JSON object")
     sep.add_argument("--plot", metavar="FILE.png", help="pounding probability of each pair against its gap, the required gap and the rules marked")
+    st = sub.add_parser("steady", help="the stationary powers of a stationary scene (second-moment model), solved for directly")
+    st.add_argument("scene", nargs="?", help="scene TOML file")
+    st.add_argument("--preset", help="a built-in scene (default: reference)")
+    st.add_argument("--t1", type=float, default=None, help="also the works at t1 s by the linearised lag (docs/model.md § 11.8)")
+    st.add_argument("--bandwidth", type=int, default=None, help="neighbour blocks kept (default: all)")
+    st.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     sub.add_parser("presets", help="list the built-in scenes")
     for command in sub.choices.values():
         command.add_argument("--no-cache", action="store_true",
@@ -410,6 +418,44 @@ def _separation(args) -> int:
     return 0
 
 
+def _steady(args) -> int:
+    from ._analysis._steady import steady_state
+    from ._models import MomentModel
+
+    scene = _scene(args)
+    if args.t1 is not None and not (math.isfinite(args.t1) and args.t1 > 0):
+        raise ValueError(f"--t1: expected a positive number of seconds, got {args.t1!r}")
+    state = steady_state(scene, model=MomentModel(bandwidth=args.bandwidth))
+    summary = state.summary(args.t1)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    n = scene.n
+    lines = [f"scene {scene.name}  n = {n}  model moments  stationary state ({summary['iterations']} iterations)", ""]
+    lines.append(f"{'oscillator':>10} {'energy (J)':>12} {'internal power (W)':>19}" + (f" {'internal work at t1 (J)':>24}" if args.t1 else ""))
+    for r in range(n):
+        extra = f" {summary['internal_work'][r]:>24.6g}" if args.t1 else ""
+        lines.append(f"{r + 1:>10} {summary['energy'][r]:>12.6g} {summary['internal_power'][r]:>19.6g}" + extra)
+    if n > 1:
+        lines += ["", f"{'pair':>10} {'collision power (W)':>20} {'lag (s)':>8}" + (f" {'collision work at t1 (J)':>25}" if args.t1 else "")]
+        lag = np.asarray(state.collision_lag)
+        for r in range(n - 1):
+            extra = f" {summary['collision_work'][r]:>25.6g}" if args.t1 else ""
+            lines.append(f"{f'{r + 1}-{r + 2}':>10} {summary['collision_power'][r]:>20.6g} {lag[r]:>8.3g}" + extra)
+    lines += [
+        "",
+        f"input power         {summary['input_power']:.6g} W",
+        f"internal power      {sum(summary['internal_power']):.6g} W",
+        f"collision power     {sum(summary['collision_power']):.6g} W",
+        f"books closing error {summary['balance_error']:.3g} W (input - internal - collision)",
+        f"wall time           {summary['wall_time_s']:.3g} s (including compilation)",
+    ]
+    if args.t1:
+        lines.insert(-1, f"works at t1 = {args.t1:g} s: power x t1 + the linearised transient's offset (docs/model.md § 11.8)")
+    print("\n".join(lines))
+    return 0
+
+
 def _validate(args) -> int:
     from ._analysis._validate import validate
 
@@ -495,6 +541,8 @@ def main(argv: list[str] | None = None) -> int:
                 return _validate(args)
             if command == "separation":
                 return _separation(args)
+            if command == "steady":
+                return _steady(args)
             return _run(args)
     except Exception as e:  # one clear line, non-zero exit
         from solvers import SolveError

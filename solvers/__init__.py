@@ -25,6 +25,9 @@ _PUBLIC = {
     "solve_cvode": ".cvode",
     "Sparsity": "._structure",
     "solve_auto": ".auto",
+    "PseudoTransient": ".steady",
+    "SteadyStats": ".steady",
+    "solve_steady": ".steady",
     "Rodas4": ".rosenbrock",
     "Rodas5P": ".rosenbrock",
 }

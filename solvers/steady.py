@@ -65,6 +65,7 @@ class PseudoTransient(eqx.Module):
     min_dt: float = 1e-8
     residual_tol: float = 1e-13
     damp_dt: float = 100.0
+    min_growth: float = 1.5
 
 
 class SteadyStats(eqx.Module):
@@ -81,7 +82,7 @@ class SteadyStats(eqx.Module):
 
 def _iterate(fn, x0, scale, rate_scale, sparsity, dt0, admissible, options: PseudoTransient):
     """The iteration of the module docstring, as one ``lax.while_loop``."""
-    norm = lambda v: jnp.max(jnp.abs(v / rate_scale))  # noqa: E731
+    norm = lambda v: jnp.sqrt(jnp.mean((v / rate_scale) ** 2))  # noqa: E731
     f0 = fn(x0)
 
     def cond(c):
@@ -100,7 +101,7 @@ def _iterate(fn, x0, scale, rate_scale, sparsity, dt0, admissible, options: Pseu
         ratio = jnp.where(r_new > 0, r_old / jnp.where(r_new > 0, r_new, 1.0), options.growth)
         # SER growth while the residual falls; a rise halves Δt beyond the ratio, so that Newton
         # steps that cycle (a kink of F near the root) give way to damped ones that converge
-        ser = dt * jnp.clip(ratio, 1.0 / options.growth, options.growth)
+        ser = dt * jnp.where(ratio >= 1, jnp.clip(ratio, options.min_growth, options.growth), jnp.maximum(ratio, 1.0 / options.growth))
         dt_ok = jnp.where((ratio <= 1) & (dt >= options.damp_dt * dt0), 0.5 * ser, ser)
         dt_new = jnp.where(ok, jnp.minimum(dt_ok, 1e30), 0.25 * dt)
         done = ok & (((s < options.tol) & (dt >= options.newton_dt * dt0)) | (r_new < options.residual_tol))

@@ -180,8 +180,8 @@ def run(which: list[str], bootstrap: int, realizations: int, repeats: int) -> di
             direct_wall.append(w)
             direct_cpu.append(cpu)
         for name in ("paper", "moments", "steady"):
-            if not any(name in r for r in runs):
-                continue
+            if not all(name in r for r in runs):
+                continue  # a model that does not apply to every scene of the group (steady: stationary only)
             ratios, wall, cpu, failed = [], [], [], []
             for c, r in zip(cases, runs):
                 m = r.get(name, {})
@@ -232,7 +232,7 @@ def table(result: dict) -> str:
                 first = False
                 continue
             n_eq = f"{m['equal_realizations']:.2g}" + (" (extrapolated)" if m["extrapolated"] else "")
-            fail = f" ({len(m['failed'])} not solved)" if m["failed"] else ""
+            fail = f" ({len(m['failed'])} of {len(g['scenes'])} not solved)" if m["failed"] else ""
             lines.append(f"| {group if first else ''} | {curve if first else ''} | {name}{fail} | {m['factor']:.3f} | N = {n_eq} | "
                          f"{m['realizations_per_solve_cpu']:.3g} | {m['cheaper_cpu']:.3g}× |")
             first = False
@@ -248,6 +248,11 @@ def main() -> None:
     args = parser.parse_args()
     result = run(args.groups, args.bootstrap, args.realizations, args.repeats)
     RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / "equal_accuracy.json"
+    if path.exists():  # a run of some groups keeps the others' results
+        kept = json.loads(path.read_text())
+        kept["groups"].update(result["groups"])
+        result["groups"] = {g: kept["groups"][g] for g in ("stationary presets", "generated rows", "earthquake-like") if g in kept["groups"]}
     (RESULTS / "equal_accuracy.json").write_text(json.dumps(result, indent=1) + "\n")
     (RESULTS / "equal_accuracy.md").write_text(table(result))
     print(table(result))

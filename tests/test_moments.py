@@ -333,6 +333,7 @@ def _gradient_and_differences() -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(sens.jacobian["gap"]), np.asarray(fd)
 
 
+@pytest.mark.slow  # a forward-mode program of its own (26 s on 2 cores): the default suite stays within 5 minutes
 def test_gradient_matches_central_differences():
     """Measured: 4e-9 (pair 1) and 2.2e-5 (pair 2) relative. The forward-mode derivative is that
     of the discrete solution; it is the same at rtol 1e-10 and 1e-12 and with steps capped at
@@ -342,6 +343,7 @@ def test_gradient_matches_central_differences():
     np.testing.assert_allclose(ad, fd, rtol=1e-4)
 
 
+@pytest.mark.slow  # the program of the test above
 @pytest.mark.xfail(strict=True, reason="pair 2: 2.2e-5 relative between forward mode and central differences (measured)")
 def test_gradient_matches_central_differences_to_1e_6():
     ad, fd = _gradient_and_differences()

@@ -63,6 +63,7 @@ def test_collision_work_never_dips_at_the_default_tolerance():
     assert _worst_dip(pb.random_case(4355)) >= -1e-12
 
 
+@pytest.mark.slow  # three tight-tolerance solves of their own (34 s on 2 cores): the default suite stays within 5 minutes
 def test_the_dip_is_integration_error_and_goes_with_the_tolerance():
     """The dip of seed 4355 (pair 1-2's collision work, 0 → −4e-11 J at its first collision,
     0.72 s) scales with rtol, 1.5e-7 of the input at 1e-6 and 1.8e-9 at 1e-8, and is gone at 1e-10:

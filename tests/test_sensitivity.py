@@ -82,6 +82,7 @@ def test_labels_say_which_derivative_is_which():
     assert np.allclose(d["jacobian"]["gap"], sens.jacobian["gap"])
 
 
+@pytest.mark.slow  # reverse and forward programs of its own (37 s on 2 cores): the default suite stays within 5 minutes
 def test_auto_mode_and_other_outputs():
     total = pb.sensitivity(REF, 12.0, of="total_collision_work", wrt=("gap", "contact_stiffness", "psd"))
     assert total.mode == "reverse" and total.jacobian["gap"].shape == (4,)
@@ -132,6 +133,7 @@ def test_gradients_finite_on_hard_cases(case):
         assert np.all(np.isfinite(sens.jacobian[field]))
 
 
+@pytest.mark.slow  # the paper scheme's gradient program (16 s on 2 cores): the default suite stays within 5 minutes
 def test_paper_scheme_cosine_update_gradient_is_finite():
     """A clipped cosine (cos θ̂ = ±1) has a zero derivative, not 0·∞."""
     for k in (8, 64):

@@ -74,7 +74,7 @@ def test_paper_scheme_stops_when_a_step_drives_an_energy_negative():
         pb.simulate(stiff, 12.0, solver="paper", n_save=2)
 
 
-@pytest.mark.parametrize("method", ["dopri5", "bosh3", "kvaerno5"])
+@pytest.mark.parametrize("method", ["dopri5", "bosh3", pytest.param("kvaerno5", marks=pytest.mark.slow)])  # kvaerno5: 19 s of its own
 def test_adaptive_solvers_by_name_agree(method):
     exact = _total(reference_solution("reference"))
     r = pb.simulate(REF, 12.0, solver=method, rtol=1e-8, atol=1e-11, n_save=2)

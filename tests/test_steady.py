@@ -28,6 +28,7 @@ def _integrated(t1: float) -> pb.Result:
     return pb.simulate(pb.preset("reference"), t1, model="moments")
 
 
+@pytest.mark.slow  # a 120 s integration of its own (its step budget is a program of its own)
 def test_powers_are_the_late_rates_of_a_long_integration():
     s = _steady()
     r = _integrated(120.0)
@@ -52,6 +53,7 @@ def test_books_close_and_the_lagged_works_keep_them():
         assert abs(books) <= 1e-12 * float(jnp.sum(w["input"]))
 
 
+@pytest.mark.slow  # a 60 s integration of its own
 def test_lag_gives_the_work_at_60_s_within_3_percent():
     # measured: 0.8-2.7 % per pair on the reference (the transient from rest is not linear: no
     # impacts until the variance builds), docs/model.md § 11.8
@@ -127,7 +129,7 @@ def test_bad_input_is_refused_before_any_solve(call, match):
 def test_cli_prints_the_powers_and_the_works(capsys):
     from powerbalance._cli import main
 
-    assert main(["steady", "--t1", "60", "--json", "--no-cache"]) == 0
+    assert main(["steady", "--t1", "60", "--json"]) == 0
     out = __import__("json").loads(capsys.readouterr().out)
     s = _steady()
     assert out["collision_power"] == pytest.approx(np.asarray(s.collision_power).tolist(), rel=1e-12)

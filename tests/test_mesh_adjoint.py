@@ -59,6 +59,7 @@ def _decay_gradients_both(k, y0, method):
     return [jax.grad(end, argnums=(0, 1))(k, y0, adjoint) for adjoint in ("mesh", "checkpoint")]
 
 
+@pytest.mark.slow  # a program per method (6-7 s each): the default suite stays within 5 minutes
 @pytest.mark.parametrize("method", ["heun", "ralston", "midpoint", "dopri8"])
 def test_low_and_high_order_methods_give_the_checkpointed_derivative(method):
     """The derivative of the same discrete solve, whatever its accuracy (rtol 1e-6 here)."""
@@ -88,6 +89,7 @@ def _total_work_gradient(params, scene, adjoint):
     return jax.grad(total)(params)
 
 
+@pytest.mark.slow  # both adjoints on every preset (22 s for the first): the default suite stays within 5 minutes
 @pytest.mark.parametrize("name", PRESETS)
 def test_mesh_and_checkpointed_adjoints_agree(name):
     """Measured 2e-15 to 5e-14 apart: diffrax holds its step-size controller out of the

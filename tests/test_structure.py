@@ -33,7 +33,9 @@ def _busy_state(n, seed=0):
     return model, y
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 5, 12])
+# n = 1, 2, 5 with the slow tests: a dense Jacobian program each (7-14 s), n = 3 and 12 cover the pattern
+@pytest.mark.parametrize("n", [pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow), 3,
+                               pytest.param(5, marks=pytest.mark.slow), 12])
 def test_declared_pattern_is_the_jacobians(n):
     """PowerBalance.jacobian_sparsity() holds every non-zero of the Jacobian at a busy state and
     nothing more than the stated reach (measured: 0 missing, 0 extra for these n)."""

@@ -64,6 +64,19 @@ def test_lag_gives_the_work_at_60_s_within_3_percent():
     assert np.all(np.asarray(s.collision_lag) > 0)
 
 
+def test_a_time_within_the_lag_is_warned_of():
+    # the reference's lags are 4.2-5.4 s: at 1 s the lagged collision works are negative
+    s = _steady()
+    with pytest.warns(pb.ValidityWarning, match=r"t = 1 s is shorter than pair 2-3's linearised lag \(5.35 s\)"):
+        w = s.work(1.0)
+    assert np.all(np.asarray(w["collision"]) < 0)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s.work(60.0)
+
+
 def test_without_contacts_the_stationary_covariance():
     scene = pb.preset("reference").replace(gap=np.full(4, 50.0))
     s = pb.steady_state(scene)

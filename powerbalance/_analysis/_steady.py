@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import time
+import warnings
 from typing import Any
 
 import equinox as eqx
@@ -31,7 +32,7 @@ from solvers.steady import STATUS, PseudoTransient, solve_steady
 from .._excitation._envelopes import Stationary
 from .._models._base import AbstractModel, MomentModel, as_model
 from .._models import _moments_steady as ms
-from .._scene import Scene, anonymous
+from .._scene import Scene, ValidityWarning, anonymous
 from ._program import DOMAIN_TOLERANCE
 
 __all__ = ["SteadyState", "steady_state"]
@@ -77,6 +78,15 @@ class SteadyState(eqx.Module):
         stationary scene is constant), and ``stored`` (the stationary energy). The books close:
         Σinput = Σstored + Σinternal + Σcollision. Meant for t well beyond the lags (tens of
         seconds on the presets); the transient itself is :func:`simulate`'s."""
+        lag = np.asarray(self.collision_lag) if not isinstance(self.collision_power, jax.core.Tracer) else None
+        if lag is not None and not isinstance(t, jax.core.Tracer) and np.any(np.isfinite(lag)):
+            late = np.nanmax(lag)
+            if float(t) < late:
+                k = int(np.nanargmax(lag))
+                warnings.warn(
+                    f"SteadyState.work: t = {float(t):.4g} s is shorter than pair {k + 1}-{k + 2}'s linearised lag "
+                    f"({late:.3g} s): its collision work there is not meaningful (it can be negative); simulate "
+                    "integrates the transient", ValidityWarning, stacklevel=2)
         t = jnp.asarray(t, float)
         return {
             "collision": self.collision_power * t + self.collision_offset,

@@ -54,7 +54,9 @@ class PseudoTransient(eqx.Module):
     more step would be of size tol²), or when the residual divided by ``rate_scale`` is below
     ``residual_tol`` (where F has a kink at the root and Newton's convergence is only linear). ``max_iterations``: the budget (accepted and rejected steps).
     ``growth``: the largest factor on Δt per step. ``reject_growth``: a step that raises the scaled
-    residual by more than this is rejected. ``min_dt``: below this Δt (relative to the first) the
+    residual by more than this is rejected; ``min_growth``: the smallest factor on Δt after a step
+    that lowers it; ``damp_dt``: beyond this Δt (relative to the first) a rise halves Δt.
+    ``min_dt``: below this Δt (relative to the first) the
     solve gives up."""
 
     tol: float = 1e-11
@@ -70,7 +72,7 @@ class PseudoTransient(eqx.Module):
 
 class SteadyStats(eqx.Module):
     """What the iteration did: ``iterations`` (steps tried), ``rejected``, ``status`` (a key of
-    :data:`STATUS`), the last scaled ``residual`` (max norm) and scaled ``step``, and the last Δt."""
+    :data:`STATUS`), the last scaled ``residual`` (root mean square) and scaled ``step`` (max norm), and the last Δt."""
 
     iterations: Array
     rejected: Array

@@ -45,7 +45,7 @@ class SteadyState(eqx.Module):
     ``internal_power``, ``input_power`` (W), ``internal_offset`` (J), ``energy`` (J, the stationary
     mean energy); the stationary ``second_moment`` (band storage of :class:`MomentState`) and
     ``mean``. The work at time t is ``power·t + offset`` (:meth:`work`). ``iterations``,
-    ``rejected``, ``residual`` (scaled, max norm): what the solve did; ``balance_error``: input −
+    ``rejected``, ``residual`` (scaled, root mean square): what the solve did; ``balance_error``: input −
     internal − collision power (W), zero at a stationary state."""
 
     scene: Scene
@@ -138,12 +138,12 @@ def _solve(scene: Scene, spec: MomentModel, options: PseudoTransient):
 
     fn = lambda x, bal: ms.residual(layout, bal, x)  # noqa: E731
     x, stats = solve_steady(fn, x0, balance, scale, sp, dt0, admissible, options, ms.rate_scale_of(layout, balance, scale))
-    d = ms.rates(layout, balance, x)
-    # the offsets: ∫₀^∞ (x(s) − x*) ds = J⁻¹x* for the linearised transient from x(0) = 0
+    # the offsets: ∫₀^∞ (x(s) − x*) ds = J⁻¹x* for the linearised transient from x(0) = 0; one jvp
+    # gives the rates at x* and their change along it
     lin = linearise(lambda y: fn(y, balance), x, sp)
     area = -Factorisation(lin, jnp.zeros((), x.dtype)).solve(x)  # J⁻¹x*: (0·I − J)v = −x*
-    powers = lambda y: (lambda r: (r.collision_work, r.internal_work))(ms.rates(layout, balance, y))  # noqa: E731
-    _, (off_c, off_i) = jax.jvp(powers, (x,), (area,))
+    d, d_area = jax.jvp(lambda y: ms.rates(layout, balance, y), (x,), (area,))
+    off_c, off_i = d_area.collision_work, d_area.internal_work
     state = ms.state_of(layout, x)
     return state, d, off_c, off_i, stats, balance.domain_margin(state), balance.energy(state)
 
@@ -191,24 +191,23 @@ def steady_state(
     options = jax.tree_util.tree_map(jnp.asarray, PseudoTransient(**chosen))
     tic = time.perf_counter()
     state, d, off_c, off_i, stats, margin, energy = _solve_jit(anonymous(scene), spec, options)
-    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(scene)):
+    traced = any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(scene))
+    if traced:
         # under jax.grad / jit: the checks run on the device (EQX_ON_ERROR), the message is shorter
         bad = (stats.status != 0) | ~jnp.isfinite(stats.residual) | (margin < -DOMAIN_TOLERANCE)
         d = eqx.error_if(d, bad, "steady_state: no stationary state found (pb.steady_state on concrete values says why)")
-        return SteadyState(scene, d.collision_work, d.internal_work, d.input_work, energy, off_c, off_i,
-                           state.second_moment, state.mean, stats.iterations, stats.rejected, stats.residual)
-    status = int(stats.status)
-    if status != 0 or not np.isfinite(float(stats.residual)):
-        raise SolveError(
-            f"steady_state: no stationary state found for scene {scene.name!r}: {STATUS.get(status, 'non-finite residual')} "
-            f"(after {int(stats.iterations)} iterations, {int(stats.rejected)} rejected; scaled residual "
-            f"{float(stats.residual):.3g}, last step {float(stats.step):.3g}, pseudo-time step {float(stats.dt):.3g} s); "
-            "simulate integrates the transient instead", reason="steady")
-    if float(margin) < -DOMAIN_TOLERANCE:
-        raise SolveError(f"steady_state: the stationary state of scene {scene.name!r} lies outside the model's domain "
-                         f"(a variance {float(margin):.2g} of the largest)", reason="domain")
-    result = SteadyState(
+    else:
+        status = int(stats.status)
+        if status != 0 or not np.isfinite(float(stats.residual)):
+            raise SolveError(
+                f"steady_state: no stationary state found for scene {scene.name!r}: {STATUS.get(status, 'non-finite residual')} "
+                f"(after {int(stats.iterations)} iterations, {int(stats.rejected)} rejected; scaled residual "
+                f"{float(stats.residual):.3g}, last step {float(stats.step):.3g}, pseudo-time step {float(stats.dt):.3g} s); "
+                "simulate integrates the transient instead", reason="steady")
+        if float(margin) < -DOMAIN_TOLERANCE:
+            raise SolveError(f"steady_state: the stationary state of scene {scene.name!r} lies outside the model's domain "
+                             f"(a variance {float(margin):.2g} of the largest)", reason="domain")
+    return SteadyState(
         scene, d.collision_work, d.internal_work, d.input_work, energy, off_c, off_i,
         state.second_moment, state.mean, stats.iterations, stats.rejected, stats.residual,
-        wall_time=time.perf_counter() - tic)
-    return result
+        wall_time=float("nan") if traced else time.perf_counter() - tic)

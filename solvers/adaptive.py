@@ -10,6 +10,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, PyTree
 
@@ -20,7 +21,7 @@ from .auto import auto_outputs, auto_run, auto_start, solve_auto
 from .mesh_adjoint import explicit_tableau, final_state_mesh_adjoint
 from .rosenbrock import AbstractRosenbrock, Rodas4, Rodas5P
 
-__all__ = ["METHODS", "SOLVERS", "controller", "final_state_adaptive", "integrate", "integrate_auto_stage", "is_explicit", "solve_adaptive", "stop_error", "evaluations"]
+__all__ = ["METHODS", "SOLVERS", "WeightedRMS", "controller", "final_state_adaptive", "integrate", "integrate_auto_stage", "is_explicit", "solve_adaptive", "stop_error", "evaluations"]
 
 def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
     """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
@@ -97,14 +98,28 @@ def _auto_solve(vector_field, y0, ts, controller, max_steps, sparsity, stage="wh
     return (sol_ts, jax.vmap(unravel)(ys), result, stats), final
 
 
-def controller(rtol, atol, pcoeff=0.0, icoeff=1.0, dcoeff=0.0, dtmin=None) -> diffrax.PIDController:
+class WeightedRMS(eqx.Module):
+    """The root mean square of the scaled error with a weight per component, √(mean (wᵢeᵢ)²):
+    diffrax's RMS norm where a state says that some of its components matter less than their own
+    size (``weights``: a pytree like the state, or its flat vector, as the solve flattens it)."""
+
+    weights: Float[Array, " N"]
+
+    def __call__(self, x) -> Array:
+        flat, _ = ravel_pytree(x)
+        return optx.rms_norm(flat * self.weights)
+
+
+def controller(rtol, atol, pcoeff=0.0, icoeff=1.0, dcoeff=0.0, dtmin=None, weights=None) -> diffrax.PIDController:
     """diffrax's PID step-size controller with every coefficient an array: traced, so that one
-    compile serves every value (and a vmapped solve can take one per lane)."""
+    compile serves every value (and a vmapped solve can take one per lane). ``weights``: the error
+    weights of the state's components (a pytree like the state, :class:`WeightedRMS`), or None."""
+    extra = {} if weights is None else {"norm": WeightedRMS(ravel_pytree(weights)[0])}
     return diffrax.PIDController(
         rtol=jnp.asarray(rtol, float), atol=jnp.asarray(atol, float), pcoeff=jnp.asarray(pcoeff, float),
         icoeff=jnp.asarray(icoeff, float), dcoeff=jnp.asarray(dcoeff, float),
         dtmin=None if dtmin is None else jnp.asarray(dtmin, float),
-        force_dtmin=False,
+        force_dtmin=False, **extra,
     )
 
 

@@ -281,6 +281,10 @@ class PowerBalance(eqx.Module):
 
         return -jnp.diagonal(jax.jacfwd(phase_rate)(y.phase))
 
+    def error_weights(self) -> None:
+        """Every component of the state weighs in the step-size control by its own size."""
+        return None
+
     def jacobian_sparsity(self) -> np.ndarray:
         """Which state components each rate may depend on, over the flat state
         (``jax.flatten_util.ravel_pytree`` order: energy, phase, collision_work, internal_work,

@@ -61,6 +61,8 @@ class Config:
     phase_drift: float = 1.0  # paper model
     bandwidth: int | None = None  # moments model
     closure: str = "truncated"  # moments model
+    input: str = "equivalent"  # moments model
+    impact: str = "free"  # moments model
     # method "auto" only: "whole" (one program, both methods: sweeps), "explicit" (Tsit5's
     # stretch to t1 or to the first switch, without Rodas5P compiled) or "resume" (both methods,
     # from the explicit stage's carry): `simulate` compiles the implicit method only for a scene
@@ -70,7 +72,8 @@ class Config:
 
 def config_of(spec: AbstractModel, n: int, method: str, max_steps: int, phase_drift: float | None = None) -> Config:
     if isinstance(spec, MomentModel):
-        return Config(n, "moments", method, int(max_steps), bandwidth=spec.bandwidth, closure=spec.closure)
+        return Config(n, "moments", method, int(max_steps), bandwidth=spec.bandwidth, closure=spec.closure,
+                      input=spec.input, impact=spec.impact)
     drift = spec.phase_drift if phase_drift is None else phase_drift
     return Config(n, "paper", method, int(max_steps), phase_drift=float(drift))
 
@@ -100,7 +103,7 @@ def trace_scene(values: dict[str, Any], n: int) -> Scene:
 
 def bind(config: Config, widths: Regularisation | None, scene: Scene) -> PowerBalance | MomentBalance:
     if config.model == "moments":
-        return MomentBalance(scene, config.bandwidth, closure=config.closure)
+        return MomentBalance(scene, config.bandwidth, closure=config.closure, input=config.input, impact=config.impact)
     return PowerBalance(scene, widths, phase_drift=config.phase_drift)
 
 
@@ -128,12 +131,12 @@ def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config
     sparsity = row_sparsity(config.n) if config.model == "paper" else None
     if config.method == "auto" and config.stage != "whole":
         (sol_ts, ys, result, stats), carry = integrate_auto_stage(
-            model.vector_field, y0, ts, controller(rtol, atol), config.max_steps, sparsity, config.stage, carry
+            model.vector_field, y0, ts, controller(rtol, atol, weights=model.error_weights()), config.max_steps, sparsity, config.stage, carry
         )
         carry = carry if config.stage == "explicit" else None
     else:
         sol_ts, ys, result, stats = integrate(
-            model.vector_field, y0, ts, config.method, controller(rtol, atol), config.max_steps, sparsity
+            model.vector_field, y0, ts, config.method, controller(rtol, atol, weights=model.error_weights()), config.max_steps, sparsity
         )
     t_reached, y_reached = stats.pop("t_reached"), stats.pop("y_reached")
     stats = {k: v for k, v in stats.items() if jnp.ndim(v) == 0}

@@ -24,6 +24,7 @@ from solvers.auto import needs_implicit
 from .._models._paper import PowerBalance
 from .._limits import check_memory
 from .._models._base import AbstractModel, MomentModel, as_model
+from .._models._moments import spectral_node_count
 from .._result import Result
 from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel, check_horizon
 from .._relations._smooth import Regularisation
@@ -44,12 +45,14 @@ _DENSE_JACOBIAN = ("kvaerno3", "kvaerno4", "kvaerno5", "impliciteuler", "scipy-R
                    "cvode-BDF", "cvode-Adams")
 
 
-def state_size(n: int, model: AbstractModel) -> int:
+def state_size(n: int, model: AbstractModel, breakpoints: int = 0) -> int:
     """Values in the state of ``model`` on a row of n: 5n − 2 for the paper model; for the
-    second-moment model 4n(2b + 1) band entries, 2n means and 3n − 1 accumulators."""
+    second-moment model 4n(2b + 1) band entries, 2n means and 3n − 1 accumulators, and with the
+    spectral input 4n values per node (``breakpoints``: the spectrum's, which add panels)."""
     if isinstance(model, MomentModel):
         b = n - 1 if model.bandwidth is None else min(model.bandwidth, n - 1)
-        return 4 * n * (2 * b + 1) + 5 * n - 1
+        cross = 4 * n * spectral_node_count(n, breakpoints) if model.input == "spectral" else 0
+        return 4 * n * (2 * b + 1) + 5 * n - 1 + cross
     return 5 * n - 2
 
 
@@ -274,7 +277,7 @@ def simulate(
         raise ValueError(f"max_steps: scipy.integrate.solve_ivp has no step budget; not an option of solver={solver!r}")
     if (solver.startswith("scipy-") or solver.startswith("cvode-") or solver == "paper") and solver_options:
         raise ValueError(f"{next(iter(solver_options))}: not an option of solver={solver!r}")
-    _check_size(scene.n, len(ts), solver, state_size(scene.n, spec))
+    _check_size(scene.n, len(ts), solver, state_size(scene.n, spec, _breakpoints(scene)))
     if moments and spec.bandwidth is None and state_size(scene.n, spec) > FULL_BAND_WARNING:
         warnings.warn(
             f"model: the second-moment model with the full band (bandwidth=None) on n = {scene.n} carries "
@@ -288,12 +291,27 @@ def simulate(
         if not (isinstance(budget, (int, np.integer)) and budget > 0):
             raise ValueError(f"max_steps: must be a positive integer, got {budget!r}")
         check_tolerances(rtol, atol)
-        if solver_options:
-            sol, model = _solve_adaptive_options(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift, solver_options)
-        else:
-            sol, model = _solve_compiled(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift)
+
+    def solve(spec, dips="warn"):
+        if solver in METHODS and solver_options:
+            return _solve_adaptive_options(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift, solver_options)
+        if solver in METHODS:
+            return _solve_compiled(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift, dips=dips)
+        return _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0, refinement, rates, phase_drift, phase_update)
+
+    if moments and spec.input == "auto":
+        # the equivalent input where its final state is in the domain, the exact spectral input
+        # where it is not (docs/model.md § 11.7)
+        try:
+            sol, model = solve(dataclasses.replace(spec, input="equivalent"))
+        except SolveError as error:
+            if error.reason != "domain":
+                raise
+            spectral = dataclasses.replace(spec, input="spectral")
+            _check_size(scene.n, len(ts), solver, state_size(scene.n, spectral, _breakpoints(scene)))
+            sol, model = solve(spectral)
     else:
-        sol, model = _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0, refinement, rates, phase_drift, phase_update)
+        sol, model = solve(spec)
     result = Result(
         ts=sol.ts,
         state=sol.ys,
@@ -330,9 +348,15 @@ def padded_times(ts) -> np.ndarray:
     return np.concatenate([ts, np.full(size - ts.size, ts[-1])])
 
 
-def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, phase_drift):
+def _breakpoints(scene: Scene) -> int:
+    return int(np.size(scene.spectrum.breakpoints()))
+
+
+def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, phase_drift, dips="warn"):
     """The adaptive solve through the compiled program (:mod:`._program`): one dispatch, the
-    checks on the device, one transfer of the flags."""
+    checks on the device, one transfer of the flags. ``dips``: a second-moment solve whose final
+    state is in the domain but an earlier saved one is not warns (``"warn"``) or is refused
+    (``"raise"``, a :class:`SolveError` of reason ``"domain"``)."""
     config = config_of(spec, scene.n, method, budget, phase_drift)
     e0 = None if energy0 is None else np.broadcast_to(np.asarray(energy0, float), (scene.n,))
     p0 = None if phase0 is None else np.broadcast_to(np.asarray(phase0, float), (scene.n - 1,))
@@ -362,13 +386,18 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     if out.saved_margin is not None:
         early = np.asarray(out.saved_margin)[: len(ts)]
         bad = np.flatnonzero(early < -DOMAIN_TOLERANCE)
+        if bad.size and dips == "raise":
+            k = int(bad[-1])
+            raise SolveError(f"the second-moment model's saved states up to t = {float(ts[k]):.4g} s hold a negative variance "
+                             f"(at worst {float(early.min()):.2g} of the largest)", reason="domain")
         if bad.size:
             k = int(bad[-1])
             warnings.warn(
                 f"the second-moment model's saved states up to t = {float(ts[k]):.4g} s hold a negative variance "
                 f"(at worst {float(early.min()):.2g} of the largest; the final state is in the domain): the transient "
                 f"from rest under its input term dips below zero (docs/model.md § 11.7); read the histories after "
-                f"t = {float(ts[min(k + 1, len(ts) - 1)]):.4g} s only", ValidityWarning, stacklevel=caller_stacklevel())
+                f"t = {float(ts[min(k + 1, len(ts) - 1)]):.4g} s only, or take pb.MomentModel(input='spectral'), exact "
+                f"from rest", ValidityWarning, stacklevel=caller_stacklevel())
     sol = Solution(
         ts=out.ts, ys=out.ys, steps=stats["num_accepted_steps"], rejected=stats["num_rejected_steps"],
         nfev=evaluations(method, stats, row_sparsity(scene.n) if config.model == "paper" else None, state_size(scene.n, spec)),

@@ -175,6 +175,9 @@ def steady_state(
     spec = as_model(model)
     if not isinstance(spec, MomentModel):
         raise ValueError(f"model: the stationary solve is the second-moment model's (model='moments'), not model={spec.name!r}")
+    if spec.input == "spectral":
+        raise ValueError("input: the stationary solve takes the equivalent input (input='equivalent' or 'auto'); with "
+                         "input='spectral' integrate with pb.simulate (docs/model.md § 11.7)")
     if scene.record is not None:
         raise ValueError("scene: a recorded motion is not stationary; steady_state takes a stationary scene (simulate integrates a record)")
     if not isinstance(scene.envelope, Stationary):

@@ -13,7 +13,7 @@ from typing import ClassVar
 import equinox as eqx
 
 from ._paper import PowerBalance
-from ._moments import CLOSURES, MomentBalance
+from ._moments import CLOSURES, IMPACTS, INPUTS, MomentBalance
 from .._scene import Scene
 from .._relations._smooth import Regularisation
 
@@ -50,10 +50,20 @@ class MomentModel(AbstractModel):
     (``None``: all, the full covariance). ``closure``: the distribution of each pair's relative
     displacement behind the impact rate, ``"truncated"`` (default: a Gaussian cut at the gap, the
     invariant measure of an elastic impact oscillator) or ``"gaussian"`` (uncut); the validation
-    benchmark measured the typical per-pair factor 1.40 against 1.72 (``docs/model.md`` § 11.5)."""
+    benchmark measured the typical per-pair factor 1.40 against 1.72 (``docs/model.md`` § 11.5).
+    ``input``: how the base motion drives the moments (``docs/model.md`` § 11.7):
+    ``"equivalent"`` (the constant input term that makes the contact-free stationary covariance
+    the fixed point: cheap, but indefinite, so that on scenes whose band misses a resonance the
+    transient from rest leaves the domain), ``"spectral"`` (the cross-moments of the state with the
+    input's spectral components: the exact response to the coloured, delayed, modulated input,
+    positive by construction, at 10–40× the cost) or ``"auto"`` (the default: ``"equivalent"``,
+    and in :func:`powerbalance.simulate` ``"spectral"`` where the equivalent input's final state is
+    outside the domain, which it refused before; ``result.model.input`` says which ran)."""
 
     bandwidth: int | None = eqx.field(static=True, default=None)
     closure: str = eqx.field(static=True, default="truncated")
+    input: str = eqx.field(static=True, default="auto")
+    impact: str = eqx.field(static=True, default="free")
     name: ClassVar[str] = "moments"
     default_solver: ClassVar[str] = "tsit5"
 
@@ -63,9 +73,14 @@ class MomentModel(AbstractModel):
             raise ValueError(f"bandwidth: expected None or an integer >= 1, got {b!r}")
         if self.closure not in CLOSURES:
             raise ValueError(f"closure: expected one of {', '.join(repr(c) for c in CLOSURES)}, got {self.closure!r}")
+        if self.impact not in IMPACTS:
+            raise ValueError(f"impact: expected one of {', '.join(repr(c) for c in IMPACTS)}, got {self.impact!r}")
+        if self.input not in INPUTS + ("auto",):
+            raise ValueError(f"input: expected one of {', '.join(repr(c) for c in INPUTS + ('auto',))}, got {self.input!r}")
 
     def bind(self, scene: Scene) -> MomentBalance:
-        return MomentBalance(scene, self.bandwidth, closure=self.closure)
+        return MomentBalance(scene, self.bandwidth, closure=self.closure,
+                            input="equivalent" if self.input == "auto" else self.input, impact=self.impact)
 
 
 MODELS = {"paper": PaperModel, "moments": MomentModel}

@@ -46,7 +46,9 @@ class MomentState(eqx.Module):
 
     ``second_moment[b + k, r]`` is the 2 × 2 block E[zᵣ zᵣ₊ₖᵀ] for k = −b … b (zero where r + k is
     outside the row), so each block is held twice (as (r, s) and, transposed, as (s, r));
-    ``mean[r]`` is E[zᵣ]; the accumulators are those of the paper model's state.
+    ``mean[r]`` is E[zᵣ]; the accumulators are those of the paper model's state. ``cross[r, j]``
+    (``input="spectral"`` only) is χᵣⱼ = E[zᵣ cⱼ] e^{iωⱼt}, the cross-moment of oscillator r's state
+    with the complex amplitude cⱼ of the input's spectral component j, as (real, imaginary) parts.
     """
 
     second_moment: Float[Array, "... d n 2 2"]
@@ -54,6 +56,7 @@ class MomentState(eqx.Module):
     collision_work: Float[Array, "... n-1"]
     internal_work: Float[Array, "... n"]
     input_work: Float[Array, "... n"]
+    cross: Float[Array, "... n w 2 2"] | None = None  # E[zᵣ c_j] e^{iω_j t} at the nodes (re, im); input="spectral"
 
 
 # The quadrature of the stationary covariance (shared with the input power of a spectrum):
@@ -108,6 +111,53 @@ def stationary_covariance(scene: Scene, bandwidth: int, quadrature: dict | None 
     return jnp.concatenate([lower, upper])
 
 
+# The quadrature of the spectral input (``input="spectral"``): one node set for the whole row,
+# panels resolving every oscillator's resonance (ω(1 ± ζ4ʲ), j < PEAK_LEVELS), the spectrum's
+# breakpoints and UNIFORM_PANELS equal panels over the band, GL_NODES nodes on each. Its C_lin
+# against the per-block quadrature (``QUADRATURE``, itself within 1e-8 of SciPy's adaptive quad):
+# ≤ 5.3e-10 of the largest entry with 12 nodes a panel, 1.8e-8 with 10, 6.2e-7 with 8 (the
+# presets, two validation rows, three fuzz rows); tests/test_moments.py.
+SPECTRAL_QUADRATURE = {"GL_NODES": 12, "PEAK_LEVELS": 6, "UNIFORM_PANELS": 16}
+
+
+def spectral_node_count(n: int, breakpoints: int = 0, quadrature: dict | None = None) -> int:
+    """The number of nodes of :func:`row_nodes` on a row of n (``breakpoints``: the spectrum's)."""
+    q = dict(SPECTRAL_QUADRATURE, **(quadrature or {}))
+    return q["GL_NODES"] * (2 * q["PEAK_LEVELS"] * n + breakpoints + q["UNIFORM_PANELS"])
+
+
+def row_nodes(scene: Scene, quadrature: dict | None = None) -> tuple[Float[Array, " w"], Float[Array, " w"]]:
+    """(ωⱼ (rad/s), σⱼ²): the spectral components of the row's input, the base acceleration
+    a(t) = Re Σⱼ cⱼ e^{iωⱼt} with independent circular Gaussian cⱼ, E|cⱼ|² = 2σⱼ², σⱼ² = G(fⱼ)Δfⱼ
+    (the weights of :func:`~powerbalance._excitation._stationary.spectral_nodes` on panels that
+    resolve every oscillator's resonance)."""
+    q = dict(SPECTRAL_QUADRATURE, **(quadrature or {}))
+    omega = osc.natural_frequency(scene.mass, scene.stiffness)
+    zeta = 0.5 * osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass / omega
+    peaks = jax.vmap(lambda w, z: _stationary.resonance_breaks(w, z, q["PEAK_LEVELS"]))(omega, zeta).ravel()
+    return _stationary.spectral_nodes(scene, peaks, q)
+
+
+def _row_receptance(scene: Scene, nodes: Array) -> Array:
+    """hᵣⱼ (n, w, 2): the response (uᵣ, u̇ᵣ) to the unit delayed component e^{iωⱼ(t − τᵣ)}."""
+    omega = osc.natural_frequency(scene.mass, scene.stiffness)
+    rate = osc.viscous_damping(scene.mass, scene.stiffness, scene.loss_factor) / scene.mass
+    delay = arrival_delays(scene)
+    return jax.vmap(lambda w, c, d: _receptance(nodes, w, c, d))(omega, rate, delay)
+
+
+def nodal_covariance(h: Array, weights: Array, b: int) -> Float[Array, "d n 2 2"]:
+    """C_lin in band storage from the nodes: Σⱼ σⱼ² Re[hᵣⱼ hₛⱼᴴ]."""
+    n = h.shape[0]
+    blocks = []
+    for k in range(-b, b + 1):
+        hs = shift(h, k)
+        blocks.append(jnp.einsum("j,rja,rjb->rab", weights, h, jnp.conj(hs)).real)
+    out = jnp.stack(blocks)
+    mask = np.array([[0 <= r + k < n for r in range(n)] for k in range(-b, b + 1)])
+    return jnp.where(jnp.asarray(mask)[:, :, None, None], out, 0.0)
+
+
 # -- the band storage ------------------------------------------------------------------------------
 def shift(x: Array, k: int) -> Array:
     """x[r + k] along the first axis, zero where r + k is outside it."""
@@ -157,14 +207,22 @@ class MomentBalance(eqx.Module):
     scene: Scene
     stationary: Float[Array, "d n 2 2"]  # C_lin, the stationary covariance without contacts
     input_term: Float[Array, "d n 2 2"]  # Q = −(A C_lin + C_lin Aᵀ), once per model (every rate uses it)
+    nodes: Float[Array, " w"] | None  # ωⱼ of the spectral input (input="spectral")
+    node_weights: Float[Array, " w"] | None  # σⱼ²
+    lag: Float[Array, "n w 2"] | None  # (cos ωⱼτᵣ, sin ωⱼτᵣ)
     bandwidth: int = eqx.field(static=True)
     closure: str = eqx.field(static=True)
+    input: str = eqx.field(static=True)
+    impact: str = eqx.field(static=True)
 
     def __init__(self, scene: Scene, bandwidth: int | None = None, stationary: Array | None = None,
-                 closure: str = "truncated"):
+                 closure: str = "truncated", input: str = "equivalent", quadrature: dict | None = None,
+                 impact: str = "free"):
         if closure not in CLOSURES:
             raise ValueError(f"closure: expected one of {', '.join(repr(c) for c in CLOSURES)}, got {closure!r}")
-        self.closure = closure
+        if input not in INPUTS:
+            raise ValueError(f"input: expected one of {', '.join(repr(c) for c in INPUTS)}, got {input!r}")
+        self.closure, self.input, self.impact = closure, input, impact
         n = scene.n
         b = n - 1 if bandwidth is None else int(bandwidth)
         if b < 0:
@@ -172,6 +230,14 @@ class MomentBalance(eqx.Module):
         b = min(b, n - 1)
         self.scene = scene
         self.bandwidth = b
+        if input == "spectral":
+            self.nodes, self.node_weights = row_nodes(scene, quadrature)
+            phase = self.nodes[None, :] * arrival_delays(scene)[:, None]
+            self.lag = jnp.stack([jnp.cos(phase), jnp.sin(phase)], -1)
+            if stationary is None:
+                stationary = nodal_covariance(_row_receptance(scene, self.nodes), self.node_weights, b)
+        else:
+            self.nodes = self.node_weights = self.lag = None
         self.stationary = stationary_covariance(scene, b) if stationary is None else stationary
         # the input that makes C_lin the fixed point of the free row
         self.input_term = -self._free_rate(self.stationary)
@@ -215,7 +281,8 @@ class MomentBalance(eqx.Module):
         if energy is not None or phase is not None:
             raise ValueError("energy0/phase0: the second-moment model starts at rest (its state is a covariance)")
         s, d = self.scene, 2 * self.bandwidth + 1
-        return MomentState(jnp.zeros((d, s.n, 2, 2)), jnp.zeros((s.n, 2)), jnp.zeros(s.n - 1), jnp.zeros(s.n), jnp.zeros(s.n))
+        cross = None if self.nodes is None else jnp.zeros((s.n, self.nodes.shape[0], 2, 2))
+        return MomentState(jnp.zeros((d, s.n, 2, 2)), jnp.zeros((s.n, 2)), jnp.zeros(s.n - 1), jnp.zeros(s.n), jnp.zeros(s.n), cross)
 
     def energy(self, y: MomentState) -> Float[Array, "... n"]:
         """Eᵣ = ½kᵣ⟨uᵣ²⟩ + ½mᵣ⟨u̇ᵣ²⟩ (J), the mean oscillator energy."""
@@ -285,6 +352,13 @@ class MomentBalance(eqx.Module):
         jv = density * impulse * (i3 - mean[:, 1] * i2)  # ν⟨J(V − μ_ẋ)⟩
         j2 = density * impulse**2 * i3  # ν⟨J²⟩
         loss = density * 0.5 * m_i * (1 - eps * eps) * i3  # ν⟨L⟩, L = ½m_iV²(1 − ε²)
+        if self.impact == "restoring":
+            # ε(V) = ε₀ + Δε(V): the free impact's part in closed form, Δε's by quadrature
+            d2, d3, dd3 = self._restoring_correction(g, cov, mean, level, mu, mu_c, sd_c, eps)
+            j1 = j1 + density * m_i * d2
+            jv = jv + density * m_i * (d3 - mean[:, 1] * d2)
+            j2 = j2 + density * m_i**2 * (2 * (1 + eps) * d3 + dd3)
+            loss = loss - density * 0.5 * m_i * (2 * eps * d3 + dd3)
         # E[z_s | x = Δ, ẋ = V] = μ_s + G_s S⁻¹ (λ, V − μ_ẋ): solve S w = (ν⟨J⟩λ, ν⟨J(V − μ_ẋ)⟩).
         det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
         det = jnp.where(jnp.abs(det) > _FLOOR * sxx * svv, det, _FLOOR * sxx * svv)
@@ -295,7 +369,39 @@ class MomentBalance(eqx.Module):
         mu_s = jnp.where(inside[..., None], mu[s_idx], 0.0)  # μ_{r+j}
         y = j1[None, :, None] * mu_s + jnp.einsum("jrab,rb->jra", g, weight)
         y = jnp.where(inside[..., None], y, 0.0)
-        return {"rate": rate, "j1": j1, "j2": j2, "loss": loss, "y": y, "impact": density * 0.5 * m_i * i3}
+        return {"rate": rate, "j1": j1, "j2": j2, "loss": loss, "y": y, "impact": density * 0.5 * m_i * i3, "weight": weight}
+
+    def _restoring_correction(self, g, cov, mean, level, mu, mu_c, sd_c, eps0):
+        """∫₀^∞ Δε V² φ, ∫ Δε V³ φ and ∫ Δε² V³ φ (φ = N(V; μ_c, s_c²)) for the restoring impact law
+        (``docs/model.md`` § 11.3): ε(V) = √(1 − λ(κ(V), ζ_c)), Δε = ε − ε₀, κ = a(V)/(ω_c V) with
+        a(V) = ωᵣ²E[uᵣ | x = Δ, ẋ = V] − ωᵣ₊₁²E[uᵣ₊₁ | x = Δ, ẋ = V] (the springs' pull out of the
+        contact, from the Gaussian regression, linear in V; held at ≥ 0), by Gauss–Legendre on
+        [0, max(μ_c, 0) + 10 s_c]. Δε → 0 as V grows (κ → 0), so the quadrature carries only the
+        correction; the books hold pointwise in V, so they close whatever its error."""
+        s, b = self.scene, self.bandwidth
+        m_i = pair.interaction_mass(s.mass)
+        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
+        det = jnp.where(jnp.abs(det) > 0, det, 1e-300)
+        # S⁻¹ (λ, V − μ_ẋ) = p + q V
+        p1 = (cov[:, 1, 1] * level + cov[:, 0, 1] * mean[:, 1]) / det
+        q1 = -cov[:, 0, 1] / det
+        p2 = (-cov[:, 1, 0] * level - cov[:, 0, 0] * mean[:, 1]) / det
+        q2 = cov[:, 0, 0] / det
+        om2 = self.omega**2
+        gl, gr = g[b][:, 0, :], g[b + 1][:, 0, :]  # Cov(u_r, (x, ẋ)), Cov(u_{r+1}, (x, ẋ))
+        a0 = om2[:-1] * (mu[:-1, 0] + gl[:, 0] * p1 + gl[:, 1] * p2) - om2[1:] * (mu[1:, 0] + gr[:, 0] * p1 + gr[:, 1] * p2)
+        a1 = om2[:-1] * (gl[:, 0] * q1 + gl[:, 1] * q2) - om2[1:] * (gr[:, 0] * q1 + gr[:, 1] * q2)
+        x, w = _gauss_legendre(_SPEED_NODES)
+        top = jnp.maximum(mu_c, 0.0) + 10.0 * sd_c
+        v = 0.5 * top[:, None] * (jnp.asarray(x)[None, :] + 1.0)  # (p, k)
+        dv = 0.5 * top[:, None] * jnp.asarray(w)[None, :]
+        phi = jnp.exp(-0.5 * ((v - mu_c[:, None]) / sd_c[:, None]) ** 2) / (jnp.sqrt(2 * jnp.pi) * sd_c[:, None])
+        omega_c = jnp.sqrt(s.contact_stiffness / m_i)
+        kappa = jnp.maximum(a0[:, None] + a1[:, None] * v, 0.0) / (omega_c[:, None] * v)
+        lam = _loss_fraction(kappa, contact_damping_ratio(s)[:, None])
+        d_eps = jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0)) - eps0[:, None]
+        base = dv * phi * v * v
+        return jnp.sum(base * d_eps, 1), jnp.sum(base * v * d_eps, 1), jnp.sum(base * v * d_eps * d_eps, 1)
 
     def pair_statistics(self, y: MomentState) -> dict[str, Array]:
         """Per pair at the state ``y`` (one time): the impact rate ν (1/s), the mean impact energy
@@ -321,7 +427,9 @@ class MomentBalance(eqx.Module):
         m = 0.5 * (y.second_moment + flip(y.second_moment, b))
         mu = y.mean
         q = self.input_term
-        if not isinstance(s.envelope, Stationary):
+        if self.input == "spectral":
+            q, chi, dchi = self._spectral_input(t, y.cross)
+        elif not isinstance(s.envelope, Stationary):
             # uniformly modulated input (docs/model.md § 12.4): block (r, r + k) of the input term
             # scaled by e(t − τᵣ)·e(t − τᵣ₊ₖ), exact for modulated white noise
             e = s.envelope(t - arrival_delays(s))
@@ -330,9 +438,20 @@ class MomentBalance(eqx.Module):
         dmu = jnp.einsum("rij,rj->ri", self.drift, mu)
         d_input = 0.5 * (s.stiffness * q[b, :, 0, 0] + s.mass * q[b, :, 1, 1])
         d_internal = self.damping * m[b, :, 1, 1]
+        if self.input == "spectral":
+            pack = lambda c: jnp.stack(c, -1)  # noqa: E731
         if n == 1:
-            return MomentState(dm, dmu, jnp.zeros(0), d_internal, d_input)
+            return MomentState(dm, dmu, jnp.zeros(0), d_internal, d_input, None if self.input != "spectral" else pack(dchi))
         imp = self.impacts(m, mu)
+        if self.input == "spectral":
+            # an impact of pair p moves E[zᵣcⱼ] as it moves E[zᵣzₛ]: by the regression of cⱼ on the
+            # pair's (x, ẋ) at the impact, Cov(cⱼ, (x, ẋ)ₚ) S⁻¹ (ν⟨J⟩λ, ν⟨J(V − μ_ẋ)⟩) = (χₚⱼ − χₚ₊₁ⱼ)·wₚ
+            def jump(c):
+                tj = jnp.einsum("pja,pa->pj", c[:-1] - c[1:], imp["weight"])
+                zero_j = jnp.zeros((1, tj.shape[1]), tj.dtype)
+                return (jnp.concatenate([zero_j, tj]) - jnp.concatenate([tj, zero_j])) / s.mass[:, None]
+
+            dchi = tuple(d.at[:, :, 1].add(jump(c)) for c, d in zip(chi, dchi))
         inv_m = 1.0 / s.mass
         zero = jnp.zeros((1, 2))
         # The jump of oscillator r's velocity in an impact of pair r is −J/m_r, of pair r−1 +J/m_r.
@@ -352,7 +471,40 @@ class MomentBalance(eqx.Module):
             dm = dm.at[b + 1, :-1, 1, 1].add(cross).at[b - 1, 1:, 1, 1].add(cross)
         kick = pair.to_oscillators(-imp["j1"], imp["j1"]) * inv_m
         dmu = dmu.at[:, 1].add(kick)
-        return MomentState(dm, dmu, imp["loss"], d_internal, d_input)
+        return MomentState(dm, dmu, imp["loss"], d_internal, d_input, None if self.input != "spectral" else pack(dchi))
+
+    def _spectral_input(self, t, cross: Array) -> tuple[Array, Array, Array]:
+        """The input term Qᵣₛ = −e_v E[aᵣzₛᵀ] − E[zᵣaₛ]e_vᵀ from the cross-moments and their free rate.
+
+        With aᵣ(t) = eᵣ(t) Re Σⱼ cⱼ e^{iωⱼ(t − τᵣ)} (eᵣ the envelope at base r) and χᵣⱼ = E[zᵣcⱼ]e^{iωⱼt}:
+        E[zᵣaₛ] = eₛ Re Σⱼ χᵣⱼ e^{−iωⱼτₛ}, and dχᵣⱼ/dt = (Aᵣ + iωⱼ)χᵣⱼ − e_v eᵣ σⱼ² e^{iωⱼτᵣ} (+ the
+        impacts). Real arithmetic on (re, im); returns Q (band storage), χ as (re, im) and its free
+        rate."""
+        s, b, n = self.scene, self.bandwidth, self.scene.n
+        re, im = cross[..., 0], cross[..., 1]  # (n, w, 2)
+        e = jnp.ones(n) if isinstance(s.envelope, Stationary) else s.envelope(t - arrival_delays(s))
+        cos, sin = self.lag[..., 0], self.lag[..., 1]  # cos ωⱼτᵣ, sin ωⱼτᵣ: e^{−iωⱼτᵣ} = cos − i sin
+        # P[r, a, s] = E[(zᵣ)ₐ aₛ]: one product over the nodes for every pair of oscillators
+        p = (jnp.einsum("rja,sj->ras", re, cos) + jnp.einsum("rja,sj->ras", im, sin)) * e[None, None, :]
+        rows = np.arange(n)
+        blocks = []
+        for k in range(-b, b + 1):
+            other = np.clip(rows + k, 0, n - 1)
+            inside = jnp.asarray((rows + k >= 0) & (rows + k < n))[:, None]
+            p_rs = jnp.where(inside, p[rows, :, other], 0.0)  # E[z_r a_{r+k}]
+            p_sr = jnp.where(inside, p[other, :, rows], 0.0)  # E[z_{r+k} a_r]
+            zero = jnp.zeros_like(p_rs)
+            # −e_v ⊗ E[aᵣ zₛ] (the v row) − E[zᵣ aₛ] ⊗ e_v (the v column)
+            blocks.append(-jnp.stack([jnp.stack([zero[:, 0], p_rs[:, 0]], -1),
+                                      jnp.stack([p_sr[:, 0], p_sr[:, 1] + p_rs[:, 1]], -1)], -2))
+        q = jnp.stack(blocks)
+        omega = self.nodes[None, :, None]
+        d_re = jnp.einsum("rab,rjb->rja", self.drift, re) - omega * im
+        d_im = jnp.einsum("rab,rjb->rja", self.drift, im) + omega * re
+        force = e[:, None] * self.node_weights[None, :]  # eᵣσⱼ², times e^{iωⱼτᵣ} = cos + i sin
+        d_re = d_re.at[:, :, 1].add(-force * cos)
+        d_im = d_im.at[:, :, 1].add(-force * sin)
+        return q, (re, im), (d_re, d_im)
 
     def negative_variance(self, y: MomentState) -> tuple[float, str]:
         """The most negative variance of the state(s) ``y`` (an oscillator's ⟨u²⟩ or ⟨u̇²⟩, a pair's
@@ -393,12 +545,78 @@ class MomentBalance(eqx.Module):
             worst = jnp.minimum(worst, jnp.min(v) / jnp.where(scale > 0, scale, 1.0))
         return worst
 
+    def error_weights(self) -> MomentState | None:
+        """The weights of the step-size control (:class:`solvers.adaptive.WeightedRMS`): 1 for
+        the moments, the mean and the accumulators; for a cross-moment χᵣⱼ its stationary size
+        against the largest of oscillator r's (component by component), |χ*ᵣⱼ|/maxⱼ|χ*ᵣⱼ|, so that
+        its error is held to the tolerance of the sum it enters (Qᵣₛ sums χ over the nodes), not of
+        its own value: a node far off every resonance carries a small χ that oscillates at
+        ωⱼ + ωᵣ, and resolving it to its own relative tolerance tripled the steps (3343 against
+        2157 on the reference over 60 s; the works agree to 1e-10)."""
+        if self.nodes is None:
+            return None
+        ones = jax.tree_util.tree_map(jnp.ones_like, self.initial_state())
+        size = jnp.abs(self.node_weights[None, :, None] * _row_receptance(self.scene, self.nodes))  # |χ*| = σ²|h|
+        top = jnp.max(size, axis=1, keepdims=True)
+        weight = size / jnp.where(top > 0, top, 1.0)
+        return eqx.tree_at(lambda y: y.cross, ones, jnp.stack([weight, weight], -1))
+
     def jacobian_sparsity(self) -> None:
         """No pattern: the Rosenbrock methods take the Jacobian dense (the model is not stiff)."""
         return None
 
 
 CLOSURES = ("gaussian", "truncated")
+IMPACTS = ("free", "restoring")
+_SPEED_NODES = 32  # Gauss–Legendre nodes over the crossing speed for the restoring law
+
+
+@functools.lru_cache(maxsize=None)
+def _gauss_legendre(count: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(count)
+
+
+@functools.lru_cache(maxsize=1)
+def _loss_table() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """λ(κ, ζ) on a grid of s = κ/(1 + κ) ∈ [0, 0.99] and ζ ∈ [0, 4] (RK4 in NumPy, all lanes at once)."""
+    s_grid = np.linspace(0.0, 0.99, 100)
+    z_grid = np.linspace(0.0, 4.0, 81)
+    kk, zz = np.meshgrid(s_grid / (1 - s_grid), z_grid, indexing="ij")
+    d, p = np.zeros_like(kk), np.ones_like(kk)
+    alive, exit_v = np.ones(kk.shape, bool), np.zeros_like(kk)
+    dt, t = 1e-3, 0.0
+
+    def acc(d, p):
+        return -kk - np.where(d > 0, np.maximum(d + 2 * zz * p, 0.0), 0.0)
+
+    while alive.any() and t < 60.0:
+        k1d, k1p = p, acc(d, p)
+        k2d, k2p = p + 0.5 * dt * k1p, acc(d + 0.5 * dt * k1d, p + 0.5 * dt * k1p)
+        k3d, k3p = p + 0.5 * dt * k2p, acc(d + 0.5 * dt * k2d, p + 0.5 * dt * k2p)
+        k4d, k4p = p + dt * k3p, acc(d + dt * k3d, p + dt * k3p)
+        dn = d + dt / 6 * (k1d + 2 * k2d + 2 * k3d + k4d)
+        pn = p + dt / 6 * (k1p + 2 * k2p + 2 * k3p + k4p)
+        out = alive & (dn <= 0) & (t > 0)
+        frac = d[out] / (d[out] - dn[out])
+        exit_v[out] = p[out] + frac * (pn[out] - p[out])
+        alive &= ~out
+        d, p = np.where(alive, dn, d), np.where(alive, pn, p)
+        t += dt
+    return 1.0 - exit_v**2, s_grid, z_grid
+
+
+def _loss_fraction(kappa, zeta):
+    table, s_grid, z_grid = _loss_table()
+    s = jnp.clip(kappa / (1 + kappa), 0.0, s_grid[-1])
+    z = jnp.clip(zeta, 0.0, z_grid[-1])
+    fs = s / (s_grid[1] - s_grid[0])
+    fz = z / (z_grid[1] - z_grid[0])
+    i = jnp.clip(jnp.floor(fs).astype(int), 0, s_grid.size - 2)
+    j = jnp.clip(jnp.floor(fz).astype(int), 0, z_grid.size - 2)
+    a, c = fs - i, fz - j
+    t = jnp.asarray(table)
+    return ((1 - a) * (1 - c) * t[i, j] + a * (1 - c) * t[i + 1, j] + (1 - a) * c * t[i, j + 1] + a * c * t[i + 1, j + 1])
+INPUTS = ("equivalent", "spectral")
 
 # The truncated-Gaussian closure: x ~ N(m, s²) cut at the gap, x ≤ Δ. α = (Δ − m)/s is found from
 # the state's ratio (Δ − μ_x)/σ_x = h(α): a first guess by interpolation in a table of h over

@@ -391,14 +391,166 @@ def test_fuzz_scenes_solve_with_closed_books(seed):
 
 def test_a_second_moment_gone_indefinite_is_refused():
     """Fuzz scene 42: a band of 2.28–8.35 Hz above both resonances (1.24 and 0.43 Hz) and light
-    damping (η = 0.009). The input term Q = −(A C_lin + C_lin Aᵀ) is indefinite there; the
-    Lyapunov transient from rest drives ⟨u₂²⟩ below zero, it has not recovered by t1 = 9.9 s
-    (impacts or not: the same with gaps of 1 km), and the solve is refused, naming the variance,
-    instead of returned (docs/model.md § 11.7)."""
+    damping (η = 0.009). The equivalent input term Q = −(A C_lin + C_lin Aᵀ) is indefinite there;
+    the Lyapunov transient from rest drives ⟨u₂²⟩ below zero, it has not recovered by t1 = 9.9 s
+    (impacts or not: the same with gaps of 1 km), and the solve with ``input="equivalent"`` is
+    refused, naming the variance, instead of returned (docs/model.md § 11.7)."""
     import warnings
 
     case = pb.random_case(42)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pb.ValidityWarning)
         with pytest.raises(pb.SolveError, match="left its domain at t = 9.877 s: oscillator 2's displacement variance is negative"):
-            pb.simulate(case.scene, case.t1, model="moments", n_save=2)
+            pb.simulate(case.scene, case.t1, model=pb.MomentModel(input="equivalent"), n_save=2)
+
+
+# -- the spectral input (docs/model.md § 11.7) ------------------------------------------------------
+def _spectral_closed_form(model: MomentBalance, t: float) -> np.ndarray:
+    """The contact-free second moment at t from rest under the model's own spectral components:
+    zᵣ(t) = Re Σⱼ cⱼ gᵣⱼ(t), gᵣⱼ = (iωⱼ − Aᵣ)⁻¹(e^{iωⱼt} − e^{Aᵣt})(−e_v)e^{−iωⱼτᵣ}, so
+    E[zᵣzₛᵀ] = Σⱼ σⱼ² Re[gᵣⱼ gₛⱼᴴ] (dense, 2n × 2n): positive semi-definite by construction."""
+    from powerbalance._direct._ground_motion import arrival_delays
+
+    a, nodes, w = np.asarray(model.drift), np.asarray(model.nodes), np.asarray(model.node_weights)
+    tau = np.asarray(arrival_delays(model.scene))
+    n = a.shape[0]
+    g = np.zeros((n, nodes.size, 2), complex)
+    for r in range(n):
+        decay = scipy.linalg.expm(a[r] * t) @ np.array([0.0, -1.0])
+        for j, om in enumerate(nodes):
+            rhs = np.exp(1j * om * t) * np.array([0.0, -1.0]) - decay
+            g[r, j] = np.linalg.solve(1j * om * np.eye(2) - a[r], rhs) * np.exp(-1j * om * tau[r])
+    flat = g.transpose(1, 0, 2).reshape(nodes.size, 2 * n)
+    return np.einsum("j,ja,jb->ab", w, flat, np.conj(flat)).real
+
+
+def test_spectral_input_without_contacts_is_the_exact_transient_from_rest():
+    """Fuzz scene 42 with gaps of 1 km: where the equivalent input takes ⟨u₂²⟩ below zero, the
+    spectral input's second moment equals the closed-form response to its spectral components
+    (positive by construction) at every saved time, and settles on C_lin."""
+    case = pb.random_case(42)
+    scene = case.scene.replace(gap=np.full(case.scene.n - 1, 1e3))
+    r = pb.simulate(scene, 4.0, model=pb.MomentModel(input="spectral"), ts=np.linspace(0, 4.0, 5), rtol=1e-10, atol=1e-14)
+    b = r.model.bandwidth
+    for i, t in enumerate(np.asarray(r.ts)):
+        exact = _spectral_closed_form(r.model, float(t))
+        ours = _dense(np.asarray(r.state.second_moment[i]), b)
+        assert np.max(np.abs(ours - exact)) <= 1e-9 * np.max(np.abs(exact)) + 1e-300
+        assert np.linalg.eigvalsh(0.5 * (exact + exact.T)).min() >= -1e-12 * np.abs(exact).max()
+
+
+def test_spectral_stationary_covariance_matches_the_block_quadrature():
+    """The spectral input's node set (one for the row) reproduces C_lin of the per-block
+    quadrature (itself within 1e-8 of SciPy's adaptive quad) to 1e-8 of the largest entry, and at
+    those moments its input term equals the equivalent one, −(A C_lin + C_lin Aᵀ)."""
+    from powerbalance._models._moments import _row_receptance
+
+    for scene in (pb.preset("reference"), pb.preset("kanai_tajimi"), pb.random_case(42).scene, pb.validation_scene(15)):
+        scene = anonymous(scene)
+        model = MomentBalance(scene, bandwidth=2, input="spectral")
+        blocks = stationary_covariance(scene, model.bandwidth)
+        assert float(jnp.max(jnp.abs(model.stationary - blocks))) <= 1e-8 * float(jnp.max(jnp.abs(blocks)))
+        chi = model.node_weights[None, :, None] * jnp.conj(_row_receptance(scene, model.nodes))  # χ* = σ² h̄
+        q, _, rate = model._spectral_input(0.0, jnp.stack([chi.real, chi.imag], -1))
+        assert float(jnp.max(jnp.abs(q - model.input_term))) <= 1e-12 * float(jnp.max(jnp.abs(model.input_term)))
+        assert max(float(jnp.max(jnp.abs(x))) for x in rate) <= 1e-12 * float(jnp.max(jnp.abs(chi)))
+
+
+def test_auto_input_solves_the_scene_the_equivalent_input_refuses():
+    """Fuzz scene 42 with its contacts: ``input="auto"`` (the default) falls back on the spectral
+    input, every saved variance is ≥ 0, and the books close to 1e-13 of the input."""
+    case = pb.random_case(42)
+    r = pb.simulate(case.scene, case.t1, model="moments", n_save=9)
+    assert r.model.input == "spectral"
+    worst, _ = r.model.negative_variance(r.state)
+    assert worst >= -1e-12
+    put_in = float(np.sum(np.asarray(r.input_work[-1])))
+    assert abs(float(r.balance_error[-1])) <= 1e-13 * put_in
+    assert float(np.sum(r.collision_work[-1])) > 0
+    with pytest.raises(ValueError, match="input: expected one of 'equivalent', 'spectral', 'auto', got 'white'"):
+        pb.MomentModel(input="white")
+
+
+# -- the restoring impact law (docs/model.md § 11.3) ----------------------------------------------
+def _loss_by_integration(kappa: float, zeta: float) -> float:
+    """λ(κ, ζ) by SciPy: D'' = −κ − max(D + 2ζD', 0) while D > 0, from D = 0, D' = 1, to the exit;
+    the loss fraction is 2∫(F − D)D' dτ (the dashpot's work and the spring energy the no-tension
+    cut leaves behind)."""
+    def f(t, y):
+        d, dp, _ = y
+        force = max(d + 2 * zeta * dp, 0.0) if d > 0 else 0.0
+        return [dp, -kappa - force, (force - d) * dp if d > 0 else 0.0]
+
+    def out(t, y):
+        return y[0] if t > 1e-9 else 1.0
+
+    out.terminal, out.direction = True, -1
+    sol = scipy.integrate.solve_ivp(f, [0, 200], [0.0, 1.0, 0.0], events=out, rtol=1e-11, atol=1e-13, max_step=1e-3)
+    return 2 * sol.y[2, -1]
+
+
+def test_restoring_loss_table_against_integration_and_the_free_impact():
+    """The tabulated loss fraction equals the integrated one to 2e-3 (worst measured 1.6e-3, the
+    bilinear interpolation), and at κ = 0 it is the free impact's 1 − ε² (ε of
+    :func:`kelvin_voigt_restitution`)."""
+    from powerbalance._models._moments import _loss_fraction
+
+    for kappa, zeta in [(0.0, 0.486), (0.3, 0.486), (1.73, 0.486), (0.05, 0.2), (5.0, 1.5), (20.0, 0.05)]:
+        assert abs(float(_loss_fraction(kappa, zeta)) - _loss_by_integration(kappa, zeta)) <= 2e-3
+    for zeta in (0.05, 0.486, 1.5):
+        eps = float(kelvin_voigt_restitution(jnp.asarray(zeta)))
+        assert abs(float(_loss_fraction(0.0, zeta)) - (1 - eps**2)) <= 2e-3
+
+
+def test_restoring_law_reproduces_a_two_oscillator_impact():
+    """Two oscillators of the reference (m = 1, k = 10 and 14) meet at the gap with relative speed
+    0.04 m/s, the pull of their springs 0.976 m/s² (κ = 1.73): the energy the contact takes is 0.294
+    of ½m_iV² by integration of the two masses, against 0.906 for a free impact."""
+    from powerbalance._models._moments import _loss_fraction
+
+    m, k, gap, kc = np.array([1.0, 1.0]), np.array([10.0, 14.0]), 0.1, 100.0
+    c, mi, zeta = 0.1 * k / np.sqrt(k / m), 0.5, 0.486
+    cc = zeta * 2 * np.sqrt(kc * mi)
+    u1, v_rel = 0.006, 0.04
+
+    def f(t, y):
+        u, v = y[:2], y[2:4]
+        d, dd = u[0] - u[1] - gap, v[0] - v[1]
+        force = max(kc * d + cc * dd, 0.0) if d > 0 else 0.0
+        acc = (-k * u - c * v + np.array([-force, force])) / m
+        return np.r_[v, acc, (force - kc * d) * dd if d > 0 else 0.0]
+
+    def leave(t, y):
+        return y[0] - y[1] - gap + (1e-12 if t < 1e-6 else 0.0)
+
+    leave.terminal, leave.direction = True, -1
+    y0 = np.r_[u1 + gap, u1, v_rel / 2, -v_rel / 2, 0.0]
+    sol = scipy.integrate.solve_ivp(f, [0, 2], y0, events=leave, rtol=1e-10, atol=1e-13, max_step=1e-4)
+    loss = sol.y[4, -1] / (0.5 * mi * v_rel**2)
+    pull = k[0] * (u1 + gap) - k[1] * u1
+    kappa = pull / (np.sqrt(kc / mi) * v_rel)
+    assert loss == pytest.approx(0.2937, abs=1e-3)
+    assert float(_loss_fraction(kappa, zeta)) == pytest.approx(loss, abs=1e-2)
+
+
+def test_restoring_law_keeps_the_books():
+    """At an arbitrary positive state of a 3-oscillator row, d/dt Σ Eᵣ equals input − internal −
+    collision power to round-off with the restoring law (the identity holds for any ε)."""
+    scene = anonymous(_row(3))
+    model = MomentBalance(scene, impact="restoring")
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(6, 6))
+    dense = a @ a.T * 1e-3 + np.diag(np.full(6, 2e-3))
+    b = model.bandwidth
+    band = np.zeros((2 * b + 1, 3, 2, 2))
+    for k in range(-b, b + 1):
+        for r in range(3):
+            if 0 <= r + k < 3:
+                band[b + k, r] = dense[2 * r:2 * r + 2, 2 * (r + k):2 * (r + k) + 2]
+    y = model.initial_state()
+    y = MomentState(jnp.asarray(band), jnp.asarray(rng.normal(size=(3, 2)) * 1e-3), y.collision_work, y.internal_work, y.input_work)
+    dy = model.vector_field(0.0, y)
+    d_energy = float(jnp.sum(model.energy(dy)))
+    balance = float(jnp.sum(dy.input_work) - jnp.sum(dy.internal_work) - jnp.sum(dy.collision_work))
+    assert float(jnp.sum(dy.collision_work)) > 0
+    assert abs(d_energy - balance) <= 1e-13 * float(jnp.sum(dy.input_work))

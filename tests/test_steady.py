@@ -133,6 +133,8 @@ def test_a_solve_that_does_not_settle_says_so():
     (lambda: pb.steady_state(pb.preset("el_centro")), "scene: a recorded motion is not stationary"),
     (lambda: pb.steady_state(pb.preset("reference"), tol=-1.0), "tol: expected a positive number, got -1.0"),
     (lambda: pb.steady_state(pb.preset("reference"), max_iterations=0), "max_iterations: expected a positive integer, got 0"),
+    (lambda: pb.steady_state(pb.preset("reference"), model=pb.MomentModel(input="spectral")),
+     "input: the stationary solve takes the equivalent input"),
 ])
 def test_bad_input_is_refused_before_any_solve(call, match):
     with pytest.raises((ValueError, TypeError), match=match):

@@ -554,3 +554,22 @@ def test_restoring_law_keeps_the_books():
     balance = float(jnp.sum(dy.input_work) - jnp.sum(dy.internal_work) - jnp.sum(dy.collision_work))
     assert float(jnp.sum(dy.collision_work)) > 0
     assert abs(d_energy - balance) <= 1e-13 * float(jnp.sum(dy.input_work))
+
+
+@pytest.mark.slow  # five programs of the spectral input (one per row length), 1-2 min on 2 cores
+@pytest.mark.parametrize("seed", [1, 16, 64, 95, 147])
+def test_scenes_the_equivalent_input_refused_solve(seed):
+    """Five of the 57 fuzz scenes the equivalent input refuses (``benchmarks/results/moments_fuzz.csv``;
+    ``benchmarks/inputs.py`` solves all 57): with the default ``input="auto"`` each solves with the
+    spectral input, every saved variance ≥ 0, the books within 1e-13 of the input."""
+    import warnings
+
+    case = pb.random_case(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pb.ValidityWarning)
+        with pytest.raises(pb.SolveError, match="left its domain"):
+            pb.simulate(case.scene, case.t1, model=pb.MomentModel(input="equivalent"), n_save=2)
+        r = pb.simulate(case.scene, case.t1, model="moments", n_save=9)
+    assert r.model.input == "spectral"
+    assert r.model.negative_variance(r.state)[0] >= -1e-12
+    assert abs(float(r.balance_error[-1])) <= 1e-13 * float(np.sum(np.asarray(r.input_work[-1])))

@@ -138,12 +138,14 @@ def _check_domain(model, sol) -> None:
         raise SolveError(message, reason="domain")
 
 
-def _moment_diagnosis(model, error: SolveError) -> str:
+def _moment_error(model, error: SolveError) -> SolveError:
+    """The solver's error, with the domain's diagnosis where the state it stopped at is not a
+    covariance (then of reason ``"domain"``, which ``input="auto"`` answers with the spectral input)."""
     if error.state is not None:
         message = _domain_message(model, error.state, error.t_reached)
         if message is not None:
-            return f"{error}; {message}"
-    return str(error)
+            return SolveError(f"{error}; {message}", t_reached=error.t_reached, reason="domain")
+    return SolveError(str(error), t_reached=error.t_reached, reason=error.reason)
 
 
 def _per_element(value, size: int, name: str, what: str) -> np.ndarray:
@@ -377,7 +379,7 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     if int(code) != 0:
         error = stop_error(method, out.result, np.asarray(out.ts), np.asarray(ts), float(t_reached), out.y_reached, stats, budget)
         if config.model == "moments":
-            raise SolveError(_moment_diagnosis(model, error)) from None
+            raise _moment_error(model, error) from None
         raise SolveError(_diagnosis(model, error, method)) from None
     if not bool(finite):
         raise SolveError(f"{method}: the solution holds NaN or infinity although the solver reported success")
@@ -426,7 +428,7 @@ def _solve_adaptive_options(scene, spec, method, ts, rtol, atol, budget, energy0
                              sparsity=sparsity, **options)
     except SolveError as error:
         moments = isinstance(spec, MomentModel)
-        raise SolveError(_moment_diagnosis(model, error) if moments else _diagnosis(model, error, method)) from None
+        raise (_moment_error(model, error) if moments else SolveError(_diagnosis(model, error, method))) from None
     sol = dataclasses.replace(sol, stats={**sol.stats, "wall_time": time.perf_counter() - start})
     if isinstance(spec, MomentModel):
         _check_domain(model, sol)

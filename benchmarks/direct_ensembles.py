@@ -1,6 +1,7 @@
 """Direct time-history ensembles of the validation scenes, computed once and kept compact.
 
     python -m benchmarks.direct_ensembles [--realizations 2000] [--t1 60] [--seed 0] [--scenes 24] [--compare OLD_DIR]
+    python -m benchmarks.direct_ensembles --heldout 16 [--realizations 1000]
 
 The validation benchmark (``benchmarks/validation.py``) compares both power-balance models with
 these ensembles; each takes seconds to minutes (the step is 1/50 of the shortest contact
@@ -10,6 +11,10 @@ seeds 0 … scenes−1, each at ``realizations``) it writes ``benchmarks/results
 the per-realisation works at t1, the steady (second-half) collision work and contact onsets,
 the steady second moments of the base-relative state z = (u, u̇) over realisations and times,
 the ensemble-mean energy history, and the scene's values (so a stale file is detected).
+
+``--heldout N``: instead, the held-out set ``heldout_<seed>`` = ``pb.validation_scene(seed)`` for
+seeds ``HELDOUT_SEEDS`` … + N − 1, rows that no model choice was made on (reported apart by
+``benchmarks/inputs.py``).
 
 ``--compare OLD_DIR``: after computing, compare each new ensemble with the one of the same key in
 ``OLD_DIR`` (e.g. a copy of the files before a change of the simulator): per pair the mean
@@ -30,6 +35,7 @@ import powerbalance as pb
 
 DIRECT = Path(__file__).parent / "results" / "direct"
 PRESETS = ("reference", "narrow_gap", "soft_contact", "low_contact_damping")
+HELDOUT_SEEDS = 1000  # the held-out rows' first seed: none of them was looked at while choosing a model
 
 
 def scene_values(scene: pb.Scene) -> np.ndarray:
@@ -42,6 +48,10 @@ def scenes(count: int) -> dict[str, pb.Scene]:
     out = {name: pb.preset(name) for name in PRESETS}
     out.update({f"validation_{s}": pb.validation_scene(s) for s in range(count)})
     return out
+
+
+def heldout(count: int) -> dict[str, pb.Scene]:
+    return {f"heldout_{s}": pb.validation_scene(s) for s in range(HELDOUT_SEEDS, HELDOUT_SEEDS + count)}
 
 
 def store(key: str, scene: pb.Scene, t1: float, realizations: int, seed: int) -> Path:
@@ -115,10 +125,11 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=24)
     parser.add_argument("--only", nargs="*", default=None, help="keys to (re)compute")
     parser.add_argument("--compare", type=Path, default=None, help="a folder of earlier ensembles to compare with")
+    parser.add_argument("--heldout", type=int, default=0, help="compute the held-out set of this many rows instead")
     args = parser.parse_args()
     DIRECT.mkdir(parents=True, exist_ok=True)
     keys = []
-    for key, scene in scenes(args.scenes).items():
+    for key, scene in (heldout(args.heldout) if args.heldout else scenes(args.scenes)).items():
         if args.only is not None and key not in args.only:
             continue
         store(key, scene, args.t1, args.realizations, args.seed)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 
+import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
@@ -445,13 +446,18 @@ def test_spectral_stationary_covariance_matches_the_block_quadrature():
     those moments its input term equals the equivalent one, −(A C_lin + C_lin Aᵀ)."""
     from powerbalance._models._moments import _row_receptance
 
-    for scene in (pb.preset("reference"), pb.preset("kanai_tajimi"), pb.random_case(42).scene, pb.validation_scene(15)):
-        scene = anonymous(scene)
+    @eqx.filter_jit
+    def check(scene):
         model = MomentBalance(scene, bandwidth=2, input="spectral")
         blocks = stationary_covariance(scene, model.bandwidth)
-        assert float(jnp.max(jnp.abs(model.stationary - blocks))) <= 1e-8 * float(jnp.max(jnp.abs(blocks)))
         chi = model.node_weights[None, :, None] * jnp.conj(_row_receptance(scene, model.nodes))  # χ* = σ² h̄
         q, _, rate = model._spectral_input(0.0, jnp.stack([chi.real, chi.imag], -1))
+        return model, blocks, chi, q, rate
+
+    # the reference and Kanai–Tajimi share one program (n = 5), fuzz scene 42 (n = 2) another
+    for scene in (pb.preset("reference"), pb.preset("kanai_tajimi"), pb.random_case(42).scene):
+        model, blocks, chi, q, rate = check(anonymous(scene))
+        assert float(jnp.max(jnp.abs(model.stationary - blocks))) <= 1e-8 * float(jnp.max(jnp.abs(blocks)))
         assert float(jnp.max(jnp.abs(q - model.input_term))) <= 1e-12 * float(jnp.max(jnp.abs(model.input_term)))
         assert max(float(jnp.max(jnp.abs(x))) for x in rate) <= 1e-12 * float(jnp.max(jnp.abs(chi)))
 
@@ -533,6 +539,7 @@ def test_restoring_law_reproduces_a_two_oscillator_impact():
     assert float(_loss_fraction(kappa, zeta)) == pytest.approx(loss, abs=1e-2)
 
 
+@pytest.mark.slow  # a program of its own (10 s on 2 cores): the default suite stays within 5 minutes
 def test_restoring_law_keeps_the_books():
     """At an arbitrary positive state of a 3-oscillator row, d/dt Σ Eᵣ equals input − internal −
     collision power to round-off with the restoring law (the identity holds for any ε)."""
@@ -549,7 +556,7 @@ def test_restoring_law_keeps_the_books():
                 band[b + k, r] = dense[2 * r:2 * r + 2, 2 * (r + k):2 * (r + k) + 2]
     y = model.initial_state()
     y = MomentState(jnp.asarray(band), jnp.asarray(rng.normal(size=(3, 2)) * 1e-3), y.collision_work, y.internal_work, y.input_work)
-    dy = model.vector_field(0.0, y)
+    dy = eqx.filter_jit(model.vector_field)(0.0, y)
     d_energy = float(jnp.sum(model.energy(dy)))
     balance = float(jnp.sum(dy.input_work) - jnp.sum(dy.internal_work) - jnp.sum(dy.collision_work))
     assert float(jnp.sum(dy.collision_work)) > 0

@@ -58,7 +58,12 @@ class MomentModel(AbstractModel):
     input's spectral components: the exact response to the coloured, delayed, modulated input,
     positive by construction, at 10–40× the cost) or ``"auto"`` (the default: ``"equivalent"``,
     and in :func:`powerbalance.simulate` ``"spectral"`` where the equivalent input's final state is
-    outside the domain, which it refused before; ``result.model.input`` says which ran)."""
+    outside the domain, which it refused before; ``result.model.input`` says which ran).
+    ``impact``: the loss per impact, ``"free"`` (the default: the free two-mass impact on the
+    Kelvin–Voigt contact, a constant restitution) or ``"restoring"`` (speed by speed, the loss of a
+    contact of finite duration while the pair's own springs pull it out, § 11.3: closer per
+    contact on the reference and per pair on the validation set, not on the presets and the
+    earthquake-like scenes; measured in ``benchmarks/results/moments_inputs.json``)."""
 
     bandwidth: int | None = eqx.field(static=True, default=None)
     closure: str = eqx.field(static=True, default="truncated")

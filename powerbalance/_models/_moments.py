@@ -405,7 +405,7 @@ class MomentBalance(eqx.Module):
 
     def pair_statistics(self, y: MomentState) -> dict[str, Array]:
         """Per pair at the state ``y`` (one time): the impact rate ν (1/s), the mean impact energy
-        ½m_i⟨V²⟩ (J), the restitution ε, the collision work per impact (J) and the difference
+        ½m_i⟨V²⟩ (J), the restitution ε (of the restoring law: √(1 − ⟨L⟩/⟨½m_iV²⟩)), the collision work per impact (J) and the difference
         energy (J) — the model's side of ``pb.validate``'s diagnostics."""
         b = self.bandwidth
         m = 0.5 * (y.second_moment + flip(y.second_moment, b))
@@ -416,7 +416,10 @@ class MomentBalance(eqx.Module):
         return {
             "rate": rate,
             "impact": per(imp["impact"]),
-            "restitution": self.restitution,
+            # the energy-equivalent restitution √(1 − ⟨L⟩/⟨½m_iV²⟩): ε itself for the free impact,
+            # the loss-weighted mean of ε(V) for the restoring law
+            "restitution": self.restitution if self.impact == "free" else jnp.where(
+                some, jnp.sqrt(jnp.clip(1 - imp["loss"] / jnp.where(some, imp["impact"], 1.0), 0.0, 1.0)), jnp.nan),
             "work_per_collision": per(imp["loss"]),
             "difference_energy": self.difference_energy(y),
         }

@@ -16,7 +16,9 @@ equivalent input with the loss per impact of a pair pulled out of its contact by
    60 s, under a rise–hold–decay envelope 40 s, El Centro's random phases 40 s), ``--realizations``
    direct runs each: per-pair ratios.
 3. ``fuzz``: the scenes of ``benchmarks/results/moments_fuzz.csv`` that the equivalent input
-   refused, solved with the default ``input="auto"``: outcome, which input ran, steps, books.
+   refused, solved with ``input="spectral"`` (what ``input="auto"`` runs on them, after its
+   equivalent attempt, which can spend the whole step budget first: 68 s on seed 3): outcome,
+   steps, books, the most negative variance.
 4. ``cost``: warm wall time and steps of a 60 s solve of the reference with each input (compile
    apart, median of 3, one process).
 
@@ -113,7 +115,7 @@ def fuzz() -> dict:
         case = pb.random_case(seed)
         tic = time.perf_counter()
         try:
-            r = _solve(case.scene, case.t1, {})
+            r = _solve(case.scene, case.t1, VARIANTS["spectral"])
             books = abs(float(r.balance_error[-1])) / float(np.sum(r.input_work[-1]))
             worst, _ = r.model.negative_variance(r.state)
             row = {"seed": seed, "n": case.scene.n, "t1": case.t1, "outcome": "ok", "input": r.model.input, "steps": r.steps,

@@ -235,12 +235,15 @@ def test_moments_with_an_undamped_oscillator_is_refused_by_name():
 
 
 @pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
-@pytest.mark.xfail(strict=True, reason="measured: refused, 'pair 1-2's relative displacement variance is negative (-1 of the "
-                   "largest)' at t = 0.5 s: the Lyapunov transient from rest under the white-noise-equivalent input term "
-                   "dips below zero (docs/model.md § 11.7); the positive input of the moments-accuracy issue removes it")
 def test_moments_of_the_reference_over_half_a_second():
+    """With the equivalent input the reference over 0.5 s is refused ('pair 1-2's relative
+    displacement variance is negative (-1 of the largest)': the Lyapunov transient from rest dips
+    below zero, docs/model.md § 11.7); the default input="auto" answers with the spectral input,
+    positive by construction."""
     result = pb.simulate(pb.preset("reference"), 0.5, model="moments")
+    assert result.model.input == "spectral"
     assert np.all(np.isfinite(np.asarray(result.collision_work[-1])))
+    assert result.model.negative_variance(result.state)[0] >= -1e-12
 
 
 def test_import_is_lazy():

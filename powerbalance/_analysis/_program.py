@@ -73,7 +73,7 @@ class Config:
 def config_of(spec: AbstractModel, n: int, method: str, max_steps: int, phase_drift: float | None = None) -> Config:
     if isinstance(spec, MomentModel):
         return Config(n, "moments", method, int(max_steps), bandwidth=spec.bandwidth, closure=spec.closure,
-                      input=spec.input, impact=spec.impact)
+                      input="equivalent" if spec.input == "auto" else spec.input, impact=spec.impact)
     drift = spec.phase_drift if phase_drift is None else phase_drift
     return Config(n, "paper", method, int(max_steps), phase_drift=float(drift))
 

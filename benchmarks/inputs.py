@@ -111,6 +111,8 @@ def earthquake(realizations: int) -> dict:
 def fuzz() -> dict:
     refused = [int(r["seed"]) for r in csv.DictReader(open(RESULTS / "moments_fuzz.csv")) if r["outcome"] != "ok"]
     rows = []
+    log = open(RESULTS / "moments_inputs_fuzz.csv", "w", newline="")
+    writer = None
     for seed in refused:
         case = pb.random_case(seed)
         tic = time.perf_counter()
@@ -125,10 +127,12 @@ def fuzz() -> dict:
                    "books": "", "worst_variance": "", "wall_s": time.perf_counter() - tic, "message": str(error)[-200:]}
         rows.append(row)
         print(row, flush=True)
-    with open(RESULTS / "moments_inputs_fuzz.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+        if writer is None:
+            writer = csv.DictWriter(log, fieldnames=list(row))
+            writer.writeheader()
+        writer.writerow(row)  # one line as each scene finishes: a crash keeps what was done
+        log.flush()
+    log.close()
     ok = [r for r in rows if r["outcome"] == "ok"]
     return {"refused_by_equivalent": len(rows), "solved": len(ok), "spectral": sum(r["input"] == "spectral" for r in ok),
             "worst_books": max(r["books"] for r in ok) if ok else None,

@@ -425,6 +425,7 @@ def _spectral_closed_form(model: MomentBalance, t: float) -> np.ndarray:
     return np.einsum("j,ja,jb->ab", w, flat, np.conj(flat)).real
 
 
+@pytest.mark.slow  # the spectral input's own program (10-17 s on 2 cores): the default suite stays within 5 minutes
 def test_spectral_input_without_contacts_is_the_exact_transient_from_rest():
     """Fuzz scene 42 with gaps of 1 km: where the equivalent input takes ⟨u₂²⟩ below zero, the
     spectral input's second moment equals the closed-form response to its spectral components
@@ -462,6 +463,7 @@ def test_spectral_stationary_covariance_matches_the_block_quadrature():
         assert max(float(jnp.max(jnp.abs(x))) for x in rate) <= 1e-12 * float(jnp.max(jnp.abs(chi)))
 
 
+@pytest.mark.slow  # the spectral input's own program (10-17 s on 2 cores): the default suite stays within 5 minutes
 def test_auto_input_solves_the_scene_the_equivalent_input_refuses():
     """Fuzz scene 42 with its contacts: ``input="auto"`` (the default) falls back on the spectral
     input, every saved variance is ≥ 0, and the books close to 1e-13 of the input."""

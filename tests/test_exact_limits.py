@@ -25,7 +25,8 @@ from powerbalance._relations._contact import contact_damping, contact_damping_ra
 from powerbalance._scene import anonymous
 
 # the wall is far outside the paper model's ranges (mass ratio, frequency ratio): its warnings are not the point here
-pytestmark = pytest.mark.filterwarnings("ignore::powerbalance.ValidityWarning")
+# slow: the stationary solve's own program for n = 2 (the default suite measured 5:36 with it, quiet)
+pytestmark = [pytest.mark.filterwarnings("ignore::powerbalance.ValidityWarning"), pytest.mark.slow]
 
 OMEGA, ZETA, G = 2 * np.pi, 0.05, 0.1
 D = G / 2  # the white input's intensity per unit mass (E[w(t)w(t + τ)] = Dδ(τ))

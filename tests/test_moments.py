@@ -497,6 +497,7 @@ def _loss_by_integration(kappa: float, zeta: float) -> float:
     return 2 * sol.y[2, -1]
 
 
+@pytest.mark.slow  # nine SciPy integrations of the contact (5 s): the default suite stays within 5 minutes
 def test_restoring_loss_table_against_integration_and_the_free_impact():
     """The tabulated loss fraction equals the integrated one to 2e-3 (worst measured 1.6e-3, the
     bilinear interpolation), and at κ = 0 it is the free impact's 1 − ε² (ε of

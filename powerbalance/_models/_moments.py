@@ -391,7 +391,7 @@ class MomentBalance(eqx.Module):
         gl, gr = g[b][:, 0, :], g[b + 1][:, 0, :]  # Cov(u_r, (x, ẋ)), Cov(u_{r+1}, (x, ẋ))
         a0 = om2[:-1] * (mu[:-1, 0] + gl[:, 0] * p1 + gl[:, 1] * p2) - om2[1:] * (mu[1:, 0] + gr[:, 0] * p1 + gr[:, 1] * p2)
         a1 = om2[:-1] * (gl[:, 0] * q1 + gl[:, 1] * q2) - om2[1:] * (gr[:, 0] * q1 + gr[:, 1] * q2)
-        x, w = _gauss_legendre(_SPEED_NODES)
+        x, w = _stationary._gauss_legendre(_SPEED_NODES)
         top = jnp.maximum(mu_c, 0.0) + 10.0 * sd_c
         v = 0.5 * top[:, None] * (jnp.asarray(x)[None, :] + 1.0)  # (p, k)
         dv = 0.5 * top[:, None] * jnp.asarray(w)[None, :]
@@ -573,10 +573,6 @@ CLOSURES = ("gaussian", "truncated")
 IMPACTS = ("free", "restoring")
 _SPEED_NODES = 32  # Gauss–Legendre nodes over the crossing speed for the restoring law
 
-
-@functools.lru_cache(maxsize=None)
-def _gauss_legendre(count: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.polynomial.legendre.leggauss(count)
 
 
 @functools.lru_cache(maxsize=1)

@@ -39,6 +39,9 @@ FORMER = [
         strict=True, reason="2.0e-8 relative (1.1e-10 J) on pairs 2-3 and 3-4, measured: round-off spread to the "
         "size of rtol 1e-8 by the accept/reject decisions")) if name == SOFT
       else pytest.param(name, marks=pytest.mark.slow) if name == "n = 2"  # a compile of its own, 28 s
+      # 17.8 s in the default suite (the default run measured 5:36, over its 5 minutes); the
+      # same scene's closed forms and clean solve stay there (test_hard_cases)
+      else pytest.param(name, marks=pytest.mark.slow) if name == "gap never closes"
       else name for name in NOT_STIFF),
 ]
 

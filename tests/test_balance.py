@@ -151,8 +151,13 @@ def test_no_collisions_gives_the_free_oscillator():
     exact = 0.025 / lam * (1 - np.exp(-lam * t))
     np.testing.assert_allclose(np.asarray(r.energy)[1:], exact, rtol=1e-8)
     assert float(jnp.max(r.collision_work)) < 1e-12
-    # the notes' steady energies P/(ηω), reached by a long solve (n_save as above: the same compiled
-    # program, the implicit default's step budget does not depend on t1)
+
+
+@pytest.mark.slow  # a 150 s solve: with the closed form above 23 s of the default suite
+def test_no_collisions_reaches_the_notes_steady_energies():
+    """The notes' steady energies P/(ηω), reached by a long solve (n_save as above: the same
+    compiled program, the implicit default's step budget does not depend on t1)."""
+    scene = REF.replace(gap=100.0)
     late = pb.simulate(scene, 150.0, n_save=25)
     np.testing.assert_allclose(late.energy[-1], [0.0791, 0.0668, 0.0722, 0.0791, 0.0668], atol=1e-4)
 

@@ -307,9 +307,33 @@ def test_record_band_above_nyquist_is_refused(tmp_path):
         _scene_file(tmp_path, 'record = "elCentro.AT2"\nband = [0.0, 30.0]\n')
 
 
-def test_sweep_refuses_a_non_white_scene():
-    with pytest.raises(ValueError, match="sweep takes white, stationary scenes only"):
-        pb.sweep(pb.preset("kanai_tajimi"), 1.0, gap=[0.1, 0.2])
+@pytest.mark.parametrize(
+    "base, kwargs, message",
+    [
+        ("reference", dict(ground_frequency=[1.0]), "ground_frequency: the base scene's spectrum \\(white\\) has no such parameter"),
+        ("kanai_tajimi", dict(hold=[1.0]), "hold: the base scene's envelope \\(stationary\\) has no such parameter; "
+                                           "its excitation's parameters: ground_frequency, ground_damping"),
+        ("kanai_tajimi", dict(ground_frequency=[2.0, -1.0]),
+         "ground_frequency\\[1\\] of the sweep: kanai-tajimi ground_frequency: must be finite and > 0, got -1.0"),
+        ("kanai_tajimi", dict(ground_damping=[[0.5]]), "ground_damping: expected a non-empty flat list"),
+        ("kanai_tajimi", dict(gap_frequency=[1.0]), "gap_frequency: not a scene field to sweep; .* or the excitation's "
+                                                    "ground_frequency, ground_damping"),
+        ("el_centro", dict(rise=[1.0]), "rise: the base scene 'el_centro' takes a record"),
+        ("exponentials", dict(rise_rate=[0.1, 3.0]),
+         "rise_rate\\[0\\] of the sweep: exponentials rise_rate: must exceed decay_rate = 0.2, got 0.1"),
+        # each value valid beside the base's other rate, one combination of the grid not
+        ("exponentials", dict(decay_rate=[0.2, 0.9], rise_rate=[0.5, 1.0]),
+         "rise_rate of the sweep: exponentials rise_rate: must exceed decay_rate = 0.9, got 0.5"),
+    ],
+)
+def test_sweep_of_the_excitation_refuses_bad_axes_by_name(base, kwargs, message):
+    """A sweep varies the parameters of the base scene's spectrum and envelope like scene fields;
+    an axis the excitation does not have, a value its constructor refuses, or a record's fitted
+    excitation are refused before anything is compiled."""
+    scene = pb.preset(base) if base != "exponentials" else pb.preset("kanai_tajimi").replace(
+        envelope=pb.DifferenceOfExponentials(0.2, 1.0))
+    with pytest.raises(ValueError, match=message):
+        pb.sweep(scene, 1.0, **kwargs)
 
 
 def test_envelope_multiplies_each_bases_record_at_its_delay():

@@ -52,8 +52,9 @@ def test_compressed_jacobian_reproduces_the_dense_one():
     fn, flat = _flat_field(model, y)
     sp = Sparsity(model.jacobian_sparsity())
     assert sp.n_colours == 11 and sp.n_colours < sp.coupled.size  # band ±5 in the interleaved order
-    lin = linearise(fn, flat, sp)
-    dense = np.asarray(jax.jacfwd(fn)(flat))
+    # compiled, not op by op: 13 s eagerly at n = 12
+    lin = jax.jit(lambda x: linearise(fn, x, sp))(flat)
+    dense = np.asarray(jax.jit(jax.jacfwd(fn))(flat))
     np.testing.assert_allclose(np.asarray(lin.coupled_block()), dense[np.ix_(sp.coupled, sp.coupled)], rtol=1e-12, atol=1e-12 * np.abs(dense).max())
     np.testing.assert_allclose(np.asarray(lin.passive_block()), dense[np.ix_(sp.passive, sp.coupled)], rtol=1e-12, atol=1e-12 * np.abs(dense).max())
 

@@ -220,3 +220,64 @@ def test_moments_sweep_equals_simulate():
         r = pb.simulate(REF.replace(gap=gap), model="moments")
         _close(ds.collision_work.isel(gap=i), r.collision_work[-1])
         _close(ds.final_energy.isel(gap=i), r.energy[-1])
+
+
+KT = pb.preset("kanai_tajimi")
+
+
+@pytest.mark.slow  # a compile of its own (the Kanai-Tajimi lanes' chunk)
+def test_sweep_of_a_filtered_spectrum_equals_simulate_lane_by_lane():
+    """A stationary Kanai-Tajimi scene, its ground frequency and the gap swept: every lane is
+    simulate's solve of the same scene, to round-off and with the same steps (the spectrum
+    enters through the equivalent input, computed once per lane)."""
+    ds = pb.sweep(KT, ground_frequency=[1.5, 4.0], gap=[0.05, 0.2], chunk_size=CHUNK, progress=False)
+    assert ds.ground_frequency.attrs["units"] == "Hz" and dict(ds.sizes)["ground_frequency"] == 2
+    for i, fg in enumerate([1.5, 4.0]):
+        for j, gap in enumerate([0.05, 0.2]):
+            r = pb.simulate(KT.replace(spectrum=pb.KanaiTajimi(fg, float(KT.spectrum.ground_damping)), gap=gap))
+            lane = ds.isel(ground_frequency=i, gap=j)
+            assert int(lane.status) == 0
+            _close(lane.collision_work, r.collision_work[-1])
+            _close(lane.final_energy, r.energy[-1])
+            assert int(lane.steps) == r.steps
+
+
+@pytest.mark.slow  # the moments model's chunk under a modulated input: a compile of its own
+def test_sweep_of_a_modulated_scene_agrees_with_simulate():
+    """Kanai-Tajimi under a rise-hold-decay envelope, the ground frequency and the hold swept
+    (the second-moment model): every lane agrees with simulate's solve of the same scene to
+    1e-6 of its largest pair (measured: 2.1e-7). Not to round-off as the stationary lanes: the
+    envelope's exp and clip are evaluated vectorised across the lanes, a few ulps apart from the
+    scalar program's, and the adaptive steps (549 against 550) carry the difference to the
+    size of the tolerance."""
+    base = KT.replace(envelope=pb.RiseHoldDecay(2.0, 8.0, 4.0))
+    ds = pb.sweep(base, 20.0, model="moments", ground_frequency=[1.5, 4.0], hold=[4.0, 8.0], chunk_size=CHUNK,
+                  progress=False)
+    assert ds.hold.attrs["units"] == "s"
+    for i, fg in enumerate([1.5, 4.0]):
+        for j, hold in enumerate([4.0, 8.0]):
+            scene = base.replace(spectrum=pb.KanaiTajimi(fg, float(KT.spectrum.ground_damping)),
+                                 envelope=pb.RiseHoldDecay(2.0, hold, 4.0))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", pb.ValidityWarning)  # the early dip of the equivalent input
+                r = pb.simulate(scene, 20.0, model="moments")
+            assert r.model.input == "equivalent"
+            lane = ds.isel(ground_frequency=i, hold=j)
+            assert int(lane.status) == 0
+            _close(lane.collision_work, r.collision_work[-1], rtol=1e-6)
+            assert abs(float(lane.balance_error)) <= 1e-12 * float(np.sum(r.input_work[-1]))
+
+
+@pytest.mark.slow  # the Kanai-Tajimi chunk of the test above, with the white one
+def test_list_of_scenes_groups_them_by_excitation(tsit5_grid):
+    """A list mixing white and filtered scenes of one row length is solved in one group per kind
+    of excitation; each lane equals the same scene swept alone."""
+    scenes = [REF.replace(gap=0.05, contact_stiffness=50.0), KT.replace(gap=0.05), REF.replace(gap=0.2, contact_stiffness=500.0),
+              KT.replace(spectrum=pb.KanaiTajimi(4.0, float(KT.spectrum.ground_damping)), gap=0.2)]
+    ds = pb.sweep(scenes, solver="tsit5", chunk_size=CHUNK, progress=False)
+    assert np.all(ds.status.values == 0) and ds.attrs["chunks"] == 2
+    _close(ds.collision_work.isel(scene=0), tsit5_grid.collision_work.sel(gap=0.05, contact_stiffness=50.0))
+    _close(ds.collision_work.isel(scene=2), tsit5_grid.collision_work.sel(gap=0.2, contact_stiffness=500.0))
+    for k in (1, 3):
+        r = pb.simulate(scenes[k], solver="tsit5")
+        _close(ds.collision_work.isel(scene=k), r.collision_work[-1])

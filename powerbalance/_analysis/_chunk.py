@@ -19,8 +19,6 @@ import numpy as np
 from solvers.auto import needs_implicit
 from solvers import final_state_adaptive
 
-from .._excitation._envelopes import Stationary
-from .._excitation._spectra import WhiteNoise
 from ._program import DOMAIN_TOLERANCE, Config, bind, row_sparsity, solve_scene, solve_traced, trace_scene
 
 __all__ = ["STATUS", "run_chunk", "solve_chunk", "gradient_chunk", "run_gradient_chunk"]
@@ -107,16 +105,14 @@ def _solve(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndarr
     resume = dataclasses.replace(config, stage="resume")
     if stiff.size > RESUME_ONE_BY_ONE * len(ts):
         rows = np.concatenate([stiff, np.full(len(ts) - stiff.size, stiff[-1])])  # padded: the chunk's own shape
-        again, _ = solve_chunk({k: v[rows] for k, v in values.items()}, widths, ts[rows], *args, carry=_take(carry, rows),
-                               config=resume)
+        again, _ = solve_chunk(_take(values, rows), widths, ts[rows], *args, carry=_take(carry, rows), config=resume)
         for k, v in jax.device_get(again).items():
             out[k][stiff] = np.asarray(v)[: stiff.size]
     else:
         # a few lanes: one by one through the compiled solve of `simulate` (the same program, so
         # a sweep and a simulate of the same row length compile it once between them)
-        excitation = {"spectrum": WhiteNoise(), "envelope": Stationary()}
         for i in stiff:
-            lane = {**{k: v[i] for k, v in values.items()}, **excitation}
+            lane = _take(values, i)  # the scene's fields and its excitation's modules, as simulate passes them
             model, one = solve_scene(lane, widths, ts[i], *args, None, None, carry=_take(carry, i), config=resume)
             for k, v in jax.device_get(_outputs_compiled(model, one)).items():
                 out[k][i] = np.asarray(v)

@@ -1,6 +1,12 @@
 """The scenes of a sweep as lanes: a Cartesian grid of scene-field values over a base scene, or a
 list of scenes, each lane's values made on demand (a grid of 10⁶ scenes is never built whole).
 
+A lane carries the scene's excitation too (its spectrum and envelope modules, their parameters
+stacked over the lanes): a grid may vary a parameter of the base scene's spectrum
+(``ground_frequency``, ``ground_damping``, ``high_pass_frequency``, ``high_pass_damping``) or
+envelope (``rise``, ``hold``, ``decay``, ``decay_rate``, ``rise_rate``) like a scene field; a list
+of scenes is solved in groups of one row length and one kind of excitation.
+
 Each swept value is checked once, by building the base scene with it (the checks of
 :class:`~powerbalance.Scene`, with their messages); every field is checked element by element,
 so a grid of checked values holds only valid scenes. A long axis (more than ``CHECK_EACH``
@@ -13,12 +19,14 @@ import dataclasses
 import warnings
 from typing import Any, Sequence
 
+import equinox as eqx
+import jax
 import numpy as np
 
 from .._scene import Scene, ValidityWarning, caller_stacklevel
-from ._program import SCENE_FIELDS
+from ._program import EXCITATION_FIELDS, SCENE_FIELDS
 
-__all__ = ["Axis", "Grid", "SceneList", "lanes_of"]
+__all__ = ["Axis", "Grid", "SceneList", "lanes_of", "EXCITATION_AXES", "SWEEP_DIMS"]
 
 # scene field -> the dimension its per-element values run over (None: a scalar field)
 FIELD_DIMS = {
@@ -26,6 +34,41 @@ FIELD_DIMS = {
     "gap": "pair", "contact_stiffness": "pair", "contact_loss_factor": "pair",
     "psd": None, "wave_speed": None, "band": "band_edge",
 }
+
+# a parameter of the excitation a grid may vary -> the scene's module that holds it (each one
+# scalar; the spectra's and envelopes' parameter names do not overlap, nor with the fields above)
+EXCITATION_AXES = {
+    "ground_frequency": "spectrum", "ground_damping": "spectrum",
+    "high_pass_frequency": "spectrum", "high_pass_damping": "spectrum",
+    "rise": "envelope", "hold": "envelope", "decay": "envelope", "decay_rate": "envelope", "rise_rate": "envelope",
+}
+# every swept name -> its dimension
+SWEEP_DIMS = {**FIELD_DIMS, **{name: None for name in EXCITATION_AXES}}
+
+
+def _parameters(module: eqx.Module) -> dict[str, Any]:
+    """The constructor's arguments of a spectrum or envelope (its array fields, by name)."""
+    return {f.name: getattr(module, f.name) for f in dataclasses.fields(module)}
+
+
+def with_parameter(module: eqx.Module, name: str, value: float) -> eqx.Module:
+    """``module`` built anew with ``name`` set to ``value`` (its constructor's checks and messages)."""
+    return type(module)(**{**_parameters(module), name: value})
+
+
+def _stacked(module: eqx.Module, b: int) -> eqx.Module:
+    """``module`` with every parameter broadcast to (b,): one per lane, as vmap takes them."""
+    return jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (b,) + np.shape(x)).copy(), module)
+
+
+def excitation_key(scene: Scene) -> tuple:
+    """What a compiled solve is specialised on in a scene's excitation: the kinds of its spectrum
+    and envelope and the shapes of their parameters (a table's length)."""
+    parts = []
+    for f in EXCITATION_FIELDS:
+        leaves, tree = jax.tree_util.tree_flatten(getattr(scene, f))
+        parts.append((tree, tuple(np.shape(x) for x in leaves)))
+    return tuple(parts)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,9 +84,31 @@ class Axis:
         return self.values.ndim == 2
 
 
+def _excitation_names(base: Scene) -> list[str]:
+    return [name for name, owner in EXCITATION_AXES.items() if base.record is None and hasattr(getattr(base, owner), name)]
+
+
 def _axis(field: str, values: Any, base: Scene) -> Axis:
+    if field in EXCITATION_AXES:
+        owner = EXCITATION_AXES[field]
+        module = getattr(base, owner)
+        if base.record is not None:
+            raise ValueError(f"{field}: the base scene {base.name!r} takes a record, whose spectrum and envelope are fitted "
+                             "to it; sweep a scene with a given spectrum and envelope instead")
+        if not hasattr(module, field):
+            raise ValueError(f"{field}: the base scene's {owner} ({module.name}) has no such parameter; "
+                             f"its excitation's parameters: {', '.join(_excitation_names(base)) or 'none'}")
+        try:
+            arr = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{field}: expected a list of values to sweep, got {values!r}") from None
+        if arr.ndim != 1 or arr.shape[0] == 0:
+            raise ValueError(f"{field}: expected a non-empty flat list of values, got shape {arr.shape}")
+        return Axis(field, arr)
     if field not in FIELD_DIMS:
-        raise ValueError(f"{field}: not a scene field to sweep; choose among {', '.join(FIELD_DIMS)}")
+        extra = _excitation_names(base)
+        raise ValueError(f"{field}: not a scene field to sweep; choose among {', '.join(FIELD_DIMS)}"
+                         + (f" or the excitation's {', '.join(extra)}" if extra else ""))
     try:
         arr = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
@@ -102,13 +167,32 @@ def _check(base: Scene, axes: Sequence[Axis]) -> None:
             values, where = _representatives(axis)
             for i, value in zip(where, values):
                 try:
-                    base.replace(**{axis.field: value if axis.per_element else float(value)})
+                    if axis.field in EXCITATION_AXES:
+                        owner = EXCITATION_AXES[axis.field]
+                        base.replace(**{owner: with_parameter(getattr(base, owner), axis.field, float(value))})
+                    else:
+                        base.replace(**{axis.field: value if axis.per_element else float(value)})
                 except ValueError as error:
                     raise ValueError(f"{axis.field}[{int(i)}] of the sweep: {error}") from None
+        _check_envelope_rates(base, axes)
     said = sorted({str(w.message) for w in caught if issubclass(w.category, ValidityWarning)})
     if said:
         warnings.warn(f"{len(said)} swept value(s) lie outside the paper's ranges, e.g. {said[0]}", ValidityWarning,
                       stacklevel=caller_stacklevel())
+
+
+def _check_envelope_rates(base: Scene, axes: Sequence[Axis]) -> None:
+    """The one check that ties two excitation parameters (the envelope's rise_rate above its
+    decay_rate), on every combination the grid makes of them."""
+    swept = {a.field: a.values for a in axes if a.field in ("decay_rate", "rise_rate")}
+    if not swept:
+        return
+    decay = np.asarray(swept.get("decay_rate", [float(base.envelope.decay_rate)]))
+    rise = np.asarray(swept.get("rise_rate", [float(base.envelope.rise_rate)]))
+    bad = np.argwhere(~(rise[None, :] > decay[:, None]))
+    if bad.size:
+        i, j = bad[0]
+        raise ValueError(f"rise_rate of the sweep: exponentials rise_rate: must exceed decay_rate = {float(decay[i])!r}, got {float(rise[j])!r}")
 
 
 class Grid:
@@ -125,6 +209,7 @@ class Grid:
         self.size = int(np.prod(self.shape, dtype=np.int64)) if self.axes else 1
         self.n = base.n
         self._base = {f: np.asarray(getattr(base, f)) for f in SCENE_FIELDS}
+        self._excitation = {f: getattr(base, f) for f in EXCITATION_FIELDS}
 
     def groups(self) -> list[tuple[int, np.ndarray]]:
         """(n, lanes) for each row length: one here."""
@@ -134,16 +219,30 @@ class Grid:
         return np.unravel_index(lanes, self.shape) if self.axes else ()
 
     def values(self, lanes: np.ndarray) -> dict[str, np.ndarray]:
-        """Every scene field of ``lanes``, stacked (leading axis: lane)."""
+        """Every scene field of ``lanes``, stacked (leading axis: lane), and the excitation's
+        modules with their parameters stacked the same way."""
         b = len(lanes)
         out = {f: np.broadcast_to(v, (b,) + v.shape).copy() for f, v in self._base.items()}
+        out.update({f: _stacked(m, b) for f, m in self._excitation.items()})
         for axis, i in zip(self.axes, self.index(lanes)):
             chosen = axis.values[i]
+            if axis.field in EXCITATION_AXES:
+                owner = EXCITATION_AXES[axis.field]
+                out[owner] = eqx.tree_at(lambda m: getattr(m, axis.field), out[owner], chosen.astype(float))
+                continue
             out[axis.field][:] = chosen if axis.per_element or out[axis.field].ndim == 1 else chosen[:, None]
         return out
 
     def f_max(self, lanes: np.ndarray) -> np.ndarray:
         return _f_max(self.values(lanes))
+
+    def spectrum_breakpoints(self, lanes: np.ndarray) -> int:
+        return _breakpoints(self.values(lanes[:1]))
+
+
+def _breakpoints(values: dict[str, Any]) -> int:
+    """How many panel edges the spectrum of these lanes (one kind of excitation) adds."""
+    return int(np.size(values["spectrum"].breakpoints()))
 
 
 def _f_max(values: dict[str, np.ndarray]) -> np.ndarray:
@@ -152,7 +251,8 @@ def _f_max(values: dict[str, np.ndarray]) -> np.ndarray:
 
 
 class SceneList:
-    """Given scenes, lane i the i-th; lanes of one row length are solved together."""
+    """Given scenes, lane i the i-th; lanes of one row length and one kind of excitation
+    (:func:`excitation_key`) are solved together."""
 
     def __init__(self, scenes: Sequence[Scene]):
         scenes = list(scenes)
@@ -167,19 +267,37 @@ class SceneList:
         self.size = len(scenes)
         self.n = max(s.n for s in scenes)
         self._values = {f: [np.asarray(getattr(s, f)) for s in scenes] for f in SCENE_FIELDS}
+        self._excitation = {f: [getattr(s, f) for s in scenes] for f in EXCITATION_FIELDS}
         self._n = np.array([s.n for s in scenes])
+        keys = [excitation_key(s) for s in scenes]
+        distinct = []
+        for k in keys:
+            if k not in distinct:
+                distinct.append(k)
+        self._kind = np.array([distinct.index(k) for k in keys])
 
     def groups(self) -> list[tuple[int, np.ndarray]]:
-        return [(int(n), np.flatnonzero(self._n == n)) for n in np.unique(self._n)]
+        """(n, lanes) for each row length and kind of excitation, shortest rows first."""
+        out = []
+        for n in np.unique(self._n):
+            for kind in np.unique(self._kind[self._n == n]):
+                out.append((int(n), np.flatnonzero((self._n == n) & (self._kind == kind))))
+        return out
 
     def index(self, lanes: np.ndarray) -> tuple[np.ndarray, ...]:
         return (np.asarray(lanes),)
 
     def values(self, lanes: np.ndarray) -> dict[str, np.ndarray]:
-        return {f: np.stack([v[i] for i in lanes]) for f, v in self._values.items()}
+        out = {f: np.stack([v[i] for i in lanes]) for f, v in self._values.items()}
+        for f, modules in self._excitation.items():
+            out[f] = jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *[modules[i] for i in lanes])
+        return out
 
     def f_max(self, lanes: np.ndarray) -> np.ndarray:
         return _f_max(self.values(lanes))
+
+    def spectrum_breakpoints(self, lanes: np.ndarray) -> int:
+        return _breakpoints(self.values(lanes[:1]))
 
 
 def lanes_of(scene: Scene | Sequence[Scene], axes: dict[str, Any]) -> Grid | SceneList:

@@ -260,8 +260,8 @@ def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "vanma
 
 def gap_tradeoff(scene: Scene, t1: float, gaps, *, model: str = "moments", rule: str = "vanmarcke", progress: bool | None = None):
     """What a smaller gap costs: for every gap of ``gaps`` (m; all pairs at that gap) the
-    collision work per pair by ``t1`` (``model``, through :func:`powerbalance.sweep` for a white,
-    stationary scene, else one :func:`powerbalance.simulate` per gap) and the pounding
+    collision work per pair by ``t1`` (``model``, through :func:`powerbalance.sweep`, whatever
+    the scene's spectrum, envelope or record) and the pounding
     probability per pair, as an ``xarray.Dataset`` (dims ``gap``, ``pair``): the picture behind
     choosing between separating and filling the gap (:func:`powerbalance.plot_gap_tradeoff`)."""
     import xarray as xr
@@ -270,15 +270,10 @@ def gap_tradeoff(scene: Scene, t1: float, gaps, *, model: str = "moments", rule:
     gaps = np.asarray(gaps, dtype=float)
     if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
         raise ValueError(f"gaps: expected positive finite gaps, got {gaps.tolist()!r}")
-    if scene.stationary:
-        from ._sweep import sweep
+    from ._sweep import sweep
 
-        ds = sweep(scene, t1, model=model, gap=gaps, progress=progress)
-        work = np.asarray(ds["collision_work"].values)
-    else:
-        from ._simulate import simulate
-
-        work = np.stack([np.asarray(simulate(scene.replace(gap=float(g)), t1, model=model, n_save=2).collision_work[-1]) for g in gaps])
+    ds = sweep(scene, t1, model=model, gap=gaps, progress=progress)
+    work = np.asarray(ds["collision_work"].values)
     probability = np.stack([pounding_probability(scene.replace(gap=float(g)), t1, rule=rule).final for g in gaps])
     pairs = [f"{r + 1}-{r + 2}" for r in range(scene.n - 1)]
     return xr.Dataset(

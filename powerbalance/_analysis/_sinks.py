@@ -15,6 +15,9 @@ __all__ = ["MemorySink", "ZarrSink", "write_file", "UNITS"]
 UNITS = {
     "mass": "kg", "stiffness": "N/m", "loss_factor": "1", "gap": "m", "contact_stiffness": "N/m",
     "contact_loss_factor": "1", "psd": "(m/s^2)^2/Hz", "band": "Hz", "wave_speed": "m/s",
+    # the excitation's parameters (_lanes.EXCITATION_AXES)
+    "ground_frequency": "Hz", "ground_damping": "1", "high_pass_frequency": "Hz", "high_pass_damping": "1",
+    "rise": "s", "hold": "s", "decay": "s", "decay_rate": "1/s", "rise_rate": "1/s",
 }
 
 # name -> (extra dims without time, with time, units, long name)

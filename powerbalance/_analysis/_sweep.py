@@ -193,13 +193,6 @@ def sweep(
             raise ValueError(f"gradients: {f!r} is not a scene field; choose among {', '.join(FIELD_DIMS)}")
     if len(set(gradients)) != len(gradients):
         raise ValueError(f"gradients: each field once, got {list(gradients)!r}")
-    for one in ([scene] if isinstance(scene, Scene) else list(scene) if isinstance(scene, (list, tuple)) else []):
-        if isinstance(one, Scene) and not one.stationary:
-            raise ValueError(
-                f"scene: {one.name!r} has a {one.spectrum.name} spectrum, a {one.envelope.name} envelope"
-                f"{' and a record' if one.record is not None else ''}; sweep takes white, stationary scenes "
-                "only (simulate and validate take the others)"
-            )
     if isinstance(scene, (str, bytes)):
         raise TypeError(f"scene: expected a powerbalance.Scene or a list of them, got the string {scene!r} "
                         f"(a preset by name: pb.sweep(pb.preset({scene!r}), ...))")
@@ -219,7 +212,7 @@ def sweep(
     # whatever the number of scenes (a sweep of 8 and one of 128 share it).
     chunk_size = int(chunk_size)
     moments = isinstance(spec, MomentModel)
-    per_lane = max(state_size(n, spec) for n, _ in lanes.groups()) * (2 if n_save is None else n_save)
+    per_lane = max(state_size(n, spec, lanes.spectrum_breakpoints(ids)) for n, ids in lanes.groups()) * (2 if n_save is None else n_save)
     check_memory(8.0 * 3 * chunk_size * per_lane, f"chunks of {chunk_size} lanes", "lower chunk_size or n_save")
     widths = widths_of(spec)
     runner = _Runner(lanes, widths, rtol, atol, chunk_size, client, progress)
@@ -231,12 +224,12 @@ def sweep(
     chunk_no = 0
     for n, ids in lanes.groups():
         budget = _budget(lanes, ids, t1s, method) if max_steps is None else int(max_steps)
-        budgets[n] = budget
+        budgets[n] = max(budget, budgets.get(n, 0))
         config = config_of(spec, n, method, budget)
         t_pilot = time.perf_counter()
         ranked = _rank(lanes, ids, order, runner, t1s, config)
         pilot_wall += time.perf_counter() - t_pilot
-        label = f"sweep n={n}" if len(lanes.groups()) > 1 else "sweep"
+        label = f"sweep n={n}" if len({m for m, _ in lanes.groups()}) > 1 else "sweep"
         chunks = _chunks(ranked, chunk_size)
         for k, chunk_ids, out in runner.run(chunks, t1s, n_save, config, rtol, label, grad_task):
             attempted = out["attempted_steps"].astype(float)

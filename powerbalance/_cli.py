@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--order", default="auto", help="auto (default: the grid's order), pilot (ranked by a coarse solve's steps), given, or a scene field")
     sw.add_argument("--output", metavar="FILE", help="write the Dataset: FILE.nc (netCDF), FILE.zarr (streamed) or FILE.csv")
     sw.add_argument("--plot", metavar="FILE.png", help="collision work per pair: a heatmap (two axes) or lines (one axis)")
+    sw.add_argument("--pounding", type=float, default=None, metavar="P",
+                    help="also each scene's pounding probability by t1 and the gap at which it is P (e.g. 0.1)")
     sw.add_argument("--json", action="store_true", help="print one JSON object")
     sens = sub.add_parser("sensitivity", help="Jacobian of the work at t1 with respect to scene fields")
     sens.add_argument("scene", nargs="?", help="scene TOML file")
@@ -283,7 +285,7 @@ def _sweep(args) -> int:
             raise ValueError(f"--plot: draws a sweep over one or two axes, got {len(axes)} ({', '.join(axes)})")
     ds = sweep(scene, args.t1, model=args.model, solver=args.solver, rtol=args.rtol, atol=args.atol,
                chunk_size=args.chunk_size, order=args.order, output=args.output,
-               progress=not args.json and sys.stderr.isatty(), **axes)
+               progress=not args.json and sys.stderr.isatty(), pounding=args.pounding, **axes)
     status = np.asarray(ds["status"].values).ravel()
     total = np.asarray(ds["total_collision_work"].values).ravel()
     attrs = ds.attrs
@@ -296,6 +298,14 @@ def _sweep(args) -> int:
         "wall_time_s": float(attrs["wall_time_s"]), "scenes_per_s": float(attrs["scenes_per_s"]),
         "imbalance": float(attrs["imbalance"]), "chunks": int(attrs["chunks"]), "output": args.output,
     }
+    if args.pounding is not None:
+        p = ds["pounding_probability"].values.reshape(-1, ds.sizes["pair"])
+        g = ds["required_gap"].values.reshape(-1, ds.sizes["pair"])
+        summary["pounding"] = {
+            "level": args.pounding,
+            "probability_range": [[float(np.nanmin(p[:, r])), float(np.nanmax(p[:, r]))] for r in range(p.shape[1])],
+            "required_gap_range": [[float(np.nanmin(g[:, r])), float(np.nanmax(g[:, r]))] for r in range(g.shape[1])],
+        }
     if args.json:
         print(json.dumps(summary))
     else:
@@ -308,6 +318,11 @@ def _sweep(args) -> int:
             print(f"total collision work {lo:.6g} ... {hi:.6g} J")
         print(f"wall time           {summary['wall_time_s']:.3g} s ({summary['scenes_per_s']:.4g} scenes/s, including compilation)")
         print(f"chunks              {summary['chunks']} (imbalance {summary['imbalance']:.3g})")
+        if args.pounding is not None:
+            print(f"\n{'pair':>6} {'P(contact by t1)':>22} {f'gap for P = {args.pounding:g} (m)':>26}")
+            for r, ((plo, phi), (glo, ghi)) in enumerate(zip(summary["pounding"]["probability_range"],
+                                                             summary["pounding"]["required_gap_range"])):
+                print(f"{f'{r + 1}-{r + 2}':>6} {f'{plo:.3g} ... {phi:.3g}':>22} {f'{glo:.4g} ... {ghi:.4g}':>26}")
         if summary["failed"]:
             print("status              " + ", ".join(f"{c} x {STATUS[int(k)]} ({k})" for k, c in summary["status_counts"].items()))
         if args.output:

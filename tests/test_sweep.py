@@ -184,6 +184,7 @@ def test_cli_sweep(tmp_path):
         (dict(gap=[0.1], gradients=("gaps",)), "gradients: 'gaps' is not a scene field"),
         (dict(gap=[0.1], n_save=1), "n_save: must be None or an integer >= 2"),
         (dict(gap=[0.1], rtol=-1.0), "rtol: must be > 0"),
+        (dict(gap=[0.1], pounding=1.0), r"pounding: must be None or a probability in \(0, 1\), got 1.0"),
     ],
 )
 def test_bad_input_is_refused_by_name(kwargs, message):
@@ -281,3 +282,22 @@ def test_list_of_scenes_groups_them_by_excitation(tsit5_grid):
     for k in (1, 3):
         r = pb.simulate(scenes[k], solver="tsit5")
         _close(ds.collision_work.isel(scene=k), r.collision_work[-1])
+
+
+@pytest.mark.slow  # the pounding programs at t1 = 12 s: compiles of their own
+def test_sweep_reports_the_pounding_probability_and_the_required_gap(tsit5_grid):
+    """With ``pounding=p`` every scene carries pb.pounding_probability's final values and
+    pb.separation's required gap at p, the same numbers as those functions give for the scene;
+    the contact stiffness does not enter them (the contact-free motion)."""
+    ds = pb.sweep(REF, gap=[0.05, 0.2], contact_stiffness=[50.0, 500.0], solver="tsit5", chunk_size=CHUNK, order="given",
+                  pounding=0.1, progress=False)
+    _close(ds.collision_work, tsit5_grid.collision_work)
+    assert ds.required_gap.attrs["units"] == "m" and ds.attrs["pounding_level"] == 0.1
+    for i, gap in enumerate([0.05, 0.2]):
+        scene = REF.replace(gap=gap)
+        p = pb.pounding_probability(scene, 12.0).final
+        g = pb.separation(scene, 12.0, 0.1).required_gap
+        for j in range(2):
+            np.testing.assert_array_equal(ds.pounding_probability.isel(gap=i, contact_stiffness=j), p)
+            np.testing.assert_array_equal(ds.required_gap.isel(gap=i, contact_stiffness=j), g)
+    assert np.all(ds.pounding_probability.isel(gap=0) > ds.pounding_probability.isel(gap=1))

@@ -239,6 +239,18 @@ class Grid:
     def spectrum_breakpoints(self, lanes: np.ndarray) -> int:
         return _breakpoints(self.values(lanes[:1]))
 
+    def scene(self, lane: int) -> Scene:
+        """Lane ``lane`` as a :class:`Scene` (the base scene with the lane's values)."""
+        fields, excitation = {}, dict(self._excitation)
+        for axis, i in zip(self.axes, self.index(np.array([lane]))):
+            value = axis.values[int(i[0])]
+            if axis.field in EXCITATION_AXES:
+                owner = EXCITATION_AXES[axis.field]
+                excitation[owner] = with_parameter(excitation[owner], axis.field, float(value))
+            else:
+                fields[axis.field] = value if axis.per_element else float(value)
+        return self.base.replace(**fields, **excitation)
+
 
 def _breakpoints(values: dict[str, Any]) -> int:
     """How many panel edges the spectrum of these lanes (one kind of excitation) adds."""
@@ -298,6 +310,9 @@ class SceneList:
 
     def spectrum_breakpoints(self, lanes: np.ndarray) -> int:
         return _breakpoints(self.values(lanes[:1]))
+
+    def scene(self, lane: int) -> Scene:
+        return self.scenes[lane]
 
 
 def lanes_of(scene: Scene | Sequence[Scene], axes: dict[str, Any]) -> Grid | SceneList:

@@ -123,6 +123,7 @@ def sweep(
     output: str | None = None,
     progress: bool | None = None,
     gradients: Sequence[str] = (),
+    pounding: float | None = None,
     **axes: Any,
 ):
     """Solve many scenes in vmapped chunks; return an ``xarray.Dataset``.
@@ -151,7 +152,11 @@ def sweep(
     when standard error is a terminal). ``gradients``: scene fields (``("gap",
     "contact_stiffness")``) whose derivative of the total collision work at t1 each scene gets, as
     ``grad_<field>`` (reverse mode through the solve, batched like the solves; as
-    :func:`sensitivity`, with Tsit5 where the solver is ``"auto"``).
+    :func:`sensitivity`, with Tsit5 where the solver is ``"auto"``). ``pounding``: a probability
+    p in (0, 1); each scene also gets ``pounding_probability`` (pair: the probability of at least
+    one contact by t1 at its own gaps, :func:`pounding_probability`) and ``required_gap`` (pair,
+    m: the gap at which that probability is p, :func:`separation`), one scene after another
+    after the solves (about 0.15 s a warm scene of five oscillators).
 
     Variables: ``collision_work`` (pair), ``internal_work``, ``input_work``, ``final_energy``
     (oscillator), ``total_collision_work``, ``balance_error`` (J), ``steps``, ``rejected_steps``,
@@ -193,6 +198,9 @@ def sweep(
             raise ValueError(f"gradients: {f!r} is not a scene field; choose among {', '.join(FIELD_DIMS)}")
     if len(set(gradients)) != len(gradients):
         raise ValueError(f"gradients: each field once, got {list(gradients)!r}")
+    if pounding is not None and (isinstance(pounding, bool) or not isinstance(pounding, (int, float, np.floating))
+                                 or not 0 < pounding < 1):
+        raise ValueError(f"pounding: must be None or a probability in (0, 1), got {pounding!r}")
     if isinstance(scene, (str, bytes)):
         raise TypeError(f"scene: expected a powerbalance.Scene or a list of them, got the string {scene!r} "
                         f"(a preset by name: pb.sweep(pb.preset({scene!r}), ...))")
@@ -262,10 +270,47 @@ def sweep(
         attrs["gradient_solver"] = _gradient_method(method)
     if moments:
         attrs["domain_tolerance"] = DOMAIN_TOLERANCE
+    if pounding is not None:
+        attrs["pounding_level"] = float(pounding)
     ds = sink.finish(t1s, attrs)
+    if pounding is not None:
+        ds = _with_pounding(ds, lanes, t1s, float(pounding), output, progress)
     if output is not None and not str(output).endswith(".zarr"):
         write_file(ds, str(output))
     return ds
+
+
+def _with_pounding(ds, lanes, t1s: np.ndarray, level: float, output: str | None, progress):
+    """``ds`` with each scene's pounding probability by t1 and its required gap at ``level``
+    (:func:`pounding_probability`, :func:`separation`; NaN on the pairs a shorter row lacks);
+    a Zarr store gets them appended."""
+    import xarray as xr
+
+    from ._pounding import pounding_probability, separation
+
+    pairs = lanes.n - 1
+    probability = np.full((lanes.size, pairs), np.nan)
+    gap = np.full((lanes.size, pairs), np.nan)
+    bar = _bar(lanes.size, "pounding", progress)
+    try:
+        for i in range(lanes.size):
+            one = lanes.scene(i)
+            probability[i, : one.n - 1] = pounding_probability(one, float(t1s[i])).final
+            gap[i, : one.n - 1] = separation(one, float(t1s[i]), level).required_gap
+            bar.update(1)
+    finally:
+        bar.close()
+    dims = ds["collision_work"].dims[: len(lanes.shape)] + ("pair",)
+    extra = xr.Dataset({
+        "pounding_probability": (dims, probability.reshape(lanes.shape + (pairs,)),
+                                 {"long_name": "probability of at least one contact by t1 (first-passage rule vanmarcke)"}),
+        "required_gap": (dims, gap.reshape(lanes.shape + (pairs,)),
+                         {"units": "m", "long_name": f"gap at which the pounding probability by t1 is {level:g}"}),
+    })
+    if output is not None and str(output).endswith(".zarr"):
+        extra.to_zarr(str(output), mode="a", consolidated=False)
+        return xr.open_zarr(str(output), consolidated=False)
+    return ds.assign(extra.data_vars)
 
 
 def _gradient_method(method: str) -> str:

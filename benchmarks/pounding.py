@@ -1,6 +1,6 @@
 """Pounding probability and required gaps against the direct simulation.
 
-    python -m benchmarks.pounding [--realizations 2000] [--rows 8]
+    python -m benchmarks.pounding [--realizations 2000] [--rows 8] [--cost-only]
 
 For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Tajimi row, El Centro's
 random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds
@@ -163,12 +163,62 @@ def summary(out: dict) -> str:
     return "\n".join(lines)
 
 
+def measure_cost(realizations: int, rows: int) -> dict:
+    """The cost side alone: per scene, ``pb.separation`` at p = 0.1 (first call, then the median
+    of three warm ones) against the direct bisection of every pair (HALVINGS halvings of
+    ``realizations`` each), same process."""
+    out = {"scenes": []}
+    for name, scene, t1 in scenes(rows):
+        sigma = _scale(scene, t1)
+        far = FAR * float(np.max(sigma))
+        base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
+        start = time.perf_counter()
+        sep = pb.separation(base, t1, 0.1)
+        first = time.perf_counter() - start
+        warm = []
+        for _ in range(3):
+            start = time.perf_counter()
+            sep = pb.separation(base, t1, 0.1)
+            warm.append(time.perf_counter() - start)
+        direct_s, gaps = 0.0, []
+        for r in range(scene.n - 1):
+            start = time.perf_counter()
+            lo, hi = 0.5 * sigma[r], 6.0 * sigma[r]
+            for _ in range(HALVINGS):
+                mid = 0.5 * (lo + hi)
+                frac = float(_ensemble(_isolated(scene, r, mid, far), t1, realizations)[:, r].mean())
+                lo, hi = (mid, hi) if frac > 0.1 else (lo, mid)
+            direct_s += time.perf_counter() - start
+            gaps.append([float(sep.required_gap[r]), 0.5 * (lo + hi)])
+        entry = {"name": name, "n": scene.n, "t1": t1, "separation_first_s": first, "separation_warm_s": float(np.median(warm)),
+                 "direct_bisection_s": direct_s, "ratio": float(np.median(warm)) / direct_s, "gaps_model_direct": gaps}
+        print(entry["name"], f"{entry['separation_warm_s']:.3g} s against {direct_s:.3g} s: {entry['ratio']:.3g}", flush=True)
+        out["scenes"].append(entry)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--realizations", type=int, default=2000)
     parser.add_argument("--rows", type=int, default=8)
+    parser.add_argument("--cost-only", action="store_true",
+                        help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
     warnings.simplefilter("ignore", pb.ValidityWarning)
+    if args.cost_only:
+        out = measure_cost(args.realizations, args.rows)
+        out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
+        out["realizations"] = args.realizations
+        os.makedirs(RESULTS, exist_ok=True)
+        with open(os.path.join(RESULTS, "pounding_cost.json"), "w") as f:
+            json.dump(out, f, indent=1)
+        lines = ["| scene | n | separation, warm (s) | first call (s) | direct bisection, all pairs (s) | ratio |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+        lines += [f"| {e['name']} | {e['n']} | {e['separation_warm_s']:.3g} | {e['separation_first_s']:.3g} | "
+                  f"{e['direct_bisection_s']:.3g} | {e['ratio']:.3g} |" for e in out["scenes"]]
+        with open(os.path.join(RESULTS, "pounding_cost.md"), "w") as f:
+            f.write("\n".join(lines) + "\n")
+        print("\n".join(lines))
+        return
     start = time.perf_counter()
     out = measure(args.realizations, args.rows)
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}

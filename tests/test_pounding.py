@@ -172,3 +172,17 @@ def test_gap_tradeoff_is_the_sweep_and_the_probability_side_by_side(tmp_path):
     path = tmp_path / "tradeoff.png"
     pb.plot_gap_tradeoff(ds, path)
     assert path.stat().st_size > 10_000
+
+
+@pytest.mark.slow  # the modulated separation's own compile (about 12 s)
+def test_separation_under_a_modulated_envelope_puts_the_target_at_the_required_gap():
+    """Under a rise-hold-decay envelope the delay across a pair is a shift in time of the
+    undelayed states: each pair's required gap, set as that pair's gap alone, gives the target
+    probability by the stepped moments of pounding_probability (measured: within 1.7e-6; the
+    two ways differ at second order in the envelope's sub-step)."""
+    scene = pb.preset("kanai_tajimi").replace(envelope=pb.RiseHoldDecay(2.0, 8.0, 6.0))
+    sep = pb.separation(scene, 20.0, 0.2)
+    for r in range(scene.n - 1):
+        gaps = np.asarray(scene.gap, float).copy()
+        gaps[r] = sep.required_gap[r]
+        assert abs(pb.pounding_probability(scene.replace(gap=gaps.tolist()), 20.0).final[r] - 0.2) < 1e-5

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._excitation._envelopes import Stationary
-from .._excitation._response import RelativeMotion, amplitudes, relative_motion
+from .._excitation._response import RelativeMotion, amplitudes, delayed_state, relative_motion, undelayed_states
 from .._relations._crossing import FIRST_PASSAGE_RULES, first_passage_hazard, upcrossing_rate
 from .._scene import Scene, check_horizon
 
@@ -187,22 +187,43 @@ def _separation(scene, t1, target, rule):
     if stationary:  # the delay is a phase on the node amplitudes: computed once, at zero delay
         w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n), POUNDING_QUADRATURE)
         disp, vel = jnp.moveaxis(disp, -1, 0), jnp.moveaxis(vel, -1, 0)  # (n, T, W): a pair's columns contiguous
+    else:  # the delay is a shift in time of the undelayed states (and a phase): stepped once
+        w, weights, states, system = undelayed_states(scene, ts_np, POUNDING_QUADRATURE)
+
+        def split(y):
+            return y[..., 0], y[..., 1] + 1j * w * y[..., 0]
 
     def pair(r):
+        if stationary:
+            # With τ = e^{−iωΔ/c} on oscillator r + 1's amplitudes (|τ| = 1), each moment of
+            # δᵣ = uᵣ − uᵣ₊₁τ is a part that does not depend on Δ and a cross part linear in τ̄:
+            # E[δ²] = Σ w(|Yᵣ|² + |Yᵣ₊₁|²) − 2 Re Σ w YᵣȲᵣ₊₁τ̄, and alike for E[δ̇²], λ₁ and E[δδ̇]
+            # (whose cross part is Re Σ w(YᵣV̄ᵣ₊₁ + Ȳᵣ₊₁Vᵣ)τ̄). Built once per pair, so that each
+            # trial gap of the search costs one complex matrix-vector product.
+            d0, d1, v0, v1 = disp[r], disp[r + 1], vel[r], vel[r + 1]
+            p0, p1 = jnp.abs(d0) ** 2 + jnp.abs(d1) ** 2, jnp.abs(v0) ** 2 + jnp.abs(v1) ** 2
+            own = jnp.stack([jnp.sum(weights * p0, 1), jnp.sum(weights * p1, 1),
+                             jnp.sum(weights * jnp.real(d0 * jnp.conj(v0) + d1 * jnp.conj(v1)), 1), jnp.sum(weights * w * p0, 1)])
+            cross = jnp.stack([2 * d0 * jnp.conj(d1), 2 * v0 * jnp.conj(v1), d0 * jnp.conj(v1) + jnp.conj(d1) * v0,
+                               2 * w * d0 * jnp.conj(d1)]) * weights  # (4, T, W)
+            # Re(Xτ̄) = Re X cos − Im X sin: two real products (a complex one is slower on the CPU)
+            cross_re, cross_im = jnp.real(cross), jnp.imag(cross)
+        else:
+            d0, v0 = split(delayed_state(scene, states, system, r, base[r]))
+
         # ∫h dt of δᵣ over the level Δ, the delay across the pair Δ/c
         def excess(gap):
             gap = gap[0]
             if stationary:
-                turn = jnp.exp(-1j * w * gap / scene.wave_speed)[None, :]
-                rd, rv = disp[r] - disp[r + 1] * turn, vel[r] - vel[r + 1] * turn
+                phase = w * gap / scene.wave_speed  # τ̄ = e^{iφ}
+                var, vvar, dv, m1 = (own - cross_re @ jnp.cos(phase) + cross_im @ jnp.sin(phase))[:, :, None]
+            else:
+                d1, v1 = split(delayed_state(scene, states, system, r + 1, base[r] + gap / scene.wave_speed))
+                rd, rv = d0 - d1, v0 - v1
                 var = jnp.sum(weights * jnp.abs(rd) ** 2, 1)[:, None]
                 vvar = jnp.sum(weights * jnp.abs(rv) ** 2, 1)[:, None]
                 dv = jnp.sum(weights * jnp.real(rd * jnp.conj(rv)), 1)[:, None]
                 m1 = jnp.sum(weights * w * jnp.abs(rd) ** 2, 1)[:, None]
-            else:
-                delays = base.at[r + 1].set(base[r] + gap / scene.wave_speed)
-                m = relative_motion(_pair_scene(scene, r), ts_np, delays[r : r + 2], POUNDING_QUADRATURE)
-                var, vvar, dv, m1 = m.relative_variance, m.relative_velocity_variance, m.relative_displacement_velocity, m.relative_moment1
             return _log_excess(jnp.reshape(gap, (1, 1)), var, vvar, dv, m1, ts, rule, target)
 
         hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))

@@ -34,7 +34,7 @@ from .._relations import _oscillator as osc
 from ._envelopes import Stationary
 from ._stationary import QUADRATURE, resonance_breaks, spectral_nodes
 
-__all__ = ["RelativeMotion", "amplitudes", "relative_motion", "ENVELOPE_STEP"]
+__all__ = ["RelativeMotion", "amplitudes", "relative_motion", "undelayed_states", "delayed_state", "ENVELOPE_STEP"]
 
 # The step (s) over which a non-stationary envelope is taken as linear (first-order hold).
 ENVELOPE_STEP = 0.02
@@ -185,6 +185,71 @@ def relative_motion(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | 
             raise ValueError("ts: a non-stationary envelope is stepped on evenly spaced (concrete) times from 0")
         out = _stepped(scene, ts_np, a, mu1, mu2, b, delays, w, weights)
     return RelativeMotion(ts, *out)
+
+
+def undelayed_states(scene, ts, quadrature: dict | None = None):
+    """(ω nodes (W,), weights (W,), y (T, W, n, 2), system): the states (Y, Ẏ) of every node and
+    oscillator at the evenly spaced times ``ts`` (concrete, from 0) with no wave delay, stepped
+    exactly as :func:`relative_motion` steps them, and what :func:`delayed_state` needs to move
+    one oscillator's to any delay."""
+    ts_np = np.asarray(ts, float)
+    if not _uniform(ts_np):
+        raise ValueError("ts: the states are stepped on evenly spaced (concrete) times from 0")
+    delays, w, weights, a, mu1, mu2, b = _setup(scene, jnp.zeros(scene.n), quadrature)
+    dt = float(ts_np[1] - ts_np[0])
+    k = 1 if isinstance(scene.envelope, Stationary) else max(1, int(np.ceil(dt / ENVELOPE_STEP - 1e-9)))
+    phi, g0, g1 = _hold_step(a, mu1, mu2, b, dt / k)
+
+    def interval(y, t0):
+        def sub(j, y):
+            e0, e1 = scene.envelope(t0 + j * dt / k), scene.envelope(t0 + (j + 1) * dt / k)
+            return _matvec(phi, y) + g0 * e0 + g1 * (e1 - e0)
+
+        y = jax.lax.fori_loop(0, k, sub, y)
+        return y, y
+
+    y0 = jnp.zeros(b.shape, complex)
+    _, rest = jax.lax.scan(interval, y0, jnp.asarray(ts_np[:-1]))
+    return w, weights, jnp.concatenate([y0[None], rest]), (w, a, mu1, mu2, b, dt, k)
+
+
+def _hold_step(a, mu1, mu2, b, h):
+    """(Φ, g₀, g₁) of one exact step of length h (traceable) under a forcing e·b with e linear
+    over the step (first-order hold): y ← Φy + g₀e₀ + g₁(e₁ − e₀)."""
+    phi = _expm(a, mu1, mu2, h)
+    g0 = _solve2(a, _matvec(phi - jnp.eye(2, dtype=complex), b))  # A⁻¹(Φ − I)b
+    g1 = _solve2(a, g0 / h - b)  # A⁻¹(A⁻¹(Φ − I)/h − I)b
+    return phi, g0, g1
+
+
+def delayed_state(scene, ys, system, column: int, delay):
+    """The states (T, W, 2) of oscillator ``column`` at the saved times under the wave's
+    ``delay`` τ (s, traced, ≥ 0), from :func:`undelayed_states`: its forcing e(t − τ)e^{iω(t − τ)}
+    is the undelayed one τ later (every envelope but the stationary one is zero before t = 0),
+    so Y(t; τ) = Y⁰(t − τ)e^{−iωτ}: Y⁰ at t − τ is the saved state at or before it, stepped
+    exactly the rest of the way (as many sub-steps as a saved interval has). Under the
+    stationary envelope, on from t = 0 at every base, the delay is the phase alone."""
+    w, a, mu1, mu2, b, dt, k = system
+    phase = jnp.exp(-1j * w * delay)[:, None]  # (W, 1)
+    y = ys[:, :, column]  # (T, W, 2)
+    if isinstance(scene.envelope, Stationary):
+        return y * phase
+    m = jnp.floor(delay / dt)
+    rest = dt - (delay - m * dt)  # in (0, dt]: t_i − τ = t_j + rest with j = i − m − 1
+    count = ys.shape[0]
+    j = jnp.arange(count) - m.astype(int) - 1
+    source = jnp.clip(j, 0, count - 1)
+    t0 = source * dt
+    h = rest / k
+    phi, g0, g1 = _hold_step(a[:, column], mu1[:, column], mu2[:, column], b[:, column], h)
+
+    def sub(i, y):
+        e0 = scene.envelope(t0 + i * h)[:, None, None]
+        e1 = scene.envelope(t0 + (i + 1) * h)[:, None, None]
+        return _matvec(phi, y) + g0 * e0 + g1 * (e1 - e0)
+
+    moved = jax.lax.fori_loop(0, k, sub, y[source])
+    return jnp.where((j >= 0)[:, None, None], moved, 0.0) * phase
 
 
 def _uniform(ts) -> bool:

@@ -81,9 +81,16 @@ def _scale(scene, t1):
     return np.sqrt(np.max(np.asarray(m.relative_variance), axis=0))
 
 
-def measure(realizations: int, rows: int) -> dict:
+def validation_scenes(count: int) -> list[tuple[str, pb.Scene, float]]:
+    """The validation set's generated rows (``pb.validation_scene(0 … count − 1)``, the rows the
+    models are validated on), 60 s each."""
+    return [(f"validation {s}", pb.validation_scene(s), 60.0) for s in range(count)]
+
+
+def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, levels=(0.1, 0.5),
+            file: str = "pounding.json") -> dict:
     out = {"scenes": []}
-    for name, scene, t1 in scenes(rows):
+    for name, scene, t1 in (scenes(rows) if chosen is None else chosen):
         print(name, flush=True)
         sigma = _scale(scene, t1)
         far = FAR * float(np.max(sigma))
@@ -101,7 +108,7 @@ def measure(realizations: int, rows: int) -> dict:
                     "poisson": float(pb.pounding_probability(s, t1, rule="poisson").final[r]),
                 })
         # the whole row, every gap the same
-        for g in multipliers * float(np.median(sigma)):
+        for g in (multipliers * float(np.median(sigma)) if whole_rows else []):
             s = scene.replace(gap=float(g))
             hit = _ensemble(s, t1, realizations)
             pv = pb.pounding_probability(s, t1, rule="vanmarcke").final
@@ -112,7 +119,7 @@ def measure(realizations: int, rows: int) -> dict:
                                      "vanmarcke": float(pv[r]), "poisson": float(pp[r])})
         # required gaps, isolated pairs: bisection on direct ensembles
         base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
-        for p in (0.1, 0.5):
+        for p in levels:
             start = time.perf_counter()
             sep = pb.separation(base, t1, p)
             model_s = time.perf_counter() - start
@@ -134,13 +141,13 @@ def measure(realizations: int, rows: int) -> dict:
                     "direct_bisection_s": time.perf_counter() - start, "separation_s": model_s, "separation_warm_s": model_warm_s,
                 })
         out["scenes"].append(entry)
-        _write(out)  # what is measured so far survives an interrupted run
+        _write(out, file)  # what is measured so far survives an interrupted run
     return out
 
 
-def _write(out: dict) -> None:
+def _write(out: dict, name: str = "pounding.json") -> None:
     os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, "pounding.json"), "w") as f:
+    with open(os.path.join(RESULTS, name), "w") as f:
         json.dump(out, f, indent=1)
 
 
@@ -152,10 +159,11 @@ def summary(out: dict) -> str:
         row = e["row"]
         dv = max(abs(x["vanmarcke"] - x["direct"]) for x in iso)
         dp = max(abs(x["poisson"] - x["direct"]) for x in iso)
-        rv = max(abs(x["vanmarcke"] - x["direct"]) for x in row)
-        rp = max(abs(x["poisson"] - x["direct"]) for x in row)
+        rv = max((abs(x["vanmarcke"] - x["direct"]) for x in row), default=float("nan"))
+        rp = max((abs(x["poisson"] - x["direct"]) for x in row), default=float("nan"))
         req = e["required"]
-        worst = {p: max((x["model"] / x["direct"] for x in req if x["probability"] == p), key=lambda v: abs(np.log(v))) for p in (0.1, 0.5)}
+        worst = {p: max((x["model"] / x["direct"] for x in req if x["probability"] == p), key=lambda v: abs(np.log(v)),
+                        default=float("nan")) for p in (0.1, 0.5)}
         unsafe = {k: sum(x[k] < x["direct"] for x in req) for k in ("abs", "srss", "double_difference")}
         cost = np.mean([x["separation_warm_s"] for x in req]) / np.sum([x["direct_bisection_s"] for x in req if x["probability"] == 0.1])
         lines.append(f"| {e['name']} | {dv:.3f} | {dp:.3f} | {rv:.3f} | {rp:.3f} | {worst[0.1]:.3f} | {worst[0.5]:.3f} | "
@@ -201,10 +209,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--realizations", type=int, default=2000)
     parser.add_argument("--rows", type=int, default=8)
+    parser.add_argument("--validation", type=int, default=0, metavar="K",
+                        help="instead, the validation set's rows 0 … K-1: isolated pairs and the required gap at p = 0.1 "
+                             "(results/pounding_validation.{json,md})")
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
     warnings.simplefilter("ignore", pb.ValidityWarning)
+    if args.validation:
+        out = measure(args.realizations, 0, validation_scenes(args.validation), whole_rows=False, levels=(0.1,),
+                      file="pounding_validation.json")
+        out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
+        out["realizations"] = args.realizations
+        with open(os.path.join(RESULTS, "pounding_validation.json"), "w") as f:
+            json.dump(out, f, indent=1)
+        text = summary(out)
+        with open(os.path.join(RESULTS, "pounding_validation.md"), "w") as f:
+            f.write(text + "\n")
+        print(text)
+        return
     if args.cost_only:
         out = measure_cost(args.realizations, args.rows)
         out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}

@@ -229,7 +229,7 @@ def _separation(scene, t1, target, rule):
         hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))
         return _root(excess, jnp.reshape(hi, (1,)), ROOT_ITERATIONS)[0]
 
-    required = jnp.stack([pair(r) for r in range(n - 1)])
+    required = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
     return required, peak, motion.correlation[-1]
 
 

@@ -74,6 +74,17 @@ def _isolated(scene, r, gap, far):
     return scene.replace(gap=gaps.tolist())
 
 
+def _bisect(scene, t1, r, sigma, far, p, realizations):
+    """The bracket of pair r's gap (others ``far``) at which the direct fraction with a contact
+    crosses p: HALVINGS halvings of [0.5σ, 6σ], an ensemble each."""
+    lo, hi = 0.5 * sigma, 6.0 * sigma
+    for _ in range(HALVINGS):
+        mid = 0.5 * (lo + hi)
+        frac = float(_ensemble(_isolated(scene, r, mid, far), t1, realizations)[:, r].mean())
+        lo, hi = (mid, hi) if frac > p else (lo, mid)
+    return lo, hi
+
+
 def _scale(scene, t1):
     """A gap scale per pair: the contact-free relative displacement's largest standard deviation
     over [0, t1] (with the scene's own delays)."""
@@ -128,11 +139,7 @@ def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, 
             model_warm_s = time.perf_counter() - start
             for r in range(scene.n - 1):
                 start = time.perf_counter()
-                lo, hi = 0.5 * sigma[r], 6.0 * sigma[r]
-                for _ in range(HALVINGS):
-                    mid = 0.5 * (lo + hi)
-                    frac = float(_ensemble(_isolated(scene, r, mid, far), t1, realizations)[:, r].mean())
-                    lo, hi = (mid, hi) if frac > p else (lo, mid)
+                lo, hi = _bisect(scene, t1, r, sigma[r], far, p, realizations)
                 direct_gap = 0.5 * (lo + hi)
                 entry["required"].append({
                     "pair": r + 1, "probability": p, "direct": direct_gap, "bracket": [lo, hi],
@@ -191,11 +198,7 @@ def measure_cost(realizations: int, rows: int) -> dict:
         direct_s, gaps = 0.0, []
         for r in range(scene.n - 1):
             start = time.perf_counter()
-            lo, hi = 0.5 * sigma[r], 6.0 * sigma[r]
-            for _ in range(HALVINGS):
-                mid = 0.5 * (lo + hi)
-                frac = float(_ensemble(_isolated(scene, r, mid, far), t1, realizations)[:, r].mean())
-                lo, hi = (mid, hi) if frac > 0.1 else (lo, mid)
+            lo, hi = _bisect(scene, t1, r, sigma[r], far, 0.1, realizations)
             direct_s += time.perf_counter() - start
             gaps.append([float(sep.required_gap[r]), 0.5 * (lo + hi)])
         entry = {"name": name, "n": scene.n, "t1": t1, "separation_first_s": first, "separation_warm_s": float(np.median(warm)),

@@ -219,42 +219,28 @@ def main() -> None:
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
     warnings.simplefilter("ignore", pb.ValidityWarning)
+    start = time.perf_counter()
     if args.validation:
+        stem = "pounding_validation"
         out = measure(args.realizations, 0, validation_scenes(args.validation), whole_rows=False, levels=(0.1,),
-                      file="pounding_validation.json")
-        out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
-        out["realizations"] = args.realizations
-        with open(os.path.join(RESULTS, "pounding_validation.json"), "w") as f:
-            json.dump(out, f, indent=1)
+                      file=f"{stem}.json")
         text = summary(out)
-        with open(os.path.join(RESULTS, "pounding_validation.md"), "w") as f:
-            f.write(text + "\n")
-        print(text)
-        return
-    if args.cost_only:
+    elif args.cost_only:
+        stem = "pounding_cost"
         out = measure_cost(args.realizations, args.rows)
-        out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
-        out["realizations"] = args.realizations
-        os.makedirs(RESULTS, exist_ok=True)
-        with open(os.path.join(RESULTS, "pounding_cost.json"), "w") as f:
-            json.dump(out, f, indent=1)
         lines = ["| scene | n | separation, warm (s) | first call (s) | direct bisection, all pairs (s) | ratio |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
         lines += [f"| {e['name']} | {e['n']} | {e['separation_warm_s']:.3g} | {e['separation_first_s']:.3g} | "
                   f"{e['direct_bisection_s']:.3g} | {e['ratio']:.3g} |" for e in out["scenes"]]
-        with open(os.path.join(RESULTS, "pounding_cost.md"), "w") as f:
-            f.write("\n".join(lines) + "\n")
-        print("\n".join(lines))
-        return
-    start = time.perf_counter()
-    out = measure(args.realizations, args.rows)
+        text = "\n".join(lines)
+    else:
+        stem = "pounding"
+        out = measure(args.realizations, args.rows)
+        text = summary(out)
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
     out["realizations"] = args.realizations
     out["wall_s"] = time.perf_counter() - start
-    os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, "pounding.json"), "w") as f:
-        json.dump(out, f, indent=1)
-    text = summary(out)
-    with open(os.path.join(RESULTS, "pounding.md"), "w") as f:
+    _write(out, f"{stem}.json")
+    with open(os.path.join(RESULTS, f"{stem}.md"), "w") as f:
         f.write(text + "\n")
     print(text)
 

@@ -199,7 +199,7 @@ def _separation(scene, t1, target, rule):
             # δᵣ = uᵣ − uᵣ₊₁τ is a part that does not depend on Δ and a cross part linear in τ̄:
             # E[δ²] = Σ w(|Yᵣ|² + |Yᵣ₊₁|²) − 2 Re Σ w YᵣȲᵣ₊₁τ̄, and alike for E[δ̇²], λ₁ and E[δδ̇]
             # (whose cross part is Re Σ w(YᵣV̄ᵣ₊₁ + Ȳᵣ₊₁Vᵣ)τ̄). Built once per pair, so that each
-            # trial gap of the search costs one complex matrix-vector product.
+            # trial gap of the search costs two real matrix-vector products.
             d0, d1, v0, v1 = disp[r], disp[r + 1], vel[r], vel[r + 1]
             p0, p1 = jnp.abs(d0) ** 2 + jnp.abs(d1) ** 2, jnp.abs(v0) ** 2 + jnp.abs(v1) ** 2
             own = jnp.stack([jnp.sum(weights * p0, 1), jnp.sum(weights * p1, 1),
@@ -231,16 +231,6 @@ def _separation(scene, t1, target, rule):
 
     required = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
     return required, peak, motion.correlation[-1]
-
-
-def _pair_scene(scene: Scene, r: int) -> Scene:
-    """Oscillators r and r + 1 of ``scene`` as a row of two (traced values kept)."""
-    return Scene(
-        mass=scene.mass[r : r + 2], stiffness=scene.stiffness[r : r + 2], loss_factor=scene.loss_factor[r : r + 2],
-        gap=scene.gap[r : r + 1], contact_stiffness=scene.contact_stiffness[r : r + 1],
-        contact_loss_factor=scene.contact_loss_factor[r : r + 1], psd=scene.psd, band=scene.band, wave_speed=scene.wave_speed,
-        spectrum=scene.spectrum, envelope=scene.envelope, n=2,
-    )
 
 
 def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str = "vanmarcke") -> Separation:

@@ -42,6 +42,7 @@ FORMER = [
       # 17.8 s in the default suite (the default run measured 5:36, over its 5 minutes); the
       # same scene's closed forms and clean solve stay there (test_hard_cases)
       else pytest.param(name, marks=pytest.mark.slow) if name == "gap never closes"
+      else pytest.param(name, marks=pytest.mark.slow) if name == "contact stiffness 1e6 N/m"  # 14.6 s, likewise
       else name for name in NOT_STIFF),
 ]
 

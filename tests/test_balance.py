@@ -232,6 +232,7 @@ def test_regularisation_widths_plateau():
                    "against 0.5556 J at the default 1e-3: in the zero-width limit the phase equation of eqs. "
                    "(63)-(65) pins every phase at 0 from rest (energy enters unequal oscillators in phase) "
                    "and no collision ever happens")
+@pytest.mark.slow  # Kvaerno5's program of its own (11-17 s): the default suite stays within 5 minutes
 def test_zero_phase_width_limit_keeps_the_collisions():
     reg = pb.Regularisation(phase_width=1e-9)
     r = pb.simulate(REF, 12.0, solver="kvaerno5", rtol=1e-7, atol=1e-10, n_save=2, regularisation=reg, max_steps=300_000)

@@ -88,7 +88,8 @@ def test_band_leaves_oscillators_unexcited():
     assert float(r.energy[-1, 0]) > 0  # fed by its neighbour through the collisions
 
 
-@pytest.mark.parametrize("name", ["|mu| = 0.3", "random 1"])
+# "|mu| = 0.3": 15.8 s of CVODE steps (a host callback per evaluation) in the default suite, with the slow ones
+@pytest.mark.parametrize("name", [pytest.param("|mu| = 0.3", marks=pytest.mark.slow), "random 1"])
 def test_stiff_cases_recommended_solver_agrees(name):
     """The README recommends CVODE BDF for the stiff cases: it must give the default's answer
     (collision work to 1e-5 at these tolerances) and keep the books."""

@@ -225,7 +225,7 @@ def test_band_storage_matches_a_dense_implementation(n, closure):
                      contact_stiffness=100.0, contact_loss_factor=1.0, psd=0.1, band=[0.0, 5.0], wave_speed=1.0)
     model = MomentBalance(scene, closure=closure)
     state, m_full, mu = _random_state(model, seed=n)
-    rate = model.vector_field(0.0, state)
+    rate = jax.jit(lambda y: model.vector_field(0.0, y))(state)  # compiled: op by op it took 8-9 s
     dm, dmu, loss = _dense_rate(model, m_full, mu)
     got = _dense(np.asarray(rate.second_moment), n - 1)
     scale = np.max(np.abs(dm))

@@ -41,7 +41,7 @@ def test_declared_pattern_is_the_jacobians(n):
     nothing more than the stated reach (measured: 0 missing, 0 extra for these n)."""
     model, y = _busy_state(n)
     fn, flat = _flat_field(model, y)
-    numeric = np.abs(np.asarray(jax.jacfwd(fn)(flat))) > 0
+    numeric = np.abs(np.asarray(jax.jit(jax.jacfwd(fn))(flat))) > 0  # compiled: op by op took 10 s at n = 12
     declared = model.jacobian_sparsity()
     assert not np.any(numeric & ~declared), "a dependence the pattern does not declare"
     assert np.sum(declared & ~numeric) == 0
@@ -68,10 +68,10 @@ def test_factorised_solve_matches_a_dense_solve(n):
     sp = Sparsity(model.jacobian_sparsity())
     assert sp.use_band == (n == 60)
     sigma = jnp.asarray(7.0)
-    lin = linearise(fn, flat, sp)
     rhs = jnp.asarray(np.random.default_rng(1).normal(size=flat.size))
-    x = np.asarray(Factorisation(lin, sigma).solve(rhs))
-    a = 7.0 * np.eye(flat.size) - np.asarray(jax.jacfwd(fn)(flat))
+    # compiled: op by op the linearisation, factorisation and dense Jacobian took 20 s at n = 5
+    x = np.asarray(jax.jit(lambda f, s, b: Factorisation(linearise(fn, f, sp), s).solve(b))(flat, sigma, rhs))
+    a = 7.0 * np.eye(flat.size) - np.asarray(jax.jit(jax.jacfwd(fn))(flat))
     np.testing.assert_allclose(x, np.linalg.solve(a, np.asarray(rhs)), rtol=1e-10, atol=1e-12)
     assert np.max(np.abs(a @ x - np.asarray(rhs))) < 1e-10 * np.max(np.abs(a)) * np.max(np.abs(x))
 

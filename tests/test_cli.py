@@ -114,6 +114,7 @@ def test_sensitivity_table_and_errors(capsys):
     assert "wrt: unknown scene field 'gapp'" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # its own t1 = 20 s programs and a plot (12 s); the refusals below stay in the default run
 def test_validate_json_and_plot(tmp_path, capsys):
     png = tmp_path / "validation.png"
     argv = ["validate", "--preset", "reference", "--realizations", "40", "--t1", "20", "--seed", "3", "--json", "--plot", str(png)]

@@ -34,6 +34,7 @@ def central_difference(scene, field, j, rel_step):
     return (work(scene.replace(**{field: xp})) - work(scene.replace(**{field: xm}))) / (2 * h)
 
 
+@pytest.mark.slow  # eight solves for the step choice behind the agreement test (8 s): the default suite stays within 5 minutes
 def test_finite_difference_error_is_v_shaped_with_its_bottom_near_1e_4():
     """Truncation error falls as h², round-off and solver noise grow as 1/h: the V's bottom
     (relative step 1e-4 to 1e-5) is the step the agreement test uses."""

@@ -26,7 +26,7 @@ import numpy as np
 from .._scene import Scene, ValidityWarning, caller_stacklevel
 from ._program import EXCITATION_FIELDS, SCENE_FIELDS
 
-__all__ = ["Axis", "Grid", "SceneList", "lanes_of", "EXCITATION_AXES", "SWEEP_DIMS"]
+__all__ = ["Axis", "Grid", "SceneList", "lanes_of", "EXCITATION_AXES"]
 
 # scene field -> the dimension its per-element values run over (None: a scalar field)
 FIELD_DIMS = {
@@ -42,8 +42,6 @@ EXCITATION_AXES = {
     "high_pass_frequency": "spectrum", "high_pass_damping": "spectrum",
     "rise": "envelope", "hold": "envelope", "decay": "envelope", "decay_rate": "envelope", "rise_rate": "envelope",
 }
-# every swept name -> its dimension
-SWEEP_DIMS = {**FIELD_DIMS, **{name: None for name in EXCITATION_AXES}}
 
 
 def _parameters(module: eqx.Module) -> dict[str, Any]:
@@ -236,9 +234,6 @@ class Grid:
     def f_max(self, lanes: np.ndarray) -> np.ndarray:
         return _f_max(self.values(lanes))
 
-    def spectrum_breakpoints(self, lanes: np.ndarray) -> int:
-        return _breakpoints(self.values(lanes[:1]))
-
     def scene(self, lane: int) -> Scene:
         """Lane ``lane`` as a :class:`Scene` (the base scene with the lane's values)."""
         fields, excitation = {}, dict(self._excitation)
@@ -249,12 +244,9 @@ class Grid:
                 excitation[owner] = with_parameter(excitation[owner], axis.field, float(value))
             else:
                 fields[axis.field] = value if axis.per_element else float(value)
-        return self.base.replace(**fields, **excitation)
-
-
-def _breakpoints(values: dict[str, Any]) -> int:
-    """How many panel edges the spectrum of these lanes (one kind of excitation) adds."""
-    return int(np.size(values["spectrum"].breakpoints()))
+        with warnings.catch_warnings():  # the values were checked, and warned of once, when the grid was made
+            warnings.simplefilter("ignore", ValidityWarning)
+            return self.base.replace(**fields, **excitation)
 
 
 def _f_max(values: dict[str, np.ndarray]) -> np.ndarray:
@@ -307,9 +299,6 @@ class SceneList:
 
     def f_max(self, lanes: np.ndarray) -> np.ndarray:
         return _f_max(self.values(lanes))
-
-    def spectrum_breakpoints(self, lanes: np.ndarray) -> int:
-        return _breakpoints(self.values(lanes[:1]))
 
     def scene(self, lane: int) -> Scene:
         return self.scenes[lane]

@@ -196,21 +196,15 @@ def undelayed_states(scene, ts, quadrature: dict | None = None):
     if not _uniform(ts_np):
         raise ValueError("ts: the states are stepped on evenly spaced (concrete) times from 0")
     delays, w, weights, a, mu1, mu2, b = _setup(scene, jnp.zeros(scene.n), quadrature)
-    dt = float(ts_np[1] - ts_np[0])
-    k = 1 if isinstance(scene.envelope, Stationary) else max(1, int(np.ceil(dt / ENVELOPE_STEP - 1e-9)))
-    phi, g0, g1 = _hold_step(a, mu1, mu2, b, dt / k)
+    advance, k = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
 
     def interval(y, t0):
-        def sub(j, y):
-            e0, e1 = scene.envelope(t0 + j * dt / k), scene.envelope(t0 + (j + 1) * dt / k)
-            return _matvec(phi, y) + g0 * e0 + g1 * (e1 - e0)
-
-        y = jax.lax.fori_loop(0, k, sub, y)
+        y = advance(y, t0)
         return y, y
 
     y0 = jnp.zeros(b.shape, complex)
     _, rest = jax.lax.scan(interval, y0, jnp.asarray(ts_np[:-1]))
-    return w, weights, jnp.concatenate([y0[None], rest]), (w, a, mu1, mu2, b, dt, k)
+    return w, weights, jnp.concatenate([y0[None], rest]), (w, a, mu1, mu2, b, float(ts_np[1] - ts_np[0]), k)
 
 
 def _hold_step(a, mu1, mu2, b, h):
@@ -261,18 +255,15 @@ def _uniform(ts) -> bool:
     return t.size >= 2 and t[0] == 0.0 and bool(np.allclose(np.diff(t), t[1] - t[0], rtol=1e-9, atol=0.0))
 
 
-def _stepped(scene, ts, a, mu1, mu2, b, delays, w, weights):
-    """Exact steps for an envelope linear over each step (at most ENVELOPE_STEP; any step for a
-    stationary one), on the saved times ``ts``, evenly spaced from 0 (each interval k equal steps)."""
-    ts_np = np.asarray(ts, float)
+def _interval_step(scene, ts_np, a, mu1, mu2, b, delays):
+    """(advance, k): ``advance(y, t0)`` steps the states y (W, n, 2) exactly over one saved
+    interval from t0, in k equal sub-steps (at most ENVELOPE_STEP; one for a stationary
+    envelope), the envelope linear over each (first-order hold), each base at its delay."""
     dt = float(ts_np[1] - ts_np[0])
     stationary = isinstance(scene.envelope, Stationary)
     k = 1 if stationary else max(1, int(np.ceil(dt / ENVELOPE_STEP - 1e-9)))
     h = dt / k
-    eye = jnp.eye(2, dtype=complex)
-    phi = _expm(a, mu1, mu2, h)
-    g0 = _solve2(a, _matvec(phi - eye, b))  # A⁻¹(Φ − I)b
-    g1 = _solve2(a, g0 / h - b)  # A⁻¹(A⁻¹(Φ − I)/h − I)b
+    phi, g0, g1 = _hold_step(a, mu1, mu2, b, h)
 
     def sub(j, carry):
         y, t0 = carry
@@ -281,11 +272,22 @@ def _stepped(scene, ts, a, mu1, mu2, b, delays, w, weights):
         e1 = scene.envelope(t + h - delays)
         return _matvec(phi, y) + g0 * e0[None, :, None] + g1 * (e1 - e0)[None, :, None], t0
 
-    def interval(y, t0):
+    def advance(y, t0):
         if stationary:
-            y = _matvec(phi, y) + g0
-        else:
-            y = jax.lax.fori_loop(0, k, sub, (y, t0))[0]
+            return _matvec(phi, y) + g0
+        return jax.lax.fori_loop(0, k, sub, (y, t0))[0]
+
+    return advance, k
+
+
+def _stepped(scene, ts, a, mu1, mu2, b, delays, w, weights):
+    """Exact steps for an envelope linear over each step (at most ENVELOPE_STEP; any step for a
+    stationary one), on the saved times ``ts``, evenly spaced from 0 (each interval k equal steps)."""
+    ts_np = np.asarray(ts, float)
+    advance, _ = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
+
+    def interval(y, t0):
+        y = advance(y, t0)
         return y, _moments(scene, y, w, weights)
 
     y0 = jnp.zeros(b.shape, complex)

@@ -88,6 +88,56 @@ def test_the_damage_table_of_a_scene_file_round_trips(reference):
         pb.parse_scene(data)
 
 
+def test_sweep_axes_over_the_laws_are_refused_by_name_before_any_solve(reference):
+    """A grid over a damage parameter: each value built into a Damage of its own (its checks and
+    messages, with the axis index), before anything is traced."""
+    scene = reference.replace(damage=_row_damage())
+    with pytest.raises(ValueError, match="damage.capacity: the base scene 'reference' has no damage to sweep"):
+        pb.sweep(reference, 12.0, **{"damage.capacity": [1.0, 2.0]})
+    with pytest.raises(ValueError, match=r"damage.stiffness.los: not a parameter of the base scene's damage; its parameters: damage.stiffness.loss, "):
+        pb.sweep(scene, 12.0, **{"damage.stiffness.los": [0.1]})
+    with pytest.raises(ValueError, match=r"damage.stiffness.loss\[1\] of the sweep: damage.stiffness.loss: must be < 1"):
+        pb.sweep(scene, 12.0, **{"damage.stiffness.loss": [0.1, 1.2]})
+    with pytest.raises(ValueError, match=r"damage.stiffness.loss\[0\] of the sweep: damage.stiffness.loss: a negative loss would raise the stiffness"):
+        pb.sweep(scene, 12.0, **{"damage.stiffness.loss": [-0.1]})
+    with pytest.raises(ValueError, match=r"damage.contact_capacity\[1\] of the sweep: damage.contact_capacity: .*> 0"):
+        pb.sweep(scene, 12.0, **{"damage.contact_capacity": [1.0, 0.0]})
+    with pytest.raises(ValueError, match=r"damage.capacity: expected a non-empty list of values \(or of lists of 5 values\), got shape \(1, 4\)"):
+        pb.sweep(scene, 12.0, **{"damage.capacity": [[1.0, 2.0, 3.0, 4.0]]})
+    tabulated = reference.replace(damage=_row_damage(stiffness=TabulatedLaw([0.0, 1.0], [1.0, 0.5])))
+    with pytest.raises(ValueError, match="damage.stiffness.factor: a table is not swept value by value"):
+        pb.sweep(tabulated, 12.0, **{"damage.stiffness.factor": [0.5]})
+    # each lane's scene: the base's damage with the lane's values, every other law as it was
+    from powerbalance._analysis._lanes import lanes_of
+    grid = lanes_of(scene, {"damage.stiffness.loss": [0.1, 0.4], "damage.contact_capacity": [[0.1, 0.2, 0.3, 0.4]]})
+    lane = grid.scene(1)
+    np.testing.assert_array_equal(np.asarray(lane.damage.stiffness.loss), 0.4)
+    np.testing.assert_array_equal(np.asarray(lane.damage.stiffness.reference_work), 0.5)
+    np.testing.assert_array_equal(np.asarray(lane.damage.contact_capacity), [0.1, 0.2, 0.3, 0.4])
+    assert lane.damage.loss_factor == scene.damage.loss_factor
+
+
+@pytest.mark.slow
+def test_a_sweep_over_the_laws_equals_simulate(reference):
+    """Each lane of a grid over a law's parameter and the capacities equals pb.simulate of the
+    scene with that damage (steps included)."""
+    from powerbalance._damage._damage import with_parameter
+
+    scene = reference.replace(damage=_row_damage())
+    losses, capacities = [0.1, 0.6], [[1.0, 2.0, 3.0, 4.0, 5.0], [2.0] * 5]
+    ds = pb.sweep(scene, 20.0, model="moments", progress=False, **{"damage.stiffness.loss": losses, "damage.capacity": capacities})
+    assert ds["damage.stiffness.loss"].attrs["units"] == "1" and ds["damage.capacity_values"].dims == ("damage.capacity", "oscillator")
+    for i, loss in enumerate(losses):
+        for j, capacity in enumerate(capacities):
+            damage = with_parameter(with_parameter(scene.damage, "damage.stiffness.loss", loss), "damage.capacity", capacity)
+            one = pb.simulate(scene.replace(damage=damage), 20.0, model="moments", solver="tsit5", n_save=2)
+            np.testing.assert_allclose(ds.collision_work.values[i, j], np.asarray(one.collision_work[-1]), rtol=1e-12)
+            np.testing.assert_allclose(ds.damage_index.values[i, j], np.asarray(one.damage_index[-1]), rtol=1e-12)
+            assert int(ds.steps.values[i, j]) == one.steps
+    # the softer law does more damage (a check that the axis reached the solve)
+    assert np.all(ds.damage_index.values[1, 1] != ds.damage_index.values[0, 1])
+
+
 def test_paths_with_constant_properties_refuse_a_degrading_scene(reference):
     scene = reference.replace(damage=_row_damage())
     with pytest.raises(ValueError, match="pounding: the pounding statistics are of the contact-free, undamaged row"):

@@ -6,7 +6,10 @@ stacked over the lanes): a grid may vary a parameter of the base scene's spectru
 (``ground_frequency``, ``ground_damping``, ``high_pass_frequency``, ``high_pass_damping``) or
 envelope (``rise``, ``hold``, ``decay``, ``decay_rate``, ``rise_rate``) like a scene field; a list
 of scenes is solved in groups of one row length and one kind of excitation. A scene's damage
-(``docs/model.md`` § 14) is carried the same way.
+(``docs/model.md`` § 14) is carried the same way, and a grid may vary its laws' parameters
+(``damage.<property>.loss``, ``damage.<property>.reference_work``) and capacities
+(``damage.capacity``, ``damage.contact_capacity``), one value for every element or one vector
+per lane.
 
 Each swept value is checked once, by building the base scene with it (the checks of
 :class:`~powerbalance.Scene`, with their messages); every field is checked element by element,
@@ -24,6 +27,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from .._damage._damage import element_of, parameter_names, parameter_path, with_parameter as with_damage_parameter
 from .._scene import Scene, ValidityWarning, caller_stacklevel
 from ._program import DAMAGE_FIELDS, EXCITATION_FIELDS, SCENE_FIELDS
 
@@ -108,10 +112,12 @@ def _axis(field: str, values: Any, base: Scene) -> Axis:
         if arr.ndim != 1 or arr.shape[0] == 0:
             raise ValueError(f"{field}: expected a non-empty flat list of values, got shape {arr.shape}")
         return Axis(field, arr)
+    if field.startswith("damage."):
+        return _damage_axis(field, values, base)
     if field not in FIELD_DIMS:
-        extra = _excitation_names(base)
+        extra = _excitation_names(base) + parameter_names(base.damage, tables=False)
         raise ValueError(f"{field}: not a scene field to sweep; choose among {', '.join(FIELD_DIMS)}"
-                         + (f" or the excitation's {', '.join(extra)}" if extra else ""))
+                         + (f" or the excitation's and damage's {', '.join(extra)}" if extra else ""))
     try:
         arr = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
@@ -124,6 +130,43 @@ def _axis(field: str, values: Any, base: Scene) -> Axis:
     if arr.ndim == 2 and FIELD_DIMS[field] is None:
         raise ValueError(f"{field}: a scalar field; sweep a flat list of values, got shape {arr.shape}")
     return Axis(field, arr)
+
+
+def _damage_axis(field: str, values: Any, base: Scene) -> Axis:
+    """An axis over a parameter of the base scene's damage laws or capacities: a flat list (one
+    value for every element) or a list of vectors of one value per oscillator or pair."""
+    if base.damage is None:
+        raise ValueError(f"{field}: the base scene {base.name!r} has no damage to sweep; give it a Damage "
+                         "(a [damage] table in its file) first")
+    if field.endswith(".factor") and parameter_path(base.damage, field) is not None:
+        raise ValueError(f"{field}: a table is not swept value by value; sweep a list of scenes with their own tables")
+    if parameter_path(base.damage, field) is None:
+        raise ValueError(f"{field}: not a parameter of the base scene's damage; its parameters: "
+                         f"{', '.join(parameter_names(base.damage, tables=False))}")
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: expected a list of values to sweep, got {values!r}") from None
+    size = base.n if element_of(field) == "oscillator" else base.n - 1
+    if arr.ndim == 0 or arr.shape[0] == 0 or arr.ndim > 2 or (arr.ndim == 2 and arr.shape[1] != size):
+        raise ValueError(f"{field}: expected a non-empty list of values (or of lists of {size} values), got shape {arr.shape}")
+    return Axis(field, arr)
+
+
+def axis_dim(field: str) -> str | None:
+    """The dimension a per-element axis's vectors run over (``FIELD_DIMS``, or a damage parameter's)."""
+    return element_of(field) if field.startswith("damage.") else FIELD_DIMS[field]
+
+
+def _with_value(base: Scene, modules: dict[str, Any], axis: Axis, value: Any) -> dict[str, Any]:
+    """The replacements of ``base`` (its fields, or its excitation's and damage's modules, given in
+    ``modules``) that set one lane's value of ``axis``."""
+    if axis.field in EXCITATION_AXES:
+        owner = EXCITATION_AXES[axis.field]
+        return {owner: with_parameter(modules[owner], axis.field, float(value))}
+    if axis.field.startswith("damage."):
+        return {"damage": with_damage_parameter(modules["damage"], axis.field, value if axis.per_element else float(value))}
+    return {axis.field: value if axis.per_element else float(value)}
 
 
 # An axis of up to this many values is checked value by value; a longer one as an array (below).
@@ -170,11 +213,7 @@ def _check(base: Scene, axes: Sequence[Axis]) -> None:
             values, where = _representatives(axis)
             for i, value in zip(where, values):
                 try:
-                    if axis.field in EXCITATION_AXES:
-                        owner = EXCITATION_AXES[axis.field]
-                        base.replace(**{owner: with_parameter(getattr(base, owner), axis.field, float(value))})
-                    else:
-                        base.replace(**{axis.field: value if axis.per_element else float(value)})
+                    base.replace(**_with_value(base, {f: getattr(base, f) for f in MODULE_FIELDS}, axis, value))
                 except ValueError as error:
                     raise ValueError(f"{axis.field}[{int(i)}] of the sweep: {error}") from None
         _check_envelope_rates(base, axes)
@@ -234,6 +273,13 @@ class Grid:
                 owner = EXCITATION_AXES[axis.field]
                 out[owner] = eqx.tree_at(lambda m: getattr(m, axis.field), out[owner], chosen.astype(float))
                 continue
+            if axis.field.startswith("damage."):
+                # one value per element and lane, (b, size), whatever the base parameter's shape
+                path = parameter_path(self.base.damage, axis.field)
+                size = self.n if element_of(axis.field) == "oscillator" else self.n - 1
+                leaf = np.broadcast_to(chosen if axis.per_element else chosen[:, None], (b, size)).astype(float)
+                out["damage"] = eqx.tree_at(lambda d: _attribute(d, path), out["damage"], leaf)
+                continue
             out[axis.field][:] = chosen if axis.per_element or out[axis.field].ndim == 1 else chosen[:, None]
         return out
 
@@ -242,17 +288,20 @@ class Grid:
 
     def scene(self, lane: int) -> Scene:
         """Lane ``lane`` as a :class:`Scene` (the base scene with the lane's values)."""
-        fields, excitation = {}, dict(self._excitation)
+        fields, modules = {}, dict(self._excitation)
         for axis, i in zip(self.axes, self.index(np.array([lane]))):
-            value = axis.values[int(i[0])]
-            if axis.field in EXCITATION_AXES:
-                owner = EXCITATION_AXES[axis.field]
-                excitation[owner] = with_parameter(excitation[owner], axis.field, float(value))
-            else:
-                fields[axis.field] = value if axis.per_element else float(value)
+            change = _with_value(self.base, modules, axis, axis.values[int(i[0])])
+            modules.update({k: v for k, v in change.items() if k in MODULE_FIELDS})
+            fields.update({k: v for k, v in change.items() if k not in MODULE_FIELDS})
         with warnings.catch_warnings():  # the values were checked, and warned of once, when the grid was made
             warnings.simplefilter("ignore", ValidityWarning)
-            return self.base.replace(**fields, **excitation)
+            return self.base.replace(**fields, **modules)
+
+
+def _attribute(module: Any, path: tuple[str, ...]) -> Any:
+    for name in path:
+        module = getattr(module, name)
+    return module
 
 
 def _f_max(values: dict[str, np.ndarray]) -> np.ndarray:

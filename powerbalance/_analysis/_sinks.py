@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ._lanes import FIELD_DIMS, Grid
+from ._lanes import Grid, axis_dim
 
 __all__ = ["MemorySink", "ZarrSink", "write_file", "UNITS"]
 
@@ -19,6 +19,14 @@ UNITS = {
     "ground_frequency": "Hz", "ground_damping": "1", "high_pass_frequency": "Hz", "high_pass_damping": "1",
     "rise": "s", "hold": "s", "decay": "s", "decay_rate": "1/s", "rise_rate": "1/s",
 }
+
+
+def unit_of(field: str) -> str:
+    """The units of a swept field (a damage law's loss is a fraction; its reference work and the
+    capacities are joules)."""
+    if field.startswith("damage."):
+        return "1" if field.endswith(".loss") else "J"
+    return UNITS[field]
 
 # name -> (extra dims without time, with time, units, long name)
 _FLOAT_VARIABLES = {
@@ -51,10 +59,10 @@ def _lane_dims(lanes) -> tuple[list[str], dict[str, Any]]:
         dims, coords = [], {}
         for axis in lanes.axes:
             dims.append(axis.field)
-            attrs = {"units": UNITS[axis.field]}
+            attrs = {"units": unit_of(axis.field)}
             if axis.per_element:
                 coords[axis.field] = (axis.field, np.arange(len(axis.values)), {"long_name": f"index of the swept {axis.field} vector"})
-                coords[f"{axis.field}_values"] = ((axis.field, FIELD_DIMS[axis.field]), axis.values, attrs)
+                coords[f"{axis.field}_values"] = ((axis.field, axis_dim(axis.field)), axis.values, attrs)
             else:
                 coords[axis.field] = (axis.field, axis.values, attrs)
         return dims, coords

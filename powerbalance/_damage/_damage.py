@@ -19,7 +19,7 @@ from jaxtyping import Array, Float
 
 from ._laws import DegradationLaw, _concrete, _numbers, law_from_dict
 
-__all__ = ["Damage", "PROPERTIES", "refuse_damage"]
+__all__ = ["Damage", "PROPERTIES", "refuse_damage", "parameter_path", "with_parameter"]
 
 # property: (driven by, lowers only)
 PROPERTIES = {
@@ -153,3 +153,61 @@ class Damage(eqx.Module):
             raise ValueError(f"damage: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
         laws = {name: law_from_dict(f"damage.{name}", table[name]) for name in PROPERTIES if name in table}
         return cls(**laws, capacity=table.get("capacity"), contact_capacity=table.get("contact_capacity"))
+
+
+# a law's parameters by the names sweeps and sensitivities give them: damage.<property>.<name>
+LAW_PARAMETERS = {"loss": "loss", "reference_work": "reference_work", "factor": "factors"}
+
+
+def parameter_path(damage: Damage | None, name: str) -> tuple[str, ...] | None:
+    """The attribute path inside ``damage`` of a parameter named ``damage.capacity``,
+    ``damage.contact_capacity`` or ``damage.<property>.<loss|reference_work|factor>`` (None: not
+    a parameter of these laws, or no damage)."""
+    parts = name.split(".")
+    if damage is None or parts[0] != "damage":
+        return None
+    if len(parts) == 2 and parts[1] in ("capacity", "contact_capacity"):
+        return (parts[1],)
+    if len(parts) == 3 and parts[1] in PROPERTIES and parts[2] in LAW_PARAMETERS:
+        law = getattr(damage, parts[1])
+        if law is not None and hasattr(law, LAW_PARAMETERS[parts[2]]):
+            return (parts[1], LAW_PARAMETERS[parts[2]])
+    return None
+
+
+def parameter_names(damage: Damage | None, tables: bool = True) -> list[str]:
+    """Every parameter name of ``damage`` (:func:`parameter_path`); ``tables=False`` leaves out
+    the tabulated laws' factors (a table is not one value per element)."""
+    if damage is None:
+        return []
+    names = [f"damage.{p}.{k}" for p in PROPERTIES for k in LAW_PARAMETERS if (tables or k != "factor")
+             and parameter_path(damage, f"damage.{p}.{k}") is not None]
+    return names + ["damage.capacity", "damage.contact_capacity"]
+
+
+def element_of(name: str) -> str:
+    """What the entries of a damage parameter run over: ``"oscillator"`` or ``"pair"``."""
+    prop = name.split(".")[1]
+    return "oscillator" if prop == "capacity" or PROPERTIES.get(prop, ("contact",))[0] == "oscillator" else "pair"
+
+
+def with_parameter(damage: Damage, name: str, value: Any) -> Damage:
+    """``damage`` with the parameter ``name`` (:func:`parameter_path`) set to ``value`` (a scalar
+    for every element, or one per element), every law and capacity rebuilt through its
+    constructor, so a value gets the checks and messages of a new Damage."""
+    path = parameter_path(damage, name)
+    if path is None:
+        raise ValueError(f"{name}: not a parameter of this scene's damage; its parameters: {', '.join(parameter_names(damage))}")
+    fields = {p: getattr(damage, p) for p in PROPERTIES}
+    fields["capacity"], fields["contact_capacity"] = damage.capacity, damage.contact_capacity
+    if len(path) == 1:
+        fields[path[0]] = value
+    else:
+        law = fields[path[0]]
+        given = {"loss": law.loss, "reference_work": law.reference_work} if hasattr(law, "loss") else {"work": law.work, "factor": law.factors}
+        given["factor" if path[1] == "factors" else path[1]] = value
+        try:
+            fields[path[0]] = type(law)(**given)
+        except ValueError as error:
+            raise ValueError(f"damage.{path[0]}.{error}") from None
+    return Damage(**fields)

@@ -13,7 +13,7 @@ nothing of collisions.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import equinox as eqx
 import jax
@@ -23,7 +23,7 @@ from jaxtyping import Array, Float
 
 from ._solution import Solution, SolveError
 
-__all__ = ["final_state_paper", "solve_paper"]
+__all__ = ["PaperScheme", "final_state_paper", "solve_paper"]
 
 
 def _branch_angle(cos_new: Float[Array, " p"], predicted: Float[Array, " p"]) -> Float[Array, " p"]:
@@ -203,15 +203,19 @@ def solve_paper(
 
 class PaperScheme(eqx.Module):
     """The fixed-step scheme of §4 as a solver object carrying its options, as diffrax hands
-    options to solver objects: ``simulate(scene, solver=PaperScheme(refinement=4))`` is
-    ``simulate(scene, solver="paper", refinement=4)``. ``refinement``: K, steps of dt/K;
+    options to solver objects: ``simulate(scene, solver=PaperScheme(refinement=4))``;
+    ``solver="paper"`` is ``PaperScheme()``. ``refinement``: K, steps of dt/K;
     ``rates``: ``"printed"`` or ``"model"``; ``phase_drift``: 2 as printed, 1 as eq. (33);
-    ``phase_update``: ``"cosine"`` as printed or ``"phase"`` (:func:`solve_paper`)."""
+    ``phase_update``: ``"cosine"`` as printed or ``"phase"`` (:func:`solve_paper`).
+
+    A solver object names the solver it is (``name``), gives its options (:meth:`options`) and
+    solves through its own method (:meth:`solve`), so that a caller needs no test of its type."""
 
     refinement: int = eqx.field(static=True, default=1)
     rates: str = eqx.field(static=True, default="printed")
     phase_drift: float = eqx.field(static=True, default=2.0)
     phase_update: str = eqx.field(static=True, default="cosine")
+    name: ClassVar[str] = "paper"
 
     def __check_init__(self):
         k = self.refinement
@@ -223,3 +227,13 @@ class PaperScheme(eqx.Module):
             raise ValueError(f"phase_drift: must be > 0, got {self.phase_drift!r}")
         if self.phase_update not in ("cosine", "phase"):
             raise ValueError(f"phase_update: expected 'cosine' or 'phase', got {self.phase_update!r}")
+
+    def options(self) -> dict[str, Any]:
+        """The scheme's options by name (``refinement``, ``rates``, ``phase_drift``, ``phase_update``)."""
+        return {"refinement": self.refinement, "rates": self.rates, "phase_drift": self.phase_drift,
+                "phase_update": self.phase_update}
+
+    def solve(self, model: Any, y0: Any, ts: Float[Array, " T"], max_steps: int | None = None) -> Solution:
+        """:func:`solve_paper` with this scheme's options (``max_steps``: its default where None)."""
+        steps = {} if max_steps is None else {"max_steps": max_steps}
+        return solve_paper(model, y0, ts, **self.options(), **steps)

@@ -4,30 +4,107 @@
 as ``diffrax.diffeqsolve`` takes a solver object with its options; ``model.bind(scene)`` gives the
 right-hand side that the solvers integrate. Both bound models share the scene, the work
 accumulators (collision, internal, input) and the books; their state variables differ.
+
+Each model object also answers what the analyses (``powerbalance._analysis``) ask of it, so that
+they hold no test of its type: its state size, the options and scenes it refuses, the fields its
+compiled solve is specialised on, its Jacobian's structure, its regularisation widths, its domain
+and the diagnosis of a failed solve.
 """
 
 from __future__ import annotations
 
-from typing import ClassVar
+import dataclasses
+import warnings
+from typing import Any, ClassVar
 
 import equinox as eqx
+import numpy as np
 
-from ._paper import PowerBalance
-from ._moments import CLOSURES, IMPACTS, INPUTS, MomentBalance
-from .._scene import Scene
+from ._paper import PowerBalance, row_sparsity
+from ._moments import CLOSURES, IMPACTS, INPUTS, MomentBalance, spectral_node_count
+from .._scene import Scene, ValidityWarning, caller_stacklevel
 from .._relations._smooth import Regularisation
 
-__all__ = ["AbstractModel", "PaperModel", "MomentModel", "MODELS", "as_model"]
+__all__ = ["AbstractModel", "PaperModel", "MomentModel", "MODELS", "as_model", "FULL_BAND_WARNING"]
+
+# State size of the second-moment model with the full band above which simulate warns that the
+# solve will be long (n = 50 holds 2.0e4 values).
+FULL_BAND_WARNING = 25_000
 
 
 class AbstractModel(eqx.Module):
-    """A power-balance model's options; :meth:`bind` makes its right-hand side for a scene."""
+    """A power-balance model's options; :meth:`bind` makes its right-hand side for a scene. The
+    other methods answer what ``simulate``, ``sweep``, ``sensitivity`` and ``steady_state`` ask of
+    a model; the defaults here are those of a model without a domain, a stationary solve or a
+    regularisation."""
 
     name: ClassVar[str]
     default_solver: ClassVar[str]
+    #: whether the state holds a difference phase per pair (``sensitivity(of="phase")``)
+    has_phase: ClassVar[bool] = True
+    #: whether the state has a domain that a solve can leave, checked on every solve (a second
+    #: moment must stay positive semi-definite, ``docs/model.md`` § 11.7)
+    has_domain: ClassVar[bool] = False
+    #: whether ``steady_state`` solves this model's stationary state (``docs/model.md`` § 11.8)
+    has_steady_state: ClassVar[bool] = False
 
     def bind(self, scene: Scene):
+        """The right-hand side of this model on ``scene`` (a bound model)."""
         raise NotImplementedError
+
+    def state_size(self, n: int, breakpoints: int = 0, degrading: bool = False) -> int:
+        """Values in this model's state on a row of n (``breakpoints``: the spectrum's;
+        ``degrading``: a scene with damage)."""
+        raise NotImplementedError
+
+    def config_fields(self) -> dict[str, Any]:
+        """The fields of the compiled solve's ``Config`` (``powerbalance._analysis._program``) that
+        this model specialises it on: ``model`` (its name) and its static options."""
+        raise NotImplementedError
+
+    def widths(self) -> Regularisation | None:
+        """The regularisation widths (``docs/model.md`` § 6), or None for a model without any."""
+        return None
+
+    def with_widths(self, widths: Regularisation | None) -> "AbstractModel":
+        """This model with the regularisation ``widths`` (itself, for a model without any)."""
+        return self
+
+    def jacobian_sparsity(self, n: int, degrading: bool = False):
+        """The structure (:class:`solvers.Sparsity`) of the Jacobian of this model's rates on a row
+        of n, which the Rosenbrock methods colour, or None: they take it dense."""
+        return None
+
+    def check_options(self, solver: str, energy0: Any, phase0: Any, width_check: bool | None) -> None:
+        """Refuse, with a one-line error naming it, an option of ``simulate`` (the solver's name,
+        the initial state, the width check) that this model does not take."""
+
+    def check_scene(self, scene: Scene) -> None:
+        """Refuse, naming the field, a scene this model cannot solve."""
+
+    def warn_cost(self, n: int) -> None:
+        """Warn (a :class:`ValidityWarning`) before a solve on a row of n that will be long."""
+
+    def attempts(self) -> tuple["AbstractModel", ...]:
+        """The models ``simulate`` solves in turn, the next one where the previous one's solve left
+        the domain (a :class:`SolveError` of reason ``"domain"``): this model alone by default."""
+        return (self,)
+
+    def for_scheme(self) -> "AbstractModel":
+        """The model that the paper's fixed-step scheme (``solver="paper"``,
+        :class:`solvers.PaperScheme`) steps; refused by a model that is not the paper's."""
+        raise ValueError(f"solver: 'paper' is the paper model's own fixed-step scheme, not a solver of model={self.name!r}")
+
+    def diagnose(self, model, error, method: str):
+        """The :class:`SolveError` that ``simulate`` raises where the adaptive ``method`` failed with
+        ``error`` on the bound ``model``: the solver's message with what this model can say of it."""
+        from solvers._solution import SolveError
+
+        return SolveError(str(error))
+
+    def check_domain(self, model, sol) -> None:
+        """Refuse (a :class:`SolveError` of reason ``"domain"``) a solution ``sol`` of the bound
+        ``model`` outside this model's domain; nothing for a model without one."""
 
 
 class PaperModel(AbstractModel):
@@ -42,6 +119,38 @@ class PaperModel(AbstractModel):
 
     def bind(self, scene: Scene) -> PowerBalance:
         return PowerBalance(scene, self.regularisation, phase_drift=float(self.phase_drift))
+
+    def state_size(self, n: int, breakpoints: int = 0, degrading: bool = False) -> int:
+        """5n − 2 (n energies, n − 1 phases, the work accumulators); ``degrading``: n more, the
+        released work (``docs/model.md`` § 14)."""
+        return 5 * n - 2 + (n if degrading else 0)
+
+    def config_fields(self) -> dict[str, Any]:
+        return {"model": "paper", "phase_drift": float(self.phase_drift)}
+
+    def widths(self) -> Regularisation:
+        return self.regularisation
+
+    def with_widths(self, widths: Regularisation) -> "PaperModel":
+        return PaperModel(widths, self.phase_drift)
+
+    def jacobian_sparsity(self, n: int, degrading: bool = False):
+        """Banded along the row (:meth:`PowerBalance.jacobian_sparsity`), built once per row length."""
+        return row_sparsity(n, degrading)
+
+    def for_scheme(self) -> "PaperModel":
+        """This model with the drift factor f = 1 of eq. (33): the scheme applies its own f
+        (``PaperScheme.phase_drift``) in eq. (65) (``docs/model.md`` § 8)."""
+        return PaperModel(self.regularisation)
+
+    def diagnose(self, model: PowerBalance, error, method: str):
+        """The solver's error, and where it ran out of steps which pair's phase held it up
+        (``docs/model.md`` § 8)."""
+        from solvers._solution import SolveError
+
+        from ._diagnosis import stiff_phase_diagnosis
+
+        return SolveError(stiff_phase_diagnosis(model, error, method))
 
 
 class MomentModel(AbstractModel):
@@ -71,6 +180,9 @@ class MomentModel(AbstractModel):
     impact: str = eqx.field(static=True, default="free")
     name: ClassVar[str] = "moments"
     default_solver: ClassVar[str] = "tsit5"
+    has_phase: ClassVar[bool] = False
+    has_domain: ClassVar[bool] = True
+    has_steady_state: ClassVar[bool] = True
 
     def __check_init__(self):
         b = self.bandwidth
@@ -87,13 +199,73 @@ class MomentModel(AbstractModel):
         return MomentBalance(scene, self.bandwidth, closure=self.closure,
                             input="equivalent" if self.input == "auto" else self.input, impact=self.impact)
 
+    def state_size(self, n: int, breakpoints: int = 0, degrading: bool = False) -> int:
+        """4n(2b + 1) band entries, 2n means and 3n − 1 accumulators, and with the spectral input 4n
+        values per node (``breakpoints``: the spectrum's, which add panels); ``degrading``: n more,
+        the potential work (``docs/model.md`` § 14.2)."""
+        b = n - 1 if self.bandwidth is None else min(self.bandwidth, n - 1)
+        cross = 4 * n * spectral_node_count(n, breakpoints) if self.input == "spectral" else 0
+        return 4 * n * (2 * b + 1) + 5 * n - 1 + cross + (n if degrading else 0)
+
+    def config_fields(self) -> dict[str, Any]:
+        return {"model": "moments", "bandwidth": self.bandwidth, "closure": self.closure,
+                "input": "equivalent" if self.input == "auto" else self.input, "impact": self.impact}
+
+    def check_options(self, solver: str, energy0: Any, phase0: Any, width_check: bool | None) -> None:
+        """The second-moment model starts at rest, has no fixed-step scheme and no phase width."""
+        if energy0 is not None or phase0 is not None:
+            raise ValueError(f"{'energy0' if energy0 is not None else 'phase0'}: the second-moment model starts at rest (its state is a covariance); not an option of model='moments'")
+        if solver == "paper":
+            self.for_scheme()
+        if width_check:
+            raise ValueError("width_check: the phase width is the paper model's; the second-moment model has none")
+
+    def check_scene(self, scene: Scene) -> None:
+        """Every oscillator damped: the input term comes from the stationary covariance of the row
+        without contacts (``docs/model.md`` § 11.2)."""
+        if np.any(np.asarray(scene.loss_factor) <= 0):
+            undamped = [int(r) + 1 for r in np.flatnonzero(np.asarray(scene.loss_factor) <= 0)]
+            raise ValueError(f"loss_factor: the second-moment model needs every oscillator damped (its input term comes from "
+                             f"the stationary covariance of the row without contacts, which an undamped oscillator does not have); "
+                             f"loss_factor is 0 for oscillator(s) {', '.join(map(str, undamped))}; use model='paper' or give them damping")
+
+    def warn_cost(self, n: int) -> None:
+        """The full band past :data:`FULL_BAND_WARNING` values: rates at ~n³ a step (``docs/model.md`` § 11.6)."""
+        if self.bandwidth is None and self.state_size(n) > FULL_BAND_WARNING:
+            warnings.warn(
+                f"model: the second-moment model with the full band (bandwidth=None) on n = {n} carries "
+                f"{self.state_size(n):.3g} values and its rates cost ~n^3 per step, minutes or more without a progress "
+                f"report; pb.MomentModel(bandwidth=3) keeps the neighbours that matter (docs/model.md § 11.6)",
+                ValidityWarning, stacklevel=caller_stacklevel())
+
+    def attempts(self) -> tuple["MomentModel", ...]:
+        """``input="auto"``: the equivalent input, then the exact spectral input where the
+        equivalent input's final state is outside the domain (``docs/model.md`` § 11.7)."""
+        if self.input == "auto":
+            return (dataclasses.replace(self, input="equivalent"), dataclasses.replace(self, input="spectral"))
+        return (self,)
+
+    def diagnose(self, model: MomentBalance, error, method: str):
+        """The solver's error, with the domain's diagnosis where the state it stopped at is not a
+        covariance (:func:`._domain.domain_error`)."""
+        from ._domain import domain_error
+
+        return domain_error(model, error)
+
+    def check_domain(self, model: MomentBalance, sol) -> None:
+        """The final state in the domain (:func:`._domain.check_final_domain`)."""
+        from ._domain import check_final_domain
+
+        check_final_domain(model, sol)
+
 
 MODELS = {"paper": PaperModel, "moments": MomentModel}
 
 
 def as_model(model: str | AbstractModel, regularisation: Regularisation | None = None) -> AbstractModel:
     """The model object of ``model`` (a name of :data:`MODELS` or an object); ``regularisation``
-    (the former keyword of ``simulate``) sets the paper model's widths."""
+    (a keyword of ``sensitivity``; ``simulate`` takes the widths on the model object only) sets the
+    paper model's widths."""
     if isinstance(model, str):
         if model not in MODELS:
             raise ValueError(f"model: unknown {model!r}; choose one of {', '.join(repr(m) for m in MODELS)} or a model object")

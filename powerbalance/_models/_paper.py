@@ -32,7 +32,7 @@ from .._excitation._stationary import stationary_input_power
 from .._scene import Scene
 from .._relations._smooth import Regularisation, smooth_positive_part
 
-__all__ = ["State", "PowerBalance", "PairTerms", "Rates"]
+__all__ = ["State", "PowerBalance", "PairTerms", "Rates", "row_sparsity"]
 
 RateConvention = Literal["model", "printed"]
 
@@ -299,6 +299,26 @@ class PowerBalance(eqx.Module):
         dy = State(d_energy, d_phase, d_collision, d_internal, p, released)
         return Rates(dy, e_hat_loss, pt.half_cycle_time, pt.difference_energy)
 
+    def pair_statistics(self, y: State) -> dict[str, Array]:
+        """Per pair at the state ``y`` (one time), at this model's properties (a degrading scene:
+        call it on ``self.at(y)``): the collision rate νᵣ (1/s), T̂ (J), ε, the transfer X (J), the
+        contact time t_c (s), the work booked in the contact per collision (its share of D̂,
+        Appendix A; J) and Ê (J) — the model's side of ``pb.validate``'s diagnostics."""
+        s = self.scene
+        terms = self.pair_terms(y.energy, y.phase)
+        k_i = pair.interaction_stiffness(s.stiffness)
+        eta_i = pair.interaction_loss_factor(s.stiffness, s.loss_factor)
+        share = col.contact_share(eta_i, k_i, s.contact_loss_factor, s.contact_stiffness)
+        return {
+            "rate": self.collision_rate(terms.half_cycle_time),
+            "impact": terms.collision_energy,
+            "restitution": terms.restitution,
+            "transfer": terms.transfer,
+            "duration": terms.contact_time,
+            "work_per_collision": share * terms.loss,
+            "difference_energy": terms.difference_energy,
+        }
+
     def vector_field(self, t: float, y: State, args: object = None) -> State:
         """dy/dt of the state, the smooth right-hand side integrated by the adaptive solvers."""
         return self.rates(y, "model", t).state
@@ -373,3 +393,14 @@ def row_pattern_sparse(n: int, degrading: bool = False):
     cols = order[np.repeat(lo, counts) + offsets]
     data = np.ones(rows.size, dtype=bool)
     return scipy.sparse.csr_array((data, (rows, cols)), shape=(site.size, site.size))
+
+
+@functools.lru_cache(maxsize=32)
+def row_sparsity(n: int, degrading: bool = False):
+    """The Jacobian structure of a row of n oscillators (:meth:`PowerBalance.jacobian_sparsity`) as
+    a :class:`solvers.Sparsity`, with its colouring and ordering, built once per row length: every
+    solve of that length shares it (building it took 1.4 ms at n = 5, a quarter of a warm reference
+    solve, and 0.3 s at n = 500)."""
+    from solvers import Sparsity
+
+    return Sparsity(row_pattern_sparse(n, degrading))

@@ -173,7 +173,7 @@ def steady_state(
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a Scene, got {type(scene).__name__}")
     spec = as_model(model)
-    if not isinstance(spec, MomentModel):
+    if not spec.has_steady_state:
         raise ValueError(f"model: the stationary solve is the second-moment model's (model='moments'), not model={spec.name!r}")
     if spec.input == "spectral":
         raise ValueError("input: the stationary solve takes the equivalent input (input='equivalent' or 'auto'); with "

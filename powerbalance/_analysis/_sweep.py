@@ -22,12 +22,12 @@ import numpy as np
 from solvers import METHODS
 from solvers._solution import check_tolerances
 
-from .._models._base import AbstractModel, MomentModel, as_model
+from .._models._base import AbstractModel, as_model
 from .._scene import Scene
 from ._chunk import STATUS, run_chunk
 from ._lanes import FIELD_DIMS, Grid, SceneList, lanes_of
 from ._program import DOMAIN_TOLERANCE, config_of, widths_of
-from ._simulate import _breakpoints, budget_for_cycles, state_size
+from ._simulate import _breakpoints, budget_for_cycles
 from ._sinks import MemorySink, ZarrSink, write_file
 from .._limits import check_memory
 from .._paths import check_output_path
@@ -222,8 +222,7 @@ def sweep(
     # of their last lane: one compiled program per row length, model, solver and step budget,
     # whatever the number of scenes (a sweep of 8 and one of 128 share it).
     chunk_size = int(chunk_size)
-    moments = isinstance(spec, MomentModel)
-    per_lane = max(state_size(n, spec, _breakpoints(lanes.scene(int(ids[0]))), lanes.degrading) for n, ids in lanes.groups()) * (2 if n_save is None else n_save)
+    per_lane = max(spec.state_size(n, _breakpoints(lanes.scene(int(ids[0]))), lanes.degrading) for n, ids in lanes.groups()) * (2 if n_save is None else n_save)
     check_memory(8.0 * 3 * chunk_size * per_lane, f"chunks of {chunk_size} lanes", "lower chunk_size or n_save")
     widths = widths_of(spec)
     runner = _Runner(lanes, widths, rtol, atol, chunk_size, client, progress)
@@ -271,7 +270,7 @@ def sweep(
     }
     if gradients:
         attrs["gradient_solver"] = _gradient_method(method)
-    if moments:
+    if spec.has_domain:
         attrs["domain_tolerance"] = DOMAIN_TOLERANCE
     if pounding is not None:
         attrs["pounding_level"] = float(pounding)

@@ -27,11 +27,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._relations import _collision as col
 from .._relations import _pair as pair
 from .._direct import DirectResult, mean_and_ci, simulate_direct
 from .._models._base import AbstractModel, as_model
-from .._models._moments import MomentBalance
 from .._scene import Scene
 from ._simulate import simulate
 
@@ -144,32 +142,12 @@ def _model_per_collision(result, late: np.ndarray) -> dict[str, np.ndarray]:
     the loss per impact (second-moment model, which has no transfer or duration: NaN)."""
     model = result.model
     states = jax.tree_util.tree_map(lambda a: a[late], result.state)
-    if isinstance(model, MomentBalance):
-        # each state at its own properties (a degrading scene's, docs/model.md § 14)
-        stats = jax.vmap(lambda y: model.at(y).pair_statistics(y))(states)
-        out = {k: np.asarray(jnp.mean(v, axis=0)) for k, v in stats.items()}
-        nan = np.full(model.scene.n - 1, np.nan)
-        return dict(out, transfer=nan, duration=nan)
-
-    def per_state(y):
-        m = model.at(y)
-        s = m.scene
-        terms = m.pair_terms(y.energy, y.phase)
-        k_i = pair.interaction_stiffness(s.stiffness)
-        eta_i = pair.interaction_loss_factor(s.stiffness, s.loss_factor)
-        return terms, m.collision_rate(terms.half_cycle_time), col.contact_share(eta_i, k_i, s.contact_loss_factor, s.contact_stiffness)
-
-    terms, nu, share = jax.vmap(per_state)(states)
-    mean = lambda x: np.asarray(jnp.mean(x, axis=0))  # noqa: E731
-    return {
-        "rate": mean(nu),
-        "impact": mean(terms.collision_energy),
-        "restitution": mean(terms.restitution),
-        "transfer": mean(terms.transfer),
-        "duration": mean(terms.contact_time),
-        "work_per_collision": mean(share * terms.loss),
-        "difference_energy": mean(terms.difference_energy),
-    }
+    # each state at its own properties (a degrading scene's, docs/model.md § 14)
+    stats = jax.vmap(lambda y: model.at(y).pair_statistics(y))(states)
+    out = {k: np.asarray(jnp.mean(v, axis=0)) for k, v in stats.items()}
+    for absent in ("transfer", "duration"):  # the second-moment model has neither
+        out.setdefault(absent, np.full(model.scene.n - 1, np.nan))
+    return out
 
 
 def _difference_motion(direct: DirectResult, late: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -50,7 +50,7 @@ def regularisation_table() -> list[dict]:
             row = {"width": field, "value": w, "solver": options["solver"]}
             for name in PAPER_PRESETS:
                 try:
-                    row[name] = total(pb.simulate(pb.preset(name), T1, regularisation=reg, max_steps=300_000, **options))
+                    row[name] = total(pb.simulate(pb.preset(name), T1, model=pb.PaperModel(reg), max_steps=300_000, **options))
                 except pb.SolveError:
                     row[name] = "did not finish"
             rows.append(row)
@@ -63,9 +63,9 @@ def paper_table() -> list[dict]:
         scene = pb.preset(name)
         exact = total(pb.simulate(scene, T1, **TIGHT))
         for k in [2**i for i in range(11)]:
-            printed = pb.simulate(scene, T1, solver="paper", refinement=k, n_save=2)
-            model = pb.simulate(scene, T1, solver="paper", refinement=k, rates="model", phase_drift=1.0,
-                                phase_update="phase", n_save=2)
+            printed = pb.simulate(scene, T1, solver=pb.PaperScheme(refinement=k), n_save=2)
+            model = pb.simulate(scene, T1, solver=pb.PaperScheme(refinement=k, rates="model", phase_drift=1.0, phase_update="phase"),
+                                n_save=2)
             rows.append({
                 "scene": name, "K": k, "steps": printed.steps, "exact": exact,
                 "printed_error": (total(printed) - exact) / exact,

@@ -43,6 +43,7 @@ CSV = RESULTS / "work_precision.csv"
 FIELDS = ["scene", "method", "knob", "work_error", "energy_error", "wall_s", "compile_s", "steps", "rejected",
           "rhs_evaluations", "reference_work", "reference_check"]
 TOLS = [1e-3, 1e-5, 1e-7, 1e-9, 1e-11]
+# the scheme's options; run() puts them, with the knob's refinement, on a pb.PaperScheme
 PAPER = {"solver": "paper", "rates": "model", "phase_drift": 1.0, "phase_update": "phase"}
 # A host-loop method whose warm-up solve takes longer than this skips its tighter knobs.
 SLOW_S = 30.0
@@ -114,7 +115,8 @@ def run(problem: Problem, options: dict, knob, repeats: int):
     the warm-up's extra time (compile) apart."""
     kw = dict(options, max_steps=1_000_000)
     if kw["solver"] == "paper":
-        kw["refinement"] = int(knob)
+        scheme = {k: kw.pop(k) for k in ("rates", "phase_drift", "phase_update") if k in kw}
+        kw["solver"] = pb.PaperScheme(refinement=int(knob), **scheme)
     else:
         kw.update(rtol=float(knob), atol=float(knob) * 1e-3)
     start = time.perf_counter()

@@ -217,12 +217,14 @@ def _run(args) -> int:
     solver = args.solver or MODELS[args.model].default_solver
     if solver == "paper" and ("rtol" in options or "atol" in options):
         raise ValueError("--rtol/--atol apply to adaptive solvers, not to the paper scheme")
-    if args.refinement is not None:
-        if solver != "paper":
-            raise ValueError(f"--refinement: an option of the paper scheme (--solver paper), not of {solver}")
-        options["refinement"] = args.refinement
+    if args.refinement is not None and solver != "paper":
+        raise ValueError(f"--refinement: an option of the paper scheme (--solver paper), not of {solver}")
     if solver.startswith("scipy-") and "max_steps" in options:
         raise ValueError(f"--max-steps: scipy.integrate.solve_ivp has no step budget; not an option of {solver}")
+    if args.refinement is not None:
+        from solvers import PaperScheme
+
+        solver = PaperScheme(refinement=args.refinement)
     if args.plot:
         check_output_path(args.plot, "--plot")
     if args.plot_damage:

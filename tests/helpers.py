@@ -25,7 +25,5 @@ def reference_solution(name: str, t1: float = T1) -> pb.Result:
 @functools.lru_cache(maxsize=None)
 def paper(name: str, refinement: int = 1, rates: str = "printed", phase_drift: float = 2.0,
           phase_update: str = "cosine", t1: float = T1, n_save: int = 2) -> pb.Result:
-    return pb.simulate(
-        pb.preset(name), t1, solver="paper", refinement=refinement, rates=rates,
-        phase_drift=phase_drift, phase_update=phase_update, n_save=n_save,
-    )
+    scheme = pb.PaperScheme(refinement=refinement, rates=rates, phase_drift=phase_drift, phase_update=phase_update)
+    return pb.simulate(pb.preset(name), t1, solver=scheme, n_save=n_save)

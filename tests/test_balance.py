@@ -214,7 +214,7 @@ def test_state_holds_only_what_the_scene_needs():
 
 def _collision_work_at(**widths):
     reg = pb.Regularisation(**widths)
-    return float(pb.simulate(REF, 12.0, solver="dopri8", rtol=1e-10, atol=1e-13, n_save=2, regularisation=reg,
+    return float(pb.simulate(REF, 12.0, solver="dopri8", rtol=1e-10, atol=1e-13, n_save=2, model=pb.PaperModel(reg),
                              max_steps=300_000).total_collision_work[-1])
 
 
@@ -235,5 +235,5 @@ def test_regularisation_widths_plateau():
 @pytest.mark.slow  # Kvaerno5's program of its own (11-17 s): the default suite stays within 5 minutes
 def test_zero_phase_width_limit_keeps_the_collisions():
     reg = pb.Regularisation(phase_width=1e-9)
-    r = pb.simulate(REF, 12.0, solver="kvaerno5", rtol=1e-7, atol=1e-10, n_save=2, regularisation=reg, max_steps=300_000)
+    r = pb.simulate(REF, 12.0, solver="kvaerno5", rtol=1e-7, atol=1e-10, n_save=2, model=pb.PaperModel(reg), max_steps=300_000)
     assert float(r.total_collision_work[-1]) > 0.5 * _collision_work_at()

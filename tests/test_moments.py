@@ -363,7 +363,7 @@ def test_moment_options_are_refused_by_name():
         pb.simulate(scene, 1.0, model="moment")
     with pytest.raises(ValueError, match="bandwidth"):
         pb.MomentModel(bandwidth=0)
-    with pytest.raises(ValueError, match="regularisation"):
+    with pytest.raises(TypeError, match=r"simulate\(\) got 'regularisation': give it on the model object"):
         pb.simulate(scene, 1.0, model="moments", regularisation=pb.Regularisation())
     with pytest.raises(AttributeError, match="phase"):
         _moments("reference").phase  # noqa: B018

@@ -165,12 +165,27 @@ def test_5_4_low_contact_damping_close_to_5_3():
 
 
 def test_scheme_object_is_the_named_scheme_with_its_options():
-    """``solver=pb.PaperScheme(...)`` carries the options of ``solver="paper"``; options beside
-    the object are refused by name."""
-    by_name = paper("reference", refinement=2)
-    by_object = pb.simulate(pb.preset("reference"), T1, solver=pb.PaperScheme(refinement=2, phase_drift=2.0), n_save=2)
+    """``solver="paper"`` is ``pb.PaperScheme()`` with its defaults; the object carries the
+    scheme's options and refuses a bad one by name."""
+    by_name = pb.simulate(pb.preset("reference"), T1, solver="paper", n_save=2)
+    by_object = pb.simulate(pb.preset("reference"), T1, solver=pb.PaperScheme(refinement=1, phase_drift=2.0), n_save=2)
     np.testing.assert_array_equal(np.asarray(by_object.collision_work), np.asarray(by_name.collision_work))
-    with pytest.raises(ValueError, match="refinement: give it on the scheme object"):
-        pb.simulate(pb.preset("reference"), T1, solver=pb.PaperScheme(), refinement=2)
+    assert by_name.solver == by_object.solver == "paper(K=1, rates=printed, drift=2, phase=cosine)"
     with pytest.raises(ValueError, match="rates: expected"):
         pb.PaperScheme(rates="exact")
+
+
+@pytest.mark.parametrize("keyword, value, where", [
+    ("refinement", 2, r"the scheme object, pb\.PaperScheme\(refinement=\.\.\.\)"),
+    ("rates", "model", r"the scheme object, pb\.PaperScheme\(rates=\.\.\.\)"),
+    ("phase_update", "phase", r"the scheme object, pb\.PaperScheme\(phase_update=\.\.\.\)"),
+    ("phase_drift", 1.0, r"the model object, pb\.PaperModel\(phase_drift=\.\.\.\), for the adaptive solvers, or on the "
+                         r"scheme object, pb\.PaperScheme\(phase_drift=\.\.\.\), for the paper scheme"),
+    ("regularisation", pb.Regularisation(), r"the model object, pb\.PaperModel\(regularisation=\.\.\.\)"),
+])
+def test_a_former_keyword_of_simulate_says_where_it_now_goes(keyword, value, where):
+    """``regularisation``, ``phase_drift`` (the model's) and ``refinement``, ``rates``,
+    ``phase_update`` (the scheme's) are no longer keywords of ``simulate``: each is refused before
+    anything is solved, in one line naming it and the object that takes it."""
+    with pytest.raises(TypeError, match=rf"^simulate\(\) got '{keyword}': give it on {where}$"):
+        pb.simulate(pb.preset("reference"), T1, solver="paper", **{keyword: value})

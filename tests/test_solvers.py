@@ -62,7 +62,7 @@ def test_paper_scheme_cosine_update_clips_and_keeps_the_branch():
 def test_paper_cosine_update_tends_to_the_zero_width_limit():
     """The printed cosine update with clipping is the zero-phase-width limit of the model: as K
     grows, the pinned phases stop the collisions (docs/model.md, "The zero-width limit")."""
-    works = [_total(pb.simulate(REF, 12.0, solver="paper", refinement=k, rates="model", phase_drift=1.0, n_save=2))
+    works = [_total(pb.simulate(REF, 12.0, solver=pb.PaperScheme(refinement=k, rates="model", phase_drift=1.0), n_save=2))
              for k in (64, 4096)]
     assert abs(works[0] - _total(reference_solution("reference"))) < 5e-3 * works[0]
     assert works[1] < 1e-6
@@ -106,7 +106,7 @@ def test_bad_solver_arguments():
     with pytest.raises(ValueError, match="rtol"):
         pb.simulate(REF, 1.0, rtol=-1.0)
     with pytest.raises(ValueError, match="refinement"):
-        pb.simulate(REF, 1.0, solver="paper", refinement=0)
+        pb.simulate(REF, 1.0, solver=pb.PaperScheme(refinement=0))
     with pytest.raises(ValueError, match="t1"):
         pb.simulate(REF, float("nan"))
     with pytest.raises(ValueError, match="energy0"):

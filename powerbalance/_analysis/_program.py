@@ -12,7 +12,6 @@ chunks of scenes.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Any
 
 import equinox as eqx
@@ -21,33 +20,20 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from solvers import Sparsity
 from solvers.adaptive import controller, integrate, integrate_auto_stage
 
-from .._models._base import AbstractModel, MomentModel, PaperModel
-from .._models._paper import PowerBalance, row_pattern_sparse
+from .._models._base import AbstractModel
+from .._models._domain import DOMAIN_TOLERANCE
+from .._models._paper import PowerBalance, row_sparsity
 from .._models._moments import MomentBalance
 from .._relations._smooth import Regularisation
 from .._scene import Scene
 
-__all__ = ["DOMAIN_TOLERANCE", "SCENE_FIELDS", "Config", "Outcome", "config_of", "scene_values", "solve_scene", "trace_scene", "widths_of"]
+__all__ = ["DOMAIN_TOLERANCE", "SCENE_FIELDS", "Config", "Outcome", "config_of", "row_sparsity", "scene_values", "solve_scene",
+           "trace_scene", "widths_of"]
 
 # The array fields of a Scene, in the order of its constructor.
 SCENE_FIELDS = ("mass", "stiffness", "loss_factor", "gap", "contact_stiffness", "contact_loss_factor", "psd", "band", "wave_speed")
-
-
-# The second moment must stay positive semi-definite; a variance below -DOMAIN_TOLERANCE of the
-# largest of its kind means the model has left its domain (docs/model.md § 11.7), and the solve
-# is refused rather than returned (simulate), or its lane marked (sweep).
-DOMAIN_TOLERANCE = 1e-8
-
-
-@functools.lru_cache(maxsize=32)
-def row_sparsity(n: int, degrading: bool = False) -> Sparsity:
-    """The Jacobian structure of a row of n oscillators (``PowerBalance.jacobian_sparsity``), with
-    its colouring and ordering, built once per row length: every solve of that length shares it
-    (building it took 1.4 ms at n = 5, a quarter of a warm reference solve, and 0.3 s at n = 500)."""
-    return Sparsity(row_pattern_sparse(n, degrading))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,21 +56,18 @@ class Config:
     stage: str = "whole"
 
 
-def config_of(spec: AbstractModel, n: int, method: str, max_steps: int, phase_drift: float | None = None) -> Config:
-    if isinstance(spec, MomentModel):
-        return Config(n, "moments", method, int(max_steps), bandwidth=spec.bandwidth, closure=spec.closure,
-                      input="equivalent" if spec.input == "auto" else spec.input, impact=spec.impact)
-    drift = spec.phase_drift if phase_drift is None else phase_drift
-    return Config(n, "paper", method, int(max_steps), phase_drift=float(drift))
+def config_of(spec: AbstractModel, n: int, method: str, max_steps: int) -> Config:
+    """The :class:`Config` of a solve of the model ``spec`` on a row of n with ``method`` and the
+    step budget ``max_steps`` (the model's own fields: :meth:`AbstractModel.config_fields`)."""
+    return Config(n=n, method=method, max_steps=int(max_steps), **spec.config_fields())
 
 
 def widths_of(spec: AbstractModel) -> Regularisation | None:
-    """The paper model's regularisation widths as float64 scalars, traced by the jit (a second
+    """The model's regularisation widths as float64 scalars, traced by the jit (a second
     width, as in ``simulate``'s width check, reuses the compiled solve; NumPy scalars cost no
-    device dispatch to make); ``None`` for the moments model."""
-    if isinstance(spec, PaperModel):
-        return jax.tree_util.tree_map(lambda w: np.float64(w), spec.regularisation)
-    return None
+    device dispatch to make); ``None`` for a model without any (the moments model)."""
+    widths = spec.widths()
+    return None if widths is None else jax.tree_util.tree_map(lambda w: np.float64(w), widths)
 
 
 # The excitation's modules (pytrees: their parameters are traced, their kind is the structure the

@@ -11,11 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from solvers import SOLVERS, PaperScheme, SolveError, final_state_adaptive, final_state_paper
+from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
 
-from .._models._base import AbstractModel, MomentModel, PaperModel, as_model
+from .._models._base import AbstractModel, as_model
 from .._scene import Scene, anonymous
-from ._simulate import row_sparsity, simulate
+from ._simulate import simulate, solver_object
 from .._relations._smooth import Regularisation
 
 __all__ = ["Sensitivity", "sensitivity", "OUTPUTS", "PARAMETERS"]
@@ -226,9 +226,11 @@ def sensitivity(
     """
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
-    if isinstance(solver, PaperScheme):
-        refinement, rates, phase_drift, phase_update = solver.refinement, solver.rates, solver.phase_drift, solver.phase_update
-        solver = "paper"
+    if not isinstance(solver, str):
+        # a solver object (PaperScheme) carries its options
+        solver, scheme = solver_object(solver)
+        carried = scheme.options()
+        refinement, rates, phase_drift, phase_update = (carried[k] for k in ("refinement", "rates", "phase_drift", "phase_update"))
     if isinstance(wrt, str):
         wrt = tuple(w.strip() for w in wrt.split(",") if w.strip())
     wrt = tuple(wrt)
@@ -244,13 +246,9 @@ def sensitivity(
     if of not in OUTPUTS:
         raise ValueError(f"of: unknown output {of!r}; choose from {', '.join(OUTPUTS)}")
     spec = as_model(model, regularisation)
-    moments = isinstance(spec, MomentModel)
-    if moments and of == "phase":
-        raise ValueError("of: the second-moment model has no difference phase; choose another output")
-    if moments and solver == "paper":
-        raise ValueError("solver: 'paper' is the paper model's own scheme, not a solver of model='moments'")
-    if moments and (energy0 is not None or phase0 is not None):
-        raise ValueError("energy0/phase0: the second-moment model starts at rest")
+    if of == "phase" and not spec.has_phase:
+        raise ValueError(f"of: model={spec.name!r} has no difference phase; choose another output")
+    spec.check_options(solver, energy0, phase0, None)
     if not (np.isfinite(t1) and t1 > 0):
         raise ValueError(f"t1: must be > 0 and finite, got {t1!r}")
     if solver not in ("paper", "auto") and solver not in SOLVERS:
@@ -265,8 +263,8 @@ def sensitivity(
     n_out = 1 if kind is None else (scene.n - 1 if kind == "pair" else scene.n)
     if n_out == 0:
         raise ValueError(f"of: {of} has no entries on a scene of n = {scene.n} oscillator(s) (no pairs)")
-    if solver == "auto" and moments:
-        solver = "tsit5"
+    if solver == "auto":
+        solver = spec.default_solver  # the second-moment model's: it is not stiff
     if solver == "auto":
         # Only a detector: the default step budget keeps its compile shared with simulate's.
         primal = simulate(
@@ -294,12 +292,12 @@ def sensitivity(
         "phase_update": phase_update,
         "energy0": None if energy0 is None else jnp.broadcast_to(jnp.asarray(energy0, float), (scene.n,)),
         "phase0": None if phase0 is None else jnp.broadcast_to(jnp.asarray(phase0, float), (scene.n - 1,)),
-        "sparsity": row_sparsity(scene.n, scene.damage is not None) if solver in ("rodas5p", "rodas4") and not moments else None,
+        "sparsity": spec.jacobian_sparsity(scene.n, scene.damage is not None) if solver in ("rodas5p", "rodas4") else None,
     }
     params = {f: jnp.asarray(_get(scene, f), float) for f in wrt}
     start = time.perf_counter()
-    if isinstance(spec, PaperModel):
-        spec = PaperModel(jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), spec.regularisation), spec.phase_drift)
+    if spec.widths() is not None:  # traced: one compile for every width
+        spec = spec.with_widths(jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), spec.widths()))
     jac, value, ok = _jacobian(params, anonymous(scene), spec, wrt, of, solver, options)
     jac = jax.block_until_ready(jac)
     wall = time.perf_counter() - start

@@ -14,48 +14,28 @@ import numpy as np
 from jaxtyping import ArrayLike, Float
 
 from solvers import (
-    CVODE_METHODS, METHODS, SCIPY_METHODS, PaperScheme, SolveError, is_explicit, solve_adaptive, solve_cvode, solve_paper, solve_scipy,
+    CVODE_METHODS, METHODS, SCIPY_METHODS, PaperScheme, SolveError, is_explicit, solve_adaptive, solve_cvode, solve_scipy,
 )
 
 from solvers._solution import Solution, check_tolerances
 from solvers.adaptive import evaluations, stop_error
 from solvers.auto import needs_implicit
 
-from .._models._paper import PowerBalance
 from .._limits import check_memory
-from .._models._base import AbstractModel, MomentModel, as_model
-from .._models._moments import spectral_node_count
+from .._models._base import AbstractModel, as_model
+from .._models._domain import domain_message
 from .._result import Result
 from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel, check_horizon
-from .._relations._smooth import Regularisation
-from ._program import DOMAIN_TOLERANCE, config_of, row_sparsity, scene_values, solve_scene, widths_of
+from ._program import DOMAIN_TOLERANCE, config_of, scene_values, solve_scene, widths_of
 
 __all__ = ["simulate", "step_budget", "DEFAULT_SOLVER", "STEPS_PER_CYCLE", "WIDTH_TOLERANCE"]
 
 DEFAULT_SOLVER = "auto"
 
-# State size of the second-moment model with the full band above which simulate warns that the
-# solve will be long (n = 50 holds 2.0e4 values).
-FULL_BAND_WARNING = 25_000
-
-
 # Solvers that factorise a dense Jacobian of the whole state (diffrax's implicit methods, and the
 # host solvers' implicit methods).
 _DENSE_JACOBIAN = ("kvaerno3", "kvaerno4", "kvaerno5", "impliciteuler", "scipy-Radau", "scipy-BDF", "scipy-LSODA",
                    "cvode-BDF", "cvode-Adams")
-
-
-def state_size(n: int, model: AbstractModel, breakpoints: int = 0, degrading: bool = False) -> int:
-    """Values in the state of ``model`` on a row of n: 5n − 2 for the paper model; for the
-    second-moment model 4n(2b + 1) band entries, 2n means and 3n − 1 accumulators, and with the
-    spectral input 4n values per node (``breakpoints``: the spectrum's, which add panels);
-    ``degrading``: n more (the released or potential work of a scene with damage)."""
-    extra = n if degrading else 0
-    if isinstance(model, MomentModel):
-        b = n - 1 if model.bandwidth is None else min(model.bandwidth, n - 1)
-        cross = 4 * n * spectral_node_count(n, breakpoints) if model.input == "spectral" else 0
-        return 4 * n * (2 * b + 1) + 5 * n - 1 + cross + extra
-    return 5 * n - 2 + extra
 
 
 def _check_size(n: int, saved: int, solver: str, size: int | None = None) -> None:
@@ -100,54 +80,27 @@ def budget_for_cycles(cycles: float, solver: str) -> int:
     return int(2 ** min(int(np.ceil(np.log2(raw))), 30))
 
 
-def _diagnosis(model: PowerBalance, error: SolveError, solver: str) -> str:
-    """The solver's message, and, where the solve ran out of steps, which pair's phase held it
-    up (the largest relaxation rate at the state reached) and what to do."""
-    message = str(error)
-    if error.state is None or error.reason != "max_steps" or model.scene.n < 2:
-        return message
-    rate = np.asarray(model.phase_relaxation_rate(error.state))
-    if not np.all(np.isfinite(rate)):
-        return message
-    r = int(np.argmax(rate))
-    omega = float(np.max(np.asarray(model.omega)))
-    if rate[r] < 100 * omega:
-        return message + "; no phase is stiff there: raise max_steps"
-    where = f"the phase of pair {r + 1}-{r + 2} is stiff at t = {error.t_reached:.4g} s (it relaxes at {rate[r]:.3g} /s"
-    if is_explicit(solver):
-        return message + f"; {where}, an explicit step is stable only below {3.5 / rate[r]:.2g} s): use solver='auto' (the default) or 'rodas5p'"
-    return message + f"; {where}): raise max_steps, or widen Regularisation.phase_width"
+# simulate's former keywords, now options of the model or the scheme object: where each one goes
+MOVED_OPTIONS = {
+    "regularisation": "the model object, pb.PaperModel(regularisation=...)",
+    "refinement": "the scheme object, pb.PaperScheme(refinement=...)",
+    "rates": "the scheme object, pb.PaperScheme(rates=...)",
+    "phase_update": "the scheme object, pb.PaperScheme(phase_update=...)",
+    "phase_drift": ("the model object, pb.PaperModel(phase_drift=...), for the adaptive solvers, or on the scheme "
+                    "object, pb.PaperScheme(phase_drift=...), for the paper scheme"),
+}
 
 
-
-
-def _domain_message(model, y, t: float | None) -> str | None:
-    worst, where = model.negative_variance(y)
-    if worst >= -DOMAIN_TOLERANCE:
-        return None
-    when = "" if t is None else f" at t = {t:.4g} s"
-    return (f"the second-moment model left its domain{when}: {where} is negative ({worst:.2g} of the largest); "
-            f"its input term is not positive on this scene's band, or a pair sticks (docs/model.md § 11.7)")
-
-
-def _check_domain(model, sol) -> None:
-    """The final state only: the Lyapunov transient from rest under an input term that is not
-    positive can dip below zero early and recover (docs/model.md § 11.7); a final second moment
-    that is not positive is not a result."""
-    final = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
-    message = _domain_message(model, final, float(sol.ts[-1]))
-    if message is not None:
-        raise SolveError(message, reason="domain")
-
-
-def _moment_error(model, error: SolveError) -> SolveError:
-    """The solver's error, with the domain's diagnosis where the state it stopped at is not a
-    covariance (then of reason ``"domain"``, which ``input="auto"`` answers with the spectral input)."""
-    if error.state is not None:
-        message = _domain_message(model, error.state, error.t_reached)
-        if message is not None:
-            return SolveError(f"{error}; {message}", t_reached=error.t_reached, reason="domain")
-    return SolveError(str(error), t_reached=error.t_reached, reason=error.reason)
+def solver_object(solver: Any) -> tuple[str, Any]:
+    """The name of ``solver`` and its solver object (None for a name that stands for no object):
+    ``"paper"`` is :class:`PaperScheme` with its defaults; a solver object names the solver it is
+    (its ``name``)."""
+    if isinstance(solver, str):
+        return solver, (PaperScheme() if solver == PaperScheme.name else None)
+    name = getattr(solver, "name", None)
+    if not isinstance(name, str) or not callable(getattr(solver, "solve", None)):
+        raise TypeError(f"solver: expected a solver name or a powerbalance.PaperScheme, got {type(solver).__name__}")
+    return name, solver
 
 
 def _per_element(value, size: int, name: str, what: str) -> np.ndarray:
@@ -166,7 +119,7 @@ def simulate(
     t1: float = 12.0,
     *,
     model: str | AbstractModel = "paper",
-    solver: str | None = None,
+    solver: str | PaperScheme | None = None,
     rtol: float = 1e-8,
     atol: float = 1e-12,
     max_steps: int | None = None,
@@ -174,11 +127,6 @@ def simulate(
     n_save: int = 241,
     energy0: Float[ArrayLike, " n"] | None = None,
     phase0: Float[ArrayLike, " n-1"] | None = None,
-    regularisation: Regularisation | None = None,
-    refinement: int | None = None,
-    rates: str | None = None,
-    phase_drift: float | None = None,
-    phase_update: str | None = None,
     width_check: bool | None = None,
     **solver_options: Any,
 ) -> Result:
@@ -187,8 +135,8 @@ def simulate(
     ``model``: ``"paper"`` (the default: the paper's energies and difference phases,
     :class:`PaperModel`), ``"moments"`` (the second-moment model, :class:`MomentModel`, which
     agrees with the direct simulation; ``docs/model.md`` § 11), or a model object carrying its
-    options (``pb.PaperModel(regularisation=...)``, ``pb.MomentModel(bandwidth=3)``). Both give
-    the same :class:`Result` (work per pair and oscillator, energies, books).
+    options (``pb.PaperModel(regularisation=..., phase_drift=...)``, ``pb.MomentModel(bandwidth=3)``).
+    Both give the same :class:`Result` (work per pair and oscillator, energies, books).
 
     ``solver``: ``"auto"`` (the default: Tsit5 while the problem is not stiff, Rodas5P while a
     pinned difference phase makes it stiff, switching as it goes; :mod:`solvers.auto`), a
@@ -197,16 +145,17 @@ def simulate(
     ``max_steps`` (default :func:`step_budget`: per cycle of the fastest oscillator), ``"scipy-<method>"`` (``scipy.integrate.solve_ivp`` with ``RK45``, ``DOP853``,
     ``LSODA``, ``Radau``, ``BDF``, …; ``rtol``, ``atol``), ``"cvode-BDF"`` or ``"cvode-Adams"``
     (SUNDIALS CVODE through scikit-sundae, the ``sundials`` extra; ``rtol``, ``atol``,
-    ``max_steps`` between saved times) or ``"paper"`` (or a :class:`PaperScheme` object with its
-    options: ``solver=pb.PaperScheme(refinement=4)``),
-    the fixed-step scheme of §4 (``refinement`` K, default 1; ``rates`` ``"printed"`` (default)
-    or ``"model"``; ``phase_drift`` 2 as printed (default) or 1 as eq. 33; ``phase_update``
-    ``"cosine"`` as printed (default) or ``"phase"``). An option that the chosen solver does not
-    take (``refinement`` with an adaptive solver, ``max_steps`` with SciPy, …) is an error, not
-    ignored.
+    ``max_steps`` between saved times) or ``"paper"`` (the fixed-step scheme of §4 with its
+    defaults) or a :class:`PaperScheme` object with its options
+    (``solver=pb.PaperScheme(refinement=4, rates="model", phase_drift=1.0, phase_update="phase")``:
+    ``refinement`` K, default 1; ``rates`` ``"printed"`` (default) or ``"model"``; ``phase_drift``
+    2 as printed (default) or 1 as eq. 33; ``phase_update`` ``"cosine"`` as printed (default) or
+    ``"phase"``). An option that the chosen solver does not take (``max_steps`` with SciPy, a
+    controller option with the paper scheme, …) is an error, not ignored; so is one of the former
+    keywords ``regularisation``, ``phase_drift`` (now on the model object) and ``refinement``,
+    ``rates``, ``phase_update`` (now on the scheme object), with where it goes.
     ``ts``: saved times (default ``n_save`` evenly spaced in [0, t1]). ``energy0``, ``phase0``:
-    the initial state (default at rest, with the phases of eq. 66). ``regularisation``: the model's
-    widths (paper model only; the same as ``model=PaperModel(regularisation)``).
+    the initial state (default at rest, with the phases of eq. 66).
 
     ``solver`` defaults to the model's own (``"auto"`` for the paper model, ``"tsit5"`` for the
     second-moment model, which is not stiff).
@@ -218,38 +167,17 @@ def simulate(
     which the paper's phase equation makes the answer depend on the width (``docs/model.md`` § 6);
     ``True``: always; ``False``: never.
     """
+    for key, where in MOVED_OPTIONS.items():
+        if key in solver_options:
+            raise TypeError(f"simulate() got {key!r}: give it on {where}")
     if width_check not in (None, True, False):
         raise ValueError(f"width_check: expected None, True or False, got {width_check!r}")
-    if regularisation is not None and not isinstance(regularisation, Regularisation):
-        raise TypeError(f"regularisation: expected a powerbalance.Regularisation, got {type(regularisation).__name__}")
-    spec = as_model(model, regularisation)
-    if solver is None:
-        solver = spec.default_solver
-    if isinstance(solver, PaperScheme):
-        given = [k for k, v in (("refinement", refinement), ("rates", rates), ("phase_drift", phase_drift), ("phase_update", phase_update)) if v is not None]
-        if given:
-            raise ValueError(f"{given[0]}: give it on the scheme object (PaperScheme({given[0]}=...)), not beside it")
-        refinement, rates, phase_drift, phase_update = solver.refinement, solver.rates, solver.phase_drift, solver.phase_update
-        solver = "paper"
-    if not isinstance(solver, str):
-        raise TypeError(f"solver: expected a solver name or a powerbalance.PaperScheme, got {type(solver).__name__}")
-    moments = isinstance(spec, MomentModel)
-    if moments:
-        if energy0 is not None or phase0 is not None:
-            raise ValueError(f"{'energy0' if energy0 is not None else 'phase0'}: the second-moment model starts at rest (its state is a covariance); not an option of model='moments'")
-        if solver == "paper":
-            raise ValueError("solver: 'paper' is the paper model's own fixed-step scheme, not a solver of model='moments'")
-        if width_check:
-            raise ValueError("width_check: the phase width is the paper model's; the second-moment model has none")
-        if phase_drift is not None:
-            raise ValueError("phase_drift: an option of the paper model, not of model='moments'")
+    spec = as_model(model)
+    solver, scheme = solver_object(spec.default_solver if solver is None else solver)
+    spec.check_options(solver, energy0, phase0, width_check)
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected a powerbalance.Scene, got {type(scene).__name__}")
-    if moments and np.any(np.asarray(scene.loss_factor) <= 0):
-        undamped = [int(r) + 1 for r in np.flatnonzero(np.asarray(scene.loss_factor) <= 0)]
-        raise ValueError(f"loss_factor: the second-moment model needs every oscillator damped (its input term comes from "
-                         f"the stationary covariance of the row without contacts, which an undamped oscillator does not have); "
-                         f"loss_factor is 0 for oscillator(s) {', '.join(map(str, undamped))}; use model='paper' or give them damping")
+    spec.check_scene(scene)
     t1 = check_horizon(t1)
     if ts is None:
         if not (isinstance(n_save, (int, np.integer)) and n_save >= 2):
@@ -272,24 +200,13 @@ def simulate(
         if not np.all(np.isfinite(p)):
             raise ValueError(f"phase0: must be finite, got {p.tolist()!r}")
 
-    scheme_options = {"refinement": refinement, "rates": rates, "phase_update": phase_update}
-    if solver != "paper":
-        given = [k for k, v in scheme_options.items() if v is not None]
-        if given:
-            raise ValueError(f"{given[0]}: an option of the paper scheme (solver='paper'), not of solver={solver!r}")
     if solver.startswith("scipy-") and max_steps is not None:
         raise ValueError(f"max_steps: scipy.integrate.solve_ivp has no step budget; not an option of solver={solver!r}")
-    if (solver.startswith("scipy-") or solver.startswith("cvode-") or solver == "paper") and solver_options:
+    if (solver.startswith("scipy-") or solver.startswith("cvode-") or scheme is not None) and solver_options:
         raise ValueError(f"{next(iter(solver_options))}: not an option of solver={solver!r}")
-    _check_size(scene.n, len(ts), solver, state_size(scene.n, spec, _breakpoints(scene), scene.damage is not None))
-    if moments and spec.bandwidth is None and state_size(scene.n, spec) > FULL_BAND_WARNING:
-        warnings.warn(
-            f"model: the second-moment model with the full band (bandwidth=None) on n = {scene.n} carries "
-            f"{state_size(scene.n, spec):.3g} values and its rates cost ~n^3 per step, minutes or more without a progress "
-            f"report; pb.MomentModel(bandwidth=3) keeps the neighbours that matter (docs/model.md § 11.6)",
-            ValidityWarning, stacklevel=caller_stacklevel())
-    if phase_drift is None and not moments and spec.phase_drift != 1.0 and solver != "paper":
-        phase_drift = spec.phase_drift
+    degrading = scene.damage is not None
+    _check_size(scene.n, len(ts), solver, spec.state_size(scene.n, _breakpoints(scene), degrading))
+    spec.warn_cost(scene.n)
     if solver in METHODS:
         budget = step_budget(scene, float(ts[-1]), solver) if max_steps is None else max_steps
         if not (isinstance(budget, (int, np.integer)) and budget > 0):
@@ -298,24 +215,24 @@ def simulate(
 
     def solve(spec, dips="warn"):
         if solver in METHODS and solver_options:
-            return _solve_adaptive_options(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift, solver_options)
+            return _solve_adaptive_options(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, solver_options)
         if solver in METHODS:
-            return _solve_compiled(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, phase_drift, dips=dips)
-        return _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0, refinement, rates, phase_drift, phase_update)
+            return _solve_compiled(scene, spec, solver, ts, rtol, atol, budget, energy0, phase0, dips=dips)
+        return _solve_other(scene, spec, solver, scheme, ts, rtol, atol, max_steps, energy0, phase0)
 
-    if moments and spec.input == "auto":
-        # the equivalent input where its final state is in the domain, the exact spectral input
-        # where it is not (docs/model.md § 11.7)
+    # the model's variants in turn (the second-moment model's input="auto": the equivalent input
+    # where its final state is in the domain, the exact spectral input where it is not,
+    # docs/model.md § 11.7)
+    attempts = spec.attempts()
+    for k, attempt in enumerate(attempts):
+        if k > 0:
+            _check_size(scene.n, len(ts), solver, attempt.state_size(scene.n, _breakpoints(scene), degrading))
         try:
-            sol, model = solve(dataclasses.replace(spec, input="equivalent"))
+            sol, model = solve(attempt)
+            break
         except SolveError as error:
-            if error.reason != "domain":
+            if error.reason != "domain" or k == len(attempts) - 1:
                 raise
-            spectral = dataclasses.replace(spec, input="spectral")
-            _check_size(scene.n, len(ts), solver, state_size(scene.n, spectral, _breakpoints(scene), scene.damage is not None))
-            sol, model = solve(spectral)
-    else:
-        sol, model = solve(spec)
     result = Result(
         ts=sol.ts,
         state=sol.ys,
@@ -331,13 +248,12 @@ def simulate(
         stiff_steps=int(sol.stats.get("num_stiff_steps", 0)),
         switches=int(sol.stats.get("num_switches", 0)),
     )
-    if not moments and (width_check or (width_check is None and result.stiff_steps > 0)):
-        widths = widths_of(spec)
+    widths = widths_of(spec)
+    if widths is not None and (width_check or (width_check is None and result.stiff_steps > 0)):
         finer = eqx.tree_at(lambda r: r.phase_width, widths, widths.phase_width / 10)
         options = dict(
-            model="paper", solver=solver, rtol=rtol, atol=atol, max_steps=max_steps, ts=ts, energy0=energy0, phase0=phase0,
-            regularisation=finer, refinement=refinement, rates=rates, phase_drift=phase_drift,
-            phase_update=phase_update, width_check=False, **solver_options,
+            model=spec.with_widths(finer), solver=solver if scheme is None else scheme, rtol=rtol, atol=atol,
+            max_steps=max_steps, ts=ts, energy0=energy0, phase0=phase0, width_check=False, **solver_options,
         )
         result = _with_width_change(result, scene, t1, options)
     return result
@@ -356,12 +272,12 @@ def _breakpoints(scene: Scene) -> int:
     return int(np.size(scene.spectrum.breakpoints()))
 
 
-def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, phase_drift, dips="warn"):
+def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, dips="warn"):
     """The adaptive solve through the compiled program (:mod:`._program`): one dispatch, the
     checks on the device, one transfer of the flags. ``dips``: a second-moment solve whose final
     state is in the domain but an earlier saved one is not warns (``"warn"``) or is refused
     (``"raise"``, a :class:`SolveError` of reason ``"domain"``)."""
-    config = config_of(spec, scene.n, method, budget, phase_drift)
+    config = config_of(spec, scene.n, method, budget)
     e0 = None if energy0 is None else np.broadcast_to(np.asarray(energy0, float), (scene.n,))
     p0 = None if phase0 is None else np.broadcast_to(np.asarray(phase0, float), (scene.n - 1,))
     start = time.perf_counter()
@@ -380,13 +296,11 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     stats = {k: int(v) for k, v in stats.items()}
     if int(code) != 0:
         error = stop_error(method, out.result, np.asarray(out.ts), np.asarray(ts), float(t_reached), out.y_reached, stats, budget)
-        if config.model == "moments":
-            raise _moment_error(model, error) from None
-        raise SolveError(_diagnosis(model, error, method)) from None
+        raise spec.diagnose(model, error, method) from None
     if not bool(finite):
         raise SolveError(f"{method}: the solution holds NaN or infinity although the solver reported success")
     if float(margin) < -DOMAIN_TOLERANCE:
-        raise SolveError(_domain_message(model, jax.tree_util.tree_map(lambda a: a[-1], out.ys), float(ts[-1])), reason="domain")
+        raise SolveError(domain_message(model, jax.tree_util.tree_map(lambda a: a[-1], out.ys), float(ts[-1])), reason="domain")
     if out.saved_margin is not None:
         early = np.asarray(out.saved_margin)[: len(ts)]
         bad = np.flatnonzero(early < -DOMAIN_TOLERANCE)
@@ -402,54 +316,46 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
                 f"from rest under its input term dips below zero (docs/model.md § 11.7); read the histories after "
                 f"t = {float(ts[min(k + 1, len(ts) - 1)]):.4g} s only, or take pb.MomentModel(input='spectral'), exact "
                 f"from rest", ValidityWarning, stacklevel=caller_stacklevel())
+    degrading = scene.damage is not None
     sol = Solution(
         ts=out.ts, ys=out.ys, steps=stats["num_accepted_steps"], rejected=stats["num_rejected_steps"],
-        nfev=evaluations(method, stats, row_sparsity(scene.n, scene.damage is not None) if config.model == "paper" else None, state_size(scene.n, spec, 0, scene.damage is not None)),
+        nfev=evaluations(method, stats, spec.jacobian_sparsity(scene.n, degrading), spec.state_size(scene.n, 0, degrading)),
         status=0, message="reached t1", method=method, stats={**stats, "wall_time": wall},
     )
     return sol, model
 
 
-def _bound(scene, spec, phase_drift):
-    if isinstance(spec, MomentModel):
-        return spec.bind(anonymous(scene))
-    regularisation = widths_of(spec)
-    drift = 1.0 if phase_drift is None or phase_drift == 1.0 else float(phase_drift)
-    return PowerBalance(anonymous(scene), regularisation, phase_drift=drift)
+def _bound(scene, spec):
+    """``spec`` bound to ``scene`` (anonymous), its widths the float64 scalars of the compiled solves."""
+    return spec.with_widths(widths_of(spec)).bind(anonymous(scene))
 
 
-def _solve_adaptive_options(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, phase_drift, options):
+def _solve_adaptive_options(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, options):
     """An adaptive solve with controller options (``pcoeff``, ``dtmin``, …): through
     :func:`solvers.solve_adaptive`, which takes them."""
-    model = _bound(scene, spec, phase_drift)
+    model = _bound(scene, spec)
     y0 = model.initial_state(energy0, phase0)
-    sparsity = row_sparsity(scene.n, scene.damage is not None) if not isinstance(spec, MomentModel) else None
+    sparsity = spec.jacobian_sparsity(scene.n, scene.damage is not None)
     start = time.perf_counter()
     try:
         sol = solve_adaptive(model.vector_field, y0, ts, method=method, rtol=rtol, atol=atol, max_steps=budget,
                              sparsity=sparsity, **options)
     except SolveError as error:
-        moments = isinstance(spec, MomentModel)
-        raise (_moment_error(model, error) if moments else SolveError(_diagnosis(model, error, method))) from None
+        raise spec.diagnose(model, error, method) from None
     sol = dataclasses.replace(sol, stats={**sol.stats, "wall_time": time.perf_counter() - start})
-    if isinstance(spec, MomentModel):
-        _check_domain(model, sol)
+    spec.check_domain(model, sol)
     return sol, model
 
 
-def _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0, refinement, rates, phase_drift, phase_update):
-    """The paper's fixed-step scheme and the host solvers (SciPy, CVODE)."""
-    model = _bound(scene, spec, None if solver == "paper" else phase_drift)
+def _solve_other(scene, spec, solver, scheme, ts, rtol, atol, max_steps, energy0, phase0):
+    """A solver object's own solve (the paper's fixed-step scheme, ``scheme``) and the host solvers
+    (SciPy, CVODE)."""
+    model = _bound(scene, spec if scheme is None else spec.for_scheme())
     y0 = model.initial_state(energy0, phase0)
     ts = jnp.asarray(ts)
     start = time.perf_counter()
-    if solver == "paper":
-        drift = 2.0 if phase_drift is None else phase_drift
-        steps = {} if max_steps is None else {"max_steps": max_steps}
-        sol = solve_paper(
-            model, y0, ts, refinement=1 if refinement is None else refinement, rates=rates or "printed",
-            phase_drift=drift, phase_update=phase_update or "cosine", **steps,
-        )
+    if scheme is not None:
+        sol = scheme.solve(model, y0, ts, max_steps)
     elif solver.startswith("scipy-") and solver[6:] in SCIPY_METHODS:
         sol = solve_scipy(model.vector_field, y0, ts, method=solver[6:], rtol=rtol, atol=atol)
     elif solver.startswith("cvode-") and solver[6:] in CVODE_METHODS:
@@ -459,8 +365,7 @@ def _solve_other(scene, spec, solver, ts, rtol, atol, max_steps, energy0, phase0
         host_names = ", ".join([f"scipy-{m}" for m in SCIPY_METHODS] + [f"cvode-{m}" for m in CVODE_METHODS])
         raise ValueError(f"solver: unknown {solver!r}; choose 'paper', one of {', '.join(METHODS)}, or {host_names}")
     sol = dataclasses.replace(sol, stats={**sol.stats, "wall_time": time.perf_counter() - start})
-    if isinstance(spec, MomentModel):
-        _check_domain(model, sol)
+    spec.check_domain(model, sol)
     return sol, model
 
 

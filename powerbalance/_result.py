@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -86,6 +87,48 @@ class Result(eqx.Module):
         """D = W_c / W_capacity of each contact at each saved time (zero without damage)."""
         d = self.scene.damage
         return jnp.zeros_like(self.collision_work) if d is None else d.contact_index(self.collision_work)
+
+    @property
+    def work_variance(self) -> dict[str, np.ndarray]:
+        """The variance across realisations of each element's work at each saved time (J²), the
+        second-moment model's (:meth:`MomentBalance.work_variance_rates`, ``docs/model.md``
+        § 14.3) integrated over the saved times (trapezoidal): ``{"oscillator": (T, n)`` internal
+        work, ``"contact": (T, n−1)`` collision work``}``."""
+        rates = getattr(self.model, "work_variance_rates", None)
+        if rates is None:
+            raise ValueError("work_variance: the spread across realisations comes from the second moments; "
+                             "model='moments' carries them, the paper model does not")
+        internal, collision = (np.asarray(x) for x in jax.vmap(rates)(self.state))
+        dt = np.diff(np.asarray(self.ts))[:, None]
+
+        def integrated(r):
+            return np.concatenate([np.zeros((1, r.shape[1])), np.cumsum(0.5 * (r[1:] + r[:-1]) * dt, axis=0)])
+
+        return {"oscillator": integrated(internal), "contact": integrated(collision)}
+
+    @property
+    def failure_probability(self) -> dict[str, np.ndarray]:
+        """The probability that each element has failed (its work past its capacity) by each saved
+        time, from the second-moment model's mean and :attr:`work_variance` of the work, taken as
+        Gamma distributed across realisations (``docs/model.md`` § 14.3): ``{"oscillator": (T, n),
+        "contact": (T, n−1)}``; zero where an element has no capacity (or no work yet)."""
+        from scipy.special import gammaincc
+
+        d = self.scene.damage
+        variance = self.work_variance
+        out = {}
+        for kind, mean, capacity in (("oscillator", self.internal_work, None if d is None else d.capacity),
+                                     ("contact", self.collision_work, None if d is None else d.contact_capacity)):
+            mean, var = np.asarray(mean, float), variance[kind]
+            if capacity is None:
+                out[kind] = np.zeros_like(mean)
+                continue
+            capacity = np.broadcast_to(np.asarray(capacity, float), mean.shape[-1:])
+            some = (mean > 0) & (var > 0) & np.isfinite(capacity)
+            safe_var, safe_mean = np.where(some, var, 1.0), np.where(some, mean, 1.0)
+            p = gammaincc(safe_mean**2 / safe_var, capacity * safe_mean / safe_var)
+            out[kind] = np.where(some, p, np.where(mean >= capacity, 1.0, 0.0))
+        return out
 
     @property
     def failure_time(self) -> dict[str, np.ndarray]:

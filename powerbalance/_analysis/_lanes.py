@@ -115,9 +115,10 @@ def _axis(field: str, values: Any, base: Scene) -> Axis:
     if field.startswith("damage."):
         return _damage_axis(field, values, base)
     if field not in FIELD_DIMS:
-        extra = _excitation_names(base) + parameter_names(base.damage, tables=False)
+        extra, damage = _excitation_names(base), parameter_names(base.damage, tables=False)
         raise ValueError(f"{field}: not a scene field to sweep; choose among {', '.join(FIELD_DIMS)}"
-                         + (f" or the excitation's and damage's {', '.join(extra)}" if extra else ""))
+                         + (f" or the excitation's {', '.join(extra)}" if extra else "")
+                         + (f" or the damage's {', '.join(damage)}" if damage else ""))
     try:
         arr = np.asarray(values, dtype=float)
     except (TypeError, ValueError):

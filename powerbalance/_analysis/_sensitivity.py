@@ -13,6 +13,7 @@ import numpy as np
 
 from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
 
+from .._damage._damage import parameter_path
 from .._models._base import AbstractModel, as_model
 from .._scene import Scene, anonymous
 from ._simulate import simulate, solver_object
@@ -55,26 +56,14 @@ def _damage_of(model):
     return Damage() if model.scene.damage is None else model.scene.damage
 
 
-# the parameters of a scene's damage laws, as ``wrt`` names: damage.<property>.<parameter> and the
-# capacities; the attribute each one reads
-DAMAGE_PARAMETERS = {"loss": "loss", "reference_work": "reference_work", "factor": "factors"}
-
-
 def _parameter_path(scene: Scene, name: str) -> tuple[str, ...] | None:
-    """The attribute path of a ``wrt`` name on ``scene`` (None: not a parameter of it)."""
+    """The attribute path of a ``wrt`` name on ``scene`` (None: not a parameter of it): a scene
+    field, or a parameter of its damage laws (``damage.<property>.<loss|reference_work|factor>``,
+    ``damage.capacity``, ``damage.contact_capacity``: :func:`parameter_path`)."""
     if name in PARAMETERS:
         return (name,)
-    parts = name.split(".")
-    if parts[0] != "damage" or scene.damage is None:
-        return None
-    if len(parts) == 2 and parts[1] in ("capacity", "contact_capacity"):
-        return ("damage", parts[1])
-    if len(parts) == 3 and parts[2] in DAMAGE_PARAMETERS:
-        law = getattr(scene.damage, parts[1], None) if parts[1] in ("stiffness", "loss_factor", "contact_stiffness", "contact_loss_factor") else None
-        attribute = DAMAGE_PARAMETERS[parts[2]]
-        if law is not None and hasattr(law, attribute):
-            return ("damage", parts[1], attribute)
-    return None
+    path = parameter_path(scene.damage, name)
+    return None if path is None else ("damage",) + path
 
 
 def _get(scene: Scene, name: str):

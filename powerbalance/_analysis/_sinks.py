@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ._lanes import Grid, axis_dim
+from ._lanes import FIELD_DIMS, Grid, axis_dim
 
 __all__ = ["MemorySink", "ZarrSink", "write_file", "UNITS"]
 

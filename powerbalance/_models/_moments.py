@@ -423,6 +423,37 @@ class MomentBalance(eqx.Module):
         base = dv * phi * v * v
         return jnp.sum(base * d_eps, 1), jnp.sum(base * v * d_eps, 1), jnp.sum(base * v * d_eps * d_eps, 1)
 
+    def work_variance_rates(self, y: MomentState) -> tuple[Float[Array, " n"], Float[Array, " n-1"]]:
+        """d Var(W)/dt across realisations at the state ``y`` (one time), of each oscillator's
+        internal work and each pair's collision work (J²/s; ``docs/model.md`` § 14.3), at the
+        properties ``y`` has degraded to.
+
+        Internal work: W = ∫c u̇² dt with u̇ Gaussian, so Cov(cu̇²(t), cu̇²(t + τ)) = 2c²R(τ)² and
+        d Var W/dt = 4c²∫₀^∞ R(τ)² dτ, R(τ) = e_u̇ᵀ e^{A′τ} C e_u̇, C the oscillator's covariance and
+        A′ its drift with the damping rate c/m raised by 2ν (ν: the impact rates of its pairs,
+        each impact taken to end the velocity's correlation): ∫₀^∞ R² dτ =
+        −(e_u̇ ⊗ e_u̇)ᵀ (A′ ⊕ A′)⁻¹ (C e_u̇ ⊗ C e_u̇). Collision work: impacts as a Poisson stream of
+        losses L ∝ V², V Rayleigh at the crossings (the free impact's, exact there at zero
+        conditional mean speed), so ⟨L²⟩ = 2⟨L⟩² and d Var W_c/dt = ν⟨L²⟩ = 2(ν⟨L⟩)²/ν."""
+        model = self.at(y)
+        b, s = model.bandwidth, model.scene
+        rate = model.pair_statistics(y)["rate"]
+        per_oscillator = jnp.concatenate([rate, jnp.zeros(1)]) + jnp.concatenate([jnp.zeros(1), rate])
+        drift = model.drift.at[:, 1, 1].add(-2.0 * per_oscillator)
+        cov = y.second_moment[b] - y.mean[:, :, None] * y.mean[:, None, :]
+        ev = jnp.array([0.0, 1.0])
+        eye = jnp.eye(2)
+
+        def integral(a, c):  # ∫₀^∞ (e_vᵀ e^{aτ} c e_v)² dτ
+            k = jnp.kron(a, eye) + jnp.kron(eye, a)
+            x = c @ ev
+            return -jnp.kron(ev, ev) @ jnp.linalg.solve(k, jnp.kron(x, x))
+
+        internal = 4.0 * model.damping**2 * jax.vmap(integral)(drift, cov)
+        loss = model.impacts(0.5 * (y.second_moment + flip(y.second_moment, b)), y.mean)["loss"]
+        collision = jnp.where(rate > 0, 2.0 * loss * loss / jnp.where(rate > 0, rate, 1.0), 0.0)
+        return internal, collision
+
     def pair_statistics(self, y: MomentState) -> dict[str, Array]:
         """Per pair at the state ``y`` (one time): the impact rate ν (1/s), the mean impact energy
         ½m_i⟨V²⟩ (J), the restitution ε (of the restoring law: √(1 − ⟨L⟩/⟨½m_iV²⟩)), the collision work per impact (J) and the difference

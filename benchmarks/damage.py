@@ -1,7 +1,7 @@
 """Damage that changes the row (``docs/model.md`` § 14): both models against the direct
 ensembles on degrading scenes, the cost of degradation, and the books on a fuzz set.
 
-    python -m benchmarks.damage [--only validation cost fuzz] [--realizations 1000] [--fuzz 40] [--repeats 5]
+    python -m benchmarks.damage [--only validation failure cost fuzz] [--realizations 1000] [--fuzz 40] [--repeats 5]
 
 - ``validation``: nine degrading scenes — the ``rc_frames`` preset (30 s), the four presets of §5
   and ``kanai_tajimi`` with the degradation of :func:`scaled_damage` (60 s), and three validation
@@ -11,13 +11,19 @@ ensembles on degrading scenes, the cost of degradation, and the books on a fuzz 
   without (the same model, the same ensemble size), the released work, and failure: the fraction
   of realisations in which each element fails by t1, the ensemble's median failure time, and the
   model's (the time its mean damage index reaches 1).
+- ``failure``: the same nine scenes, ``--realizations`` direct realisations with Gaussian
+  amplitudes (``simulate_direct(..., amplitudes="gaussian")``: a Gaussian process; the fixed
+  amplitudes of the default draw make the spread of the work too small) against the moments
+  model's failure probability by t1 (``Result.failure_probability``, from its mean and
+  ``work_variance``) and its coefficient of variation of the work, per oscillator and contact;
+  beside them the fixed-amplitude fractions of ``validation``.
 - ``cost``: warm medians of ``--repeats`` in one process (compile apart, the two solves
   alternated): each model's solve of a degrading scene against the same scene without damage
   (CPU time).
 - ``fuzz``: the first ``--fuzz`` scenes of ``pb.random_case`` with a random degradation
   (:func:`random_damage`): both models' books relative to the input, failures, non-finite values.
 
-Writes ``benchmarks/results/damage_validation.json``, ``damage_cost.json``, ``damage_fuzz.csv``
+Writes ``benchmarks/results/damage_validation.json``, ``damage_failure.json``, ``damage_cost.json``, ``damage_fuzz.csv``
 (row by row) and ``damage.md`` (the tables, with the machine).
 """
 
@@ -143,6 +149,63 @@ def validation(realizations: int) -> list[dict]:
     return rows
 
 
+def failure(realizations: int) -> list[dict]:
+    rows = []
+    fixed = {}
+    if (RESULTS / "damage_validation.json").exists():
+        fixed = {r["scene"]: r["direct"] for r in json.loads((RESULTS / "damage_validation.json").read_text())["scenes"]}
+    for scene, t1 in scenes():
+        tic = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            direct = pb.simulate_direct(scene, t1, realizations, progress=False, amplitudes="gaussian")
+            r = pb.simulate(scene, t1, model="moments", n_save=int(t1 * 10) + 1)
+        d = scene.damage
+        row = {"scene": scene.name, "t1": t1, "realizations": realizations}
+        p, var = r.failure_probability, r.work_variance
+        for kind, work, model_work, capacity in (("oscillator", direct.internal_work, r.internal_work, d.capacity),
+                                                 ("contact", direct.collision_work, r.collision_work, d.contact_capacity)):
+            w, mean = np.asarray(work), np.asarray(model_work[-1])
+            row[kind] = {
+                "direct_failed_fraction": np.mean(w >= np.asarray(capacity), 0).tolist(),
+                "fixed_amplitude_failed_fraction": fixed.get(scene.name, {}).get(
+                    "failed_fraction" if kind == "oscillator" else "contact_failed_fraction"),
+                "model_probability": p[kind][-1].tolist(),
+                "direct_cv": (w.std(0) / np.where(w.mean(0) > 0, w.mean(0), np.nan)).tolist(),
+                "model_cv": (np.sqrt(var[kind][-1]) / np.where(mean > 0, mean, np.nan)).tolist(),
+                "direct_mean_index": np.mean(w / np.asarray(capacity), 0).tolist(),
+                "model_mean_index": (mean / np.asarray(capacity)).tolist(),
+            }
+        row["wall_s"] = time.perf_counter() - tic
+        rows.append(row)
+        print(json.dumps({"scene": scene.name, "max_error": {k: float(np.max(np.abs(np.subtract(row[k]["model_probability"], row[k]["direct_failed_fraction"]))))
+                                                            for k in ("oscillator", "contact")}}), flush=True)
+    return rows
+
+
+def _failure_table(rows: list[dict]) -> list[str]:
+    lines = ["", "Failure by t1 against Gaussian-amplitude ensembles (`failure`): per element, the moments model's probability / the",
+             "direct fraction failed (the fixed-amplitude ensemble's fraction in brackets), and the coefficient of variation of the",
+             "work, model / direct:", "",
+             "| scene | oscillators: P model / direct (fixed) | cv model / direct | contacts: P model / direct (fixed) | cv model / direct |",
+             "| --- | --- | --- | --- | --- |"]
+    summary = {"oscillator": [], "contact": []}
+    for r in rows:
+        cells = []
+        for kind in ("oscillator", "contact"):
+            k = r[kind]
+            fixed = k["fixed_amplitude_failed_fraction"] or [float("nan")] * len(k["model_probability"])
+            cells.append(", ".join(f"{m:.2f}/{d:.2f} ({f:.2f})" for m, d, f in zip(k["model_probability"], k["direct_failed_fraction"], fixed)))
+            cells.append(", ".join("-" if not (np.isfinite(a) and np.isfinite(b)) else f"{a:.2f}/{b:.2f}" for a, b in zip(k["model_cv"], k["direct_cv"])))
+            summary[kind] += list(np.abs(np.subtract(k["model_probability"], k["direct_failed_fraction"])))
+        lines.append(f"| {r['scene']} | " + " | ".join(cells) + " |")
+    for kind, errors in summary.items():
+        e = np.asarray(errors)
+        lines.append(f"\n{kind}s: |P − direct fraction| median {np.median(e):.3f}, max {np.max(e):.3f}; within 0.05 on "
+                     f"{int(np.sum(e <= 0.05))} of {e.size}, within 0.1 on {int(np.sum(e <= 0.1))}")
+    return lines
+
+
 def _timed_pair(first, second, repeats: int) -> tuple[tuple[float, float], tuple[float, float]]:
     """((median CPU s, median wall s) of ``first``, the same of ``second``): one call each (the
     compile) then ``repeats`` calls of each, alternated, so that the machine's drift falls on both."""
@@ -242,7 +305,7 @@ def fuzz_summary() -> dict:
     return summary
 
 
-def _table(validation_rows, cost_rows, fuzz_summary) -> str:
+def _table(validation_rows, cost_rows, fuzz_summary, failure_rows=None) -> str:
     lines = [f"# Damage: the models against the direct ensembles ({MACHINE})", ""]
     if validation_rows:
         lines += ["| scene | t1 (s) | direct mean D per oscillator | moments: max |D/D_direct − 1| | paper: max | "
@@ -263,6 +326,8 @@ def _table(validation_rows, cost_rows, fuzz_summary) -> str:
             for j, (frac, med, mod) in enumerate(zip(d["failed_fraction"], d["median_failure_time"], m["failure_time"])):
                 cells.append(f"{j + 1}: {frac:.2f}, {'-' if not np.isfinite(med) else f'{med:.1f} s'}, {'-' if mod is None else f'{mod:.1f} s'}")
             lines.append(f"- {r['scene']}: " + "; ".join(cells))
+    if failure_rows:
+        lines += _failure_table(failure_rows)
     if cost_rows:
         lines += ["", "| scene | model | degrading CPU (ms) | constant CPU (ms) | ratio | steps (degrading / constant) | per-step ratio |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
@@ -278,17 +343,20 @@ def _table(validation_rows, cost_rows, fuzz_summary) -> str:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", nargs="+", default=["validation", "cost", "fuzz"], choices=["validation", "cost", "fuzz", "table"],
+    parser.add_argument("--only", nargs="+", default=["validation", "cost", "fuzz"], choices=["validation", "failure", "cost", "fuzz", "table"],
                         help="what to run; 'table' alone rewrites damage.md from the results on file")
     parser.add_argument("--realizations", type=int, default=1000)
     parser.add_argument("--fuzz", type=int, default=40)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args(argv)
     RESULTS.mkdir(exist_ok=True)
-    v = c = f = None
+    v = c = f = fr = None
     if "validation" in args.only:
         v = validation(args.realizations)
         (RESULTS / "damage_validation.json").write_text(json.dumps({"machine": MACHINE, "scenes": v}, indent=1))
+    if "failure" in args.only:
+        fr = failure(args.realizations)
+        (RESULTS / "damage_failure.json").write_text(json.dumps({"machine": MACHINE, "scenes": fr}, indent=1))
     if "cost" in args.only:
         c = cost(args.repeats)
         (RESULTS / "damage_cost.json").write_text(json.dumps({"machine": MACHINE, "rows": c}, indent=1))
@@ -300,7 +368,9 @@ def main(argv=None) -> None:
         c = json.loads((RESULTS / "damage_cost.json").read_text())["rows"]
     if f is None and (RESULTS / "damage_fuzz.csv").exists():
         f = fuzz_summary()
-    (RESULTS / "damage.md").write_text(_table(v, c, f))
+    if fr is None and (RESULTS / "damage_failure.json").exists():
+        fr = json.loads((RESULTS / "damage_failure.json").read_text())["scenes"]
+    (RESULTS / "damage.md").write_text(_table(v, c, f, fr))
     print((RESULTS / "damage.md").read_text())
 
 

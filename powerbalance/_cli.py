@@ -158,24 +158,27 @@ def _table(summary: dict) -> str:
     n = summary["n"]
     damaged = "damage_index" in summary
     fail = lambda t: "-" if t is None else f"{t:.4g} s"  # noqa: E731
+    chance = summary.get("failure_probability")  # the second-moment model's
+    head_p = f" {'P(failed)':>10}" if chance else ""
+    p_of = lambda kind, r: f" {chance[kind][r]:>10.3g}" if chance else ""  # noqa: E731
     lines = [
         f"scene {summary['scene']}  n = {n}  t1 = {summary['t1']:g} s  "
         + ("" if summary.get("model", "paper") == "paper" else f"model {summary['model']}  ")
         + f"solver {summary['solver']}",
         "",
         f"{'oscillator':>10} {'final energy (J)':>17} {'internal work (J)':>18}"
-        + (f" {'released (J)':>13} {'damage index':>13} {'failed at':>10}" if damaged else ""),
+        + (f" {'released (J)':>13} {'damage index':>13} {'failed at':>10}{head_p}" if damaged else ""),
     ]
     for r in range(n):
         lines.append(f"{r + 1:>10} {summary['final_energy'][r]:>17.6g} {summary['internal_work'][r]:>18.6g}"
                      + (f" {summary['released_work'][r]:>13.6g} {summary['damage_index'][r]:>13.4g}"
-                        f" {fail(summary['failure_time']['oscillator'][r]):>10}" if damaged else ""))
+                        f" {fail(summary['failure_time']['oscillator'][r]):>10}{p_of('oscillator', r)}" if damaged else ""))
     if n > 1:
-        lines += ["", f"{'pair':>10} {'collision work (J)':>19}" + (f" {'damage index':>13} {'failed at':>10}" if damaged else "")]
+        lines += ["", f"{'pair':>10} {'collision work (J)':>19}" + (f" {'damage index':>13} {'failed at':>10}{head_p}" if damaged else "")]
         for r in range(n - 1):
             lines.append(f"{f'{r + 1}-{r + 2}':>10} {summary['collision_work'][r]:>19.6g}"
                          + (f" {summary['contact_damage_index'][r]:>13.4g} {fail(summary['failure_time']['contact'][r]):>10}"
-                            if damaged else ""))
+                            f"{p_of('contact', r)}" if damaged else ""))
     lines += [
         "",
         f"input work          {summary['input_work']:.6g} J",

@@ -183,12 +183,15 @@ class Result(eqx.Module):
 
     def _damage_summary(self) -> dict[str, Any]:
         failed = self.failure_time
-        return {
+        out = {
             "released_work": np.asarray(self.released_work[-1]).tolist(),
             "damage_index": np.asarray(self.damage_index[-1]).tolist(),
             "contact_damage_index": np.asarray(self.contact_damage_index[-1]).tolist(),
             "failure_time": {k: [None if np.isnan(x) else float(x) for x in v] for k, v in failed.items()},
         }
+        if hasattr(self.model, "work_variance_rates"):  # the second-moment model: the spread too
+            out["failure_probability"] = {k: v[-1].tolist() for k, v in self.failure_probability.items()}
+        return out
 
 
 def first_crossing(ts: Any, index: Any) -> np.ndarray:

@@ -138,6 +138,51 @@ def test_a_sweep_over_the_laws_equals_simulate(reference):
     assert np.all(ds.damage_index.values[1, 1] != ds.damage_index.values[0, 1])
 
 
+def test_velocity_correlation_square_integral_equals_quadrature():
+    """∫₀^∞ (e_vᵀ e^{Aτ} C e_v)² dτ by the Kronecker sum (§ 14.3) against quadrature of expm."""
+    from scipy.integrate import quad
+    from scipy.linalg import expm
+
+    from powerbalance._models._moments import velocity_correlation_square_integral
+
+    for omega, rate, cov in ((3.2, 0.32, [[0.007, 0.001], [0.001, 0.08]]), (1.0, 2.5, [[1.0, -0.3], [-0.3, 0.9]])):
+        a, c = np.array([[0.0, 1.0], [-omega**2, -rate]]), np.array(cov)
+        r2 = lambda tau: float(np.array([0.0, 1.0]) @ expm(a * tau) @ c @ np.array([0.0, 1.0])) ** 2  # noqa: E731
+        expected = quad(r2, 0.0, np.inf, limit=400)[0]
+        assert float(velocity_correlation_square_integral(jnp.asarray(a), jnp.asarray(c))) == pytest.approx(expected, rel=1e-7)
+
+
+def test_direct_amplitudes_are_refused_by_name():
+    with pytest.raises(ValueError, match="amplitudes: expected one of 'fixed', 'gaussian', got 'rayleigh'"):
+        pb.simulate_direct(pb.preset("reference"), 1.0, 2, amplitudes="rayleigh", progress=False)
+    with pytest.raises(ValueError, match="amplitudes: the recorded motion is the record's own"):
+        pb.simulate_direct(pb.preset("el_centro"), 1.0, amplitudes="gaussian", progress=False)
+
+
+@pytest.mark.slow
+def test_work_variance_follows_a_gaussian_ensemble(reference):
+    """Without contacts (gap 10 m) the variance across realisations of each oscillator's internal
+    work grows as the moments model's work_variance says, against 2000 direct realisations with
+    Gaussian amplitudes (measured within 2-8 %; the sampling error of a variance here is about
+    3 %); the fixed amplitudes' ensemble spreads less (0.65 of it at 120 s, the reason the
+    Gaussian one is the reference for failures); and the failure probability is the Gamma
+    survival of the capacity at the model's mean and variance."""
+    from scipy.stats import gamma
+
+    capacity = np.array([3.0, 2.9, 2.8, 3.1, 2.7])
+    free = reference.replace(gap=np.full(4, 10.0), damage=Damage(capacity=capacity, contact_capacity=1.0))
+    r = pb.simulate(free, 120.0, model="moments", n_save=121)
+    variance = r.work_variance["oscillator"][-1]
+    gaussian = np.asarray(pb.simulate_direct(free, 120.0, 2000, progress=False, amplitudes="gaussian").internal_work)
+    fixed = np.asarray(pb.simulate_direct(free, 120.0, 2000, progress=False).internal_work)
+    np.testing.assert_allclose(variance, gaussian.var(0), rtol=0.12)
+    assert np.all(fixed.var(0) < 0.8 * gaussian.var(0))
+    mean = np.asarray(r.internal_work[-1])
+    np.testing.assert_allclose(r.failure_probability["oscillator"][-1], gamma.sf(capacity, mean**2 / variance, scale=variance / mean), rtol=1e-10)
+    np.testing.assert_allclose(r.failure_probability["oscillator"][-1], np.mean(gaussian >= capacity, 0), atol=0.05)
+    np.testing.assert_array_equal(r.failure_probability["contact"], 0.0)  # no contact, no collision work
+
+
 def test_paths_with_constant_properties_refuse_a_degrading_scene(reference):
     scene = reference.replace(damage=_row_damage())
     with pytest.raises(ValueError, match="pounding: the pounding statistics are of the contact-free, undamaged row"):

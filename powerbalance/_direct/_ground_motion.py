@@ -166,10 +166,17 @@ class BaseMotion:
 
     ``record``: the coefficients of :func:`record_coefficients`, which replace the random ones
     (one realisation). ``absolute``: also the offsets of neighbouring bases (stationary random
-    motion only). ``delays``: the τᵣ of :func:`arrival_delays`, if known."""
+    motion only). ``delays``: the τᵣ of :func:`arrival_delays`, if known. ``amplitudes``:
+    ``"fixed"`` (each bin's amplitude Aⱼ, a uniform random phase) or ``"gaussian"`` (a complex
+    Gaussian coefficient of mean square Aⱼ², so a Rayleigh amplitude and a uniform phase): the same
+    mean square, but only the Gaussian one is a Gaussian process at any number of bins; with fixed
+    amplitudes the motion's power over the FFT period is the same in every realisation, so the
+    spread of time integrals (work, failures) across realisations is too small (``docs/model.md``
+    § 14.3)."""
 
     def __init__(self, scene: Scene, dt: float, steps: int, length: int, seed: int = 0, record=None,
-                 absolute: bool = False, delays=None):
+                 absolute: bool = False, delays=None, amplitudes: str = "fixed"):
+        self.amplitudes = amplitudes
         if absolute and (record is not None or not isinstance(scene.envelope, Stationary)):
             raise ValueError("displacements: 'absolute' takes stationary random motion only")
         self.n, self.steps, self.length, self.seed, self.absolute = scene.n, steps, length, seed, absolute
@@ -200,8 +207,13 @@ class BaseMotion:
             out[:, :, window] = self.record
             return out
         for b, i in enumerate(indices):
-            phase = realization_rng(self.seed, i).uniform(0.0, 2.0 * np.pi, window.stop - window.start)
-            np.multiply(self.lag, self.weight * np.exp(1j * phase), out=out[b][:, window])
+            rng = realization_rng(self.seed, i)
+            if self.amplitudes == "gaussian":
+                g = rng.standard_normal((2, window.stop - window.start))
+                np.multiply(self.lag, self.weight * ((g[0] + 1j * g[1]) / np.sqrt(2.0)), out=out[b][:, window])
+            else:
+                phase = rng.uniform(0.0, 2.0 * np.pi, window.stop - window.start)
+                np.multiply(self.lag, self.weight * np.exp(1j * phase), out=out[b][:, window])
         return out
 
     def antiderivatives(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

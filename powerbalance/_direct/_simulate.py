@@ -192,6 +192,7 @@ def default_batch(scene: Scene, length: int, displacements: str, realizations: i
 
 
 MOTIONS = ("auto", "record", "random")
+AMPLITUDES = ("fixed", "gaussian")
 INTEGRATORS = ("split", "newmark")
 
 
@@ -212,6 +213,7 @@ def simulate_direct(
     motion: str = "auto",
     history: bool = False,
     integrator: str = "split",
+    amplitudes: str = "fixed",
 ) -> DirectResult:
     """Integrate ``realizations`` independent realisations of the ground motion of ``scene``
     from rest over [0, t1] (s).
@@ -245,13 +247,25 @@ def simulate_direct(
     a scene with a record, else ``"random"``. ``realizations`` defaults to 1000 (``"random"``) or
     1 (``"record"``). ``history``: also keep the input, internal and collision work at every
     saved time (``DirectResult.work_history``).
+
+    ``amplitudes`` (random motion): ``"fixed"`` (default: each frequency bin at its spectral
+    amplitude, the phase random) or ``"gaussian"`` (a complex Gaussian coefficient per bin: a
+    Rayleigh amplitude and a random phase, the same mean square). Means are the same; only
+    ``"gaussian"`` is a Gaussian process, and the spread across realisations of the work and of
+    failures under fixed amplitudes is too small (reference without contacts: the variance of an
+    oscillator's internal work at 120 s is 0.65 of the Gaussian one, whose growth the
+    second-moment model's ``work_variance`` follows; ``docs/model.md`` § 14.3). Use ``"gaussian"``
+    for failure fractions and for how many realisations an accuracy needs.
     """
+    amplitudes = _check_choice("amplitudes", amplitudes, AMPLITUDES)
     motion = _check_choice("motion", motion, MOTIONS)
     integrator = _check_choice("integrator", integrator, INTEGRATORS)
     if motion == "auto":
         motion = "record" if scene.record is not None else "random"
     if motion == "record" and scene.record is None:
         raise ValueError(f"motion: 'record' needs a scene with a record; {scene.name!r} has none")
+    if motion == "record" and amplitudes != "fixed":
+        raise ValueError(f"amplitudes: the recorded motion is the record's own (motion='record'); {amplitudes!r} is for random motion")
     if realizations is None:
         realizations = 1 if motion == "record" else 1000
     realizations = _check_int("realizations", realizations, 1)
@@ -294,7 +308,7 @@ def simulate_direct(
     compile_time = _compile_split() if integrator == "split" else float("nan")
     bar = _progress(realizations, progress)
     starts = list(range(0, realizations, batch))
-    draw = BaseMotion(scene, step, steps, length, seed, record, absolute, delays).draw
+    draw = BaseMotion(scene, step, steps, length, seed, record, absolute, delays, amplitudes).draw
     start, first_batch = time.perf_counter(), 0.0
     if integrator == "split":
         loop = _split_constants(scene, step, contact_law, constants)
@@ -377,6 +391,7 @@ def simulate_direct(
         work_history=saved,
         motion=motion,
         integrator=integrator,
+        amplitudes=amplitudes,
         released_work=None if degraded is None else degraded["released"],
         stiffness_history=None if degraded is None else degraded["stiffness"],
     )

@@ -429,27 +429,18 @@ class MomentBalance(eqx.Module):
         properties ``y`` has degraded to.
 
         Internal work: W = ∫c u̇² dt with u̇ Gaussian, so Cov(cu̇²(t), cu̇²(t + τ)) = 2c²R(τ)² and
-        d Var W/dt = 4c²∫₀^∞ R(τ)² dτ, R(τ) = e_u̇ᵀ e^{A′τ} C e_u̇, C the oscillator's covariance and
-        A′ its drift with the damping rate c/m raised by 2ν (ν: the impact rates of its pairs,
-        each impact taken to end the velocity's correlation): ∫₀^∞ R² dτ =
-        −(e_u̇ ⊗ e_u̇)ᵀ (A′ ⊕ A′)⁻¹ (C e_u̇ ⊗ C e_u̇). Collision work: impacts as a Poisson stream of
+        d Var W/dt = 4c²∫₀^∞ R(τ)² dτ, R(τ) = e_u̇ᵀ e^{Aτ} C e_u̇ with C the oscillator's covariance
+        and A its own drift (the impacts are not taken to shorten the velocity's correlation: that
+        halved the spread against Gaussian ensembles, § 14.3): ∫₀^∞ R² dτ =
+        −(e_u̇ ⊗ e_u̇)ᵀ (A ⊕ A)⁻¹ (C e_u̇ ⊗ C e_u̇). Collision work: impacts as a Poisson stream of
         losses L ∝ V², V Rayleigh at the crossings (the free impact's, exact there at zero
         conditional mean speed), so ⟨L²⟩ = 2⟨L⟩² and d Var W_c/dt = ν⟨L²⟩ = 2(ν⟨L⟩)²/ν."""
         model = self.at(y)
-        b, s = model.bandwidth, model.scene
+        b = model.bandwidth
         rate = model.pair_statistics(y)["rate"]
-        per_oscillator = jnp.concatenate([rate, jnp.zeros(1)]) + jnp.concatenate([jnp.zeros(1), rate])
-        drift = model.drift.at[:, 1, 1].add(-2.0 * per_oscillator)
+        drift = model.drift
         cov = y.second_moment[b] - y.mean[:, :, None] * y.mean[:, None, :]
-        ev = jnp.array([0.0, 1.0])
-        eye = jnp.eye(2)
-
-        def integral(a, c):  # ∫₀^∞ (e_vᵀ e^{aτ} c e_v)² dτ
-            k = jnp.kron(a, eye) + jnp.kron(eye, a)
-            x = c @ ev
-            return -jnp.kron(ev, ev) @ jnp.linalg.solve(k, jnp.kron(x, x))
-
-        internal = 4.0 * model.damping**2 * jax.vmap(integral)(drift, cov)
+        internal = 4.0 * model.damping**2 * jax.vmap(velocity_correlation_square_integral)(drift, cov)
         loss = model.impacts(0.5 * (y.second_moment + flip(y.second_moment, b)), y.mean)["loss"]
         collision = jnp.where(rate > 0, 2.0 * loss * loss / jnp.where(rate > 0, rate, 1.0), 0.0)
         return internal, collision
@@ -719,6 +710,16 @@ def _ratio_table() -> tuple[np.ndarray, np.ndarray]:
 def _newton(alpha, target):
     value, slope = jax.jvp(_distance_ratio, (alpha,), (jnp.ones_like(alpha),))
     return alpha - (value - target) / slope
+
+
+def velocity_correlation_square_integral(drift: Float[Array, "2 2"], covariance: Float[Array, "2 2"]) -> Float[Array, ""]:
+    """∫₀^∞ R(τ)² dτ, R(τ) = e_u̇ᵀ e^{Aτ} C e_u̇ the velocity's correlation of a linear oscillator
+    with drift A (stable) and state covariance C: with x = C e_u̇, R² = (e_u̇ ⊗ e_u̇)ᵀ e^{(A ⊕ A)τ}
+    (x ⊗ x), so the integral is −(e_u̇ ⊗ e_u̇)ᵀ (A ⊕ A)⁻¹ (x ⊗ x), A ⊕ A = A ⊗ I + I ⊗ A
+    (``docs/model.md`` § 14.3)."""
+    ev, eye = jnp.array([0.0, 1.0]), jnp.eye(2)
+    x = covariance @ ev
+    return -jnp.kron(ev, ev) @ jnp.linalg.solve(jnp.kron(drift, eye) + jnp.kron(eye, drift), jnp.kron(x, x))
 
 
 def truncated_density(distance: Array, variance: Array) -> Array:

@@ -105,10 +105,7 @@ def _axis(field: str, values: Any, base: Scene) -> Axis:
         if not hasattr(module, field):
             raise ValueError(f"{field}: the base scene's {owner} ({module.name}) has no such parameter; "
                              f"its excitation's parameters: {', '.join(_excitation_names(base)) or 'none'}")
-        try:
-            arr = np.asarray(values, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{field}: expected a list of values to sweep, got {values!r}") from None
+        arr = _as_values(field, values)
         if arr.ndim != 1 or arr.shape[0] == 0:
             raise ValueError(f"{field}: expected a non-empty flat list of values, got shape {arr.shape}")
         return Axis(field, arr)
@@ -119,15 +116,11 @@ def _axis(field: str, values: Any, base: Scene) -> Axis:
         raise ValueError(f"{field}: not a scene field to sweep; choose among {', '.join(FIELD_DIMS)}"
                          + (f" or the excitation's {', '.join(extra)}" if extra else "")
                          + (f" or the damage's {', '.join(damage)}" if damage else ""))
-    try:
-        arr = np.asarray(values, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field}: expected a list of values to sweep, got {values!r}") from None
+    arr = _as_values(field, values)
     size = {"oscillator": base.n, "pair": base.n - 1, "band_edge": 2, None: 1}[FIELD_DIMS[field]]
     if field == "band" and arr.ndim == 1 and arr.shape[0] != 0:
         raise ValueError(f"band: sweep a list of [f_lo, f_hi] pairs, got {arr.tolist()!r}")
-    if arr.ndim == 0 or arr.shape[0] == 0 or arr.ndim > 2 or (arr.ndim == 2 and arr.shape[1] != size):
-        raise ValueError(f"{field}: expected a non-empty list of values (or of lists of {size} values), got shape {arr.shape}")
+    _check_shape(field, arr, size)
     if arr.ndim == 2 and FIELD_DIMS[field] is None:
         raise ValueError(f"{field}: a scalar field; sweep a flat list of values, got shape {arr.shape}")
     return Axis(field, arr)
@@ -144,14 +137,22 @@ def _damage_axis(field: str, values: Any, base: Scene) -> Axis:
     if parameter_path(base.damage, field) is None:
         raise ValueError(f"{field}: not a parameter of the base scene's damage; its parameters: "
                          f"{', '.join(parameter_names(base.damage, tables=False))}")
+    arr = _as_values(field, values)
+    _check_shape(field, arr, base.n if element_of(field) == "oscillator" else base.n - 1)
+    return Axis(field, arr)
+
+
+def _as_values(field: str, values: Any) -> np.ndarray:
     try:
-        arr = np.asarray(values, dtype=float)
+        return np.asarray(values, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{field}: expected a list of values to sweep, got {values!r}") from None
-    size = base.n if element_of(field) == "oscillator" else base.n - 1
+
+
+def _check_shape(field: str, arr: np.ndarray, size: int) -> None:
+    """A flat list of values, or a list of vectors of ``size`` values (one per element)."""
     if arr.ndim == 0 or arr.shape[0] == 0 or arr.ndim > 2 or (arr.ndim == 2 and arr.shape[1] != size):
         raise ValueError(f"{field}: expected a non-empty list of values (or of lists of {size} values), got shape {arr.shape}")
-    return Axis(field, arr)
 
 
 def axis_dim(field: str) -> str | None:

@@ -253,7 +253,7 @@ def simulate_direct(
     Rayleigh amplitude and a random phase, the same mean square). Means are the same; only
     ``"gaussian"`` is a Gaussian process, and the spread across realisations of the work and of
     failures under fixed amplitudes is too small (reference without contacts: the variance of an
-    oscillator's internal work at 120 s is 0.65 of the Gaussian one, whose growth the
+    oscillator's internal work at 120 s is 0.61–0.65 of the Gaussian one, whose growth the
     second-moment model's ``work_variance`` follows; ``docs/model.md`` § 14.3). Use ``"gaussian"``
     for failure fractions and for how many realisations an accuracy needs.
     """

@@ -1,6 +1,7 @@
 """Pounding probability and required gaps against the direct simulation.
 
     python -m benchmarks.pounding [--realizations 2000] [--rows 8] [--cost-only]
+                                  [--amplitudes fixed|gaussian] [--fractions-only]
 
 For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Tajimi row, El Centro's
 random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds
@@ -16,6 +17,11 @@ random-phase ensemble, and rows with unequal neighbours from ``pb.validation_sce
   and 0.5, by bisection on direct ensembles (``HALVINGS`` halvings of [0.5σ, 6σ]), against
   ``pb.separation`` and the ABS, SRSS and double-difference rules;
 - **cost**: ``pb.separation`` of the row against the direct bisection, same process.
+
+``--amplitudes gaussian`` draws the direct ensembles with a complex Gaussian coefficient per
+frequency bin (a Gaussian process; the default draw, fixed amplitudes with random phases, spreads
+too little between realisations: ``docs/model.md`` § 14.3) and writes ``pounding_gaussian.*``;
+``--fractions-only`` leaves out the required gaps' bisections.
 
 Results: ``benchmarks/results/pounding.json`` and ``pounding.md``.
 """
@@ -61,10 +67,14 @@ def scenes(rows: int) -> list[tuple[str, pb.Scene, float]]:
     return out
 
 
+# the direct ensembles' draw of random motion (main's --amplitudes)
+AMPLITUDES = {"amplitudes": "fixed"}
+
+
 def _ensemble(scene, t1, n, seed=0):
     # a recorded scene: its random-phase ensemble (the process its fitted spectrum and envelope describe)
     motion = {"motion": "random"} if scene.record is not None else {}
-    d = pb.simulate_direct(scene, t1, n, seed=seed, progress=False, **motion)
+    d = pb.simulate_direct(scene, t1, n, seed=seed, progress=False, **motion, **AMPLITUDES)
     return np.asarray(d.contacts.onsets) >= 1
 
 
@@ -100,6 +110,7 @@ def validation_scenes(count: int) -> list[tuple[str, pb.Scene, float]]:
 
 def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, levels=(0.1, 0.5),
             file: str = "pounding.json") -> dict:
+    """Isolated pairs, whole rows (``whole_rows``) and the required gaps at ``levels`` (none: ())."""
     out = {"scenes": []}
     for name, scene, t1 in (scenes(rows) if chosen is None else chosen):
         print(name, flush=True)
@@ -172,7 +183,8 @@ def summary(out: dict) -> str:
         worst = {p: max((x["model"] / x["direct"] for x in req if x["probability"] == p), key=lambda v: abs(np.log(v)),
                         default=float("nan")) for p in (0.1, 0.5)}
         unsafe = {k: sum(x[k] < x["direct"] for x in req) for k in ("abs", "srss", "double_difference")}
-        cost = np.mean([x["separation_warm_s"] for x in req]) / np.sum([x["direct_bisection_s"] for x in req if x["probability"] == 0.1])
+        cost = (np.mean([x["separation_warm_s"] for x in req]) / np.sum([x["direct_bisection_s"] for x in req if x["probability"] == 0.1])
+                if req else float("nan"))
         lines.append(f"| {e['name']} | {dv:.3f} | {dp:.3f} | {rv:.3f} | {rp:.3f} | {worst[0.1]:.3f} | {worst[0.5]:.3f} | "
                      f"{unsafe['abs']} / {unsafe['srss']} / {unsafe['double_difference']} of {len(req)} | {cost:.3g} |")
     return "\n".join(lines)
@@ -215,14 +227,20 @@ def main() -> None:
     parser.add_argument("--validation", type=int, default=0, metavar="K",
                         help="instead, the validation set's rows 0 … K-1: isolated pairs and the required gap at p = 0.1 "
                              "(results/pounding_validation.{json,md})")
+    parser.add_argument("--amplitudes", choices=["fixed", "gaussian"], default="fixed",
+                        help="the direct ensembles' draw (gaussian: results/pounding_gaussian.*)")
+    parser.add_argument("--fractions-only", action="store_true", help="leave out the required gaps' bisections")
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
+    AMPLITUDES["amplitudes"] = args.amplitudes
+    suffix = "_gaussian" if args.amplitudes == "gaussian" else ""
+    levels = () if args.fractions_only else (0.1, 0.5)
     warnings.simplefilter("ignore", pb.ValidityWarning)
     start = time.perf_counter()
     if args.validation:
-        stem = "pounding_validation"
-        out = measure(args.realizations, 0, validation_scenes(args.validation), whole_rows=False, levels=(0.1,),
+        stem = "pounding_validation" + suffix
+        out = measure(args.realizations, 0, validation_scenes(args.validation), whole_rows=False, levels=levels[:1],
                       file=f"{stem}.json")
         text = summary(out)
     elif args.cost_only:
@@ -233,8 +251,8 @@ def main() -> None:
                   f"{e['direct_bisection_s']:.3g} | {e['ratio']:.3g} |" for e in out["scenes"]]
         text = "\n".join(lines)
     else:
-        stem = "pounding"
-        out = measure(args.realizations, args.rows)
+        stem = "pounding" + suffix
+        out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json")
         text = summary(out)
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
     out["realizations"] = args.realizations

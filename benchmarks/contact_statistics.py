@@ -32,11 +32,12 @@ import time
 import warnings
 from pathlib import Path
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
 import powerbalance as pb
-from powerbalance._models._moments import flip, truncated_density
+from powerbalance._models._moments import truncated_density
 
 RESULTS = Path(__file__).parent / "results"
 MACHINE = f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python {platform.python_version()}"
@@ -116,13 +117,13 @@ def model_statistics(scene: pb.Scene, impact: str) -> dict:
     def block(r, s):  # Cov(z_r, z_s), z = (u, u̇), from the band storage
         return c[b + (s - r), r] - np.outer(mu[r], mu[s])
 
-    m = 0.5 * (st.second_moment + flip(st.second_moment, b))  # as MomentBalance.pair_statistics
-    stats = {k: np.asarray(x) for k, x in bound.impacts(m, st.mean).items() if k in ("rate", "impact", "loss")}
+    state = eqx.tree_at(lambda y: (y.second_moment, y.mean), bound.initial_state(), (st.second_moment, st.mean))
+    stats = {k: np.asarray(x) for k, x in bound.pair_statistics(state).items()}
     out = {"sd_u": [float(math.sqrt(block(r, r)[0, 0])) for r in range(n)], "pairs": []}
     for r in range(n - 1):
         rel = block(r, r) + block(r + 1, r + 1) - block(r, r + 1) - block(r, r + 1).T
         rate = float(stats["rate"][r])
-        impact_energy, per = float(stats["impact"][r]) / rate, float(stats["loss"][r]) / rate
+        impact_energy, per = float(stats["impact"][r]), float(stats["work_per_collision"][r])
         out["pairs"].append({
             "rate": rate,
             "sd_delta": float(math.sqrt(rel[0, 0])), "mean_delta": float(mu[r, 0] - mu[r + 1, 0] - scene.gap[r]),

@@ -437,12 +437,12 @@ class MomentBalance(eqx.Module):
         conditional mean speed), so ⟨L²⟩ = 2⟨L⟩² and d Var W_c/dt = ν⟨L²⟩ = 2(ν⟨L⟩)²/ν."""
         model = self.at(y)
         b = model.bandwidth
-        rate = model.pair_statistics(y)["rate"]
-        drift = model.drift
         cov = y.second_moment[b] - y.mean[:, :, None] * y.mean[:, None, :]
-        internal = 4.0 * model.damping**2 * jax.vmap(velocity_correlation_square_integral)(drift, cov)
-        loss = model.impacts(0.5 * (y.second_moment + flip(y.second_moment, b)), y.mean)["loss"]
-        collision = jnp.where(rate > 0, 2.0 * loss * loss / jnp.where(rate > 0, rate, 1.0), 0.0)
+        internal = 4.0 * model.damping**2 * jax.vmap(velocity_correlation_square_integral)(model.drift, cov)
+        stats = model.pair_statistics(y)
+        rate, some = stats["rate"], stats["rate"] > 0
+        per = jnp.where(some, stats["work_per_collision"], 0.0)  # ⟨L⟩ per impact (NaN where none)
+        collision = jnp.where(some, 2.0 * rate * per * per, 0.0)
         return internal, collision
 
     def pair_statistics(self, y: MomentState) -> dict[str, Array]:

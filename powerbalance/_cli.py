@@ -138,6 +138,10 @@ def _use_cache(off: bool) -> None:
               f"running without it (set POWERBALANCE_CACHE to another folder, or to off)", file=sys.stderr)
         return
     jax.config.update("jax_compilation_cache_dir", path)
+    # and the traced solves themselves, so that a warm run skips tracing (powerbalance._analysis._exported)
+    from ._analysis._exported import use_store
+
+    use_store(os.path.join(path, "programs"))
     # JAX keeps no program with a host callback in the cache, and equinox's runtime checks are
     # host callbacks unless EQX_ON_ERROR says otherwise. The only ones traced into a solve are
     # diffrax's checks of the saved times, which the command line's inputs pass by construction

@@ -26,6 +26,7 @@ from .._models._base import AbstractModel, as_model
 from .._models._domain import domain_message
 from .._result import Result
 from .._scene import Scene, ValidityWarning, anonymous, caller_stacklevel, check_horizon
+from ._exported import solve_stored
 from ._program import DOMAIN_TOLERANCE, config_of, scene_values, solve_scene, widths_of
 
 __all__ = ["simulate", "step_budget", "DEFAULT_SOLVER", "STEPS_PER_CYCLE", "WIDTH_TOLERANCE"]
@@ -282,7 +283,12 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     p0 = None if phase0 is None else np.broadcast_to(np.asarray(phase0, float), (scene.n - 1,))
     start = time.perf_counter()
     args = (scene_values(scene), widths_of(spec), padded_times(ts), np.float64(rtol), np.float64(atol), e0, p0)
-    if method == "auto":
+    # the program kept on disk where the store is on (the command line's), without tracing;
+    # None where it is off, or where the solve failed or stiffened: then the traced path below
+    served = solve_stored(*args, config=dataclasses.replace(config, stage="explicit") if method == "auto" else config)
+    if served is not None:
+        model, out = served
+    elif method == "auto":
         # Tsit5's stretch first, in a program without Rodas5P; the implicit method is compiled
         # (or loaded) only if this scene stiffens, and the solve goes on from where it stopped.
         model, out = solve_scene(*args, config=dataclasses.replace(config, stage="explicit"))
@@ -291,7 +297,8 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     else:
         model, out = solve_scene(*args, config=config)
     out = eqx.tree_at(lambda o: (o.ts, o.ys), out, (out.ts[: len(ts)], jax.tree_util.tree_map(lambda a: a[: len(ts)], out.ys)))
-    code, stats, finite, margin, t_reached = jax.device_get((out.result._value, out.stats, out.finite, out.margin, out.t_reached))
+    code = 0 if out.result is None else out.result._value
+    code, stats, finite, margin, t_reached = jax.device_get((code, out.stats, out.finite, out.margin, out.t_reached))
     wall = time.perf_counter() - start
     stats = {k: int(v) for k, v in stats.items()}
     if int(code) != 0:

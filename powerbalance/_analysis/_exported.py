@@ -1,0 +1,202 @@
+"""Solves kept on disk as exported programs (``jax.export``), so that a new process skips tracing.
+
+JAX's persistent compilation cache (the command line's, ``_cli.cache_dir``) keeps the *compiled*
+solve, but every new process still traces the whole integrator in Python before it can look the
+compiled program up: 1.0–1.7 s of a warm ``powerbalance run`` (``benchmarks/startup.py``). This
+module keeps the traced program itself, serialised by ``jax.export``, beside that cache. A solve
+whose program is on disk deserialises it (milliseconds) and calls it; XLA then loads the compiled
+executable from the compilation cache as before.
+
+An entry is keyed by everything the traced program depends on: the JAX and jaxlib versions, the
+backend, a digest of this package's own source files (an edited source never loads a stale
+program), equinox's error mode, the solve's :class:`Config` and the structure, shapes and dtypes
+of its inputs (the scene's excitation and damage kinds are structure). Only the successful,
+non-stiff case is served from disk: a program that reports a solver failure, or an automatic
+solve that wants its implicit stage, returns ``None`` and the caller takes the traced path, which
+reproduces the diagnosis (and compiles the implicit stage) exactly as without the store. An
+unreadable entry is replaced; a program that cannot be exported (a host callback: equinox's
+runtime checks under ``EQX_ON_ERROR=raise``) is simply never stored.
+
+The store is off unless :func:`use_store` names a folder: the library never writes outside what it
+is told; the command line turns it on with its compilation cache.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import tempfile
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["solve_stored", "store", "use_store"]
+
+_STORE: list[str | None] = [None]
+_UNEXPORTABLE: set[str] = set()  # keys whose program could not be exported in this process
+_LOADED: dict[str, Any] = {}  # path -> Exported, read once per process (its call keeps its compiled program)
+_FOLDERS = ("powerbalance", "solvers")  # the sources the traced programs are made of
+
+
+def use_store(path: str | None) -> None:
+    """Keep exported solves in the folder ``path`` (made if missing); ``None`` turns the store off."""
+    if path is not None:
+        os.makedirs(path, exist_ok=True)
+    _STORE[0] = path
+
+
+def store() -> str | None:
+    """The folder of the exported solves, or ``None`` (off, the library's default)."""
+    return _STORE[0]
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 over the relative paths and bytes of every ``.py`` file of the package and the
+    solvers, in sorted order: any edit gives new keys."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    digest = hashlib.sha256()
+    for folder in _FOLDERS:
+        for base, dirs, files in os.walk(os.path.join(root, folder)):
+            dirs.sort()
+            for name in sorted(files):
+                if name.endswith(".py"):
+                    path = os.path.join(base, name)
+                    digest.update(os.path.relpath(path, root).encode())
+                    with open(path, "rb") as f:
+                        digest.update(hashlib.sha256(f.read()).digest())
+    return digest.hexdigest()
+
+
+def _dtype(x) -> np.dtype:
+    return x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype
+
+
+def _key(config, in_tree, leaves) -> str:
+    import jaxlib
+    import equinox._errors as errors
+
+    parts = [
+        jax.__version__, jaxlib.__version__, jax.default_backend(), str(jax.config.jax_enable_x64), source_digest(),
+        str(getattr(errors, "EQX_ON_ERROR", "")), repr(config), str(in_tree),
+        repr([(np.shape(x), str(_dtype(x))) for x in leaves]),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
+
+
+def _program(config, in_tree):
+    """The traceable solve of :mod:`._program` with flat inputs and plain containers out (what an
+    exported program can carry): the bound model's and the states' leaves, the Outcome's arrays,
+    the solver's result code and, for an automatic solve's explicit stage, whether it stopped to
+    switch to the implicit method."""
+    from solvers.auto import needs_implicit
+
+    from ._program import solve_traced
+
+    def solve(*leaves):
+        model, out = solve_traced(*jax.tree_util.tree_unflatten(in_tree, leaves), config=config)
+        return {
+            "model": jax.tree_util.tree_leaves(model),
+            "ts": out.ts,
+            "ys": jax.tree_util.tree_leaves(out.ys),
+            "code": jnp.asarray(out.result._value),
+            "stats": out.stats,
+            "t_reached": out.t_reached,
+            "y_reached": jax.tree_util.tree_leaves(out.y_reached),
+            "finite": out.finite,
+            "margin": out.margin,
+            "saved_margin": [] if out.saved_margin is None else [out.saved_margin],
+            "implicit": needs_implicit(out.carry) if config.stage == "explicit" else jnp.asarray(False),
+        }
+
+    return solve
+
+
+@functools.cache
+def _structures(config, in_tree, shapes):
+    """The tree structures of the bound model and of its state, from an abstract evaluation of
+    the binding alone (milliseconds: nothing of the integrator is traced)."""
+    from ._program import bind, trace_scene
+
+    def bound(*flat):
+        values, widths, ts, rtol, atol, energy0, phase0 = jax.tree_util.tree_unflatten(in_tree, flat)
+        model = bind(config, widths, trace_scene(values, config.n))
+        return model, model.initial_state(energy0, phase0)
+
+    model, state = jax.eval_shape(bound, *[jax.ShapeDtypeStruct(shape, dtype) for shape, dtype in shapes])
+    return jax.tree_util.tree_structure(model), jax.tree_util.tree_structure(state)
+
+
+def _load(path: str):
+    from jax import export
+
+    try:
+        with open(path, "rb") as f:
+            return export.deserialize(bytearray(f.read()))
+    except FileNotFoundError:
+        return None
+    except Exception:  # an unreadable or truncated entry: traced again and replaced
+        return None
+
+
+def _save(path: str, exported) -> None:
+    try:
+        blob = exported.serialize()
+        folder = os.path.dirname(path)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".tmp-", delete=False) as f:
+            f.write(blob)
+        os.replace(f.name, path)
+    except (OSError, ImportError):  # a store that cannot be written only costs the next run its tracing
+        pass
+
+
+def _export(config, in_tree, leaves):
+    """The solve's program traced and exported, or ``None`` if it holds a host callback."""
+    from jax import export
+
+    try:
+        return export.export(jax.jit(_program(config, in_tree)))(*[jax.ShapeDtypeStruct(np.shape(x), _dtype(x)) for x in leaves])
+    except NotImplementedError:  # "serialization of host_callbacks is not yet implemented"
+        return None
+
+
+def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> tuple[Any, Any] | None:
+    """``_program.solve_scene``'s ``(model, Outcome)`` from the exported program on disk (exported
+    and stored first if missing), or ``None`` where the store is off or the caller must take the
+    traced path: the solver failed (its diagnosis needs diffrax's objects), or an automatic solve
+    stiffened. The Outcome's ``result`` is ``None`` (the solve succeeded) and it has no carry."""
+    folder = store()
+    if folder is None or config.stage == "resume":
+        return None
+    from ._program import Outcome
+
+    leaves, in_tree = jax.tree_util.tree_flatten((values, widths, ts, rtol, atol, energy0, phase0))
+    key = _key(config, in_tree, leaves)
+    if key in _UNEXPORTABLE:
+        return None
+    path = os.path.join(folder, key + ".jaxexport")
+    exported = _LOADED.get(path)
+    if exported is None:
+        exported = _load(path)
+    if exported is None:
+        exported = _export(config, in_tree, leaves)
+        if exported is None:
+            _UNEXPORTABLE.add(key)
+            return None
+        _save(path, exported)
+    _LOADED[path] = exported
+    out = exported.call(*leaves)
+    if int(out["code"]) != 0 or bool(out["implicit"]):
+        return None
+    model_tree, state_tree = _structures(config, in_tree, tuple((np.shape(x), str(_dtype(x))) for x in leaves))
+    model = jax.tree_util.tree_unflatten(model_tree, out["model"])
+    outcome = Outcome(
+        ts=out["ts"], ys=jax.tree_util.tree_unflatten(state_tree, out["ys"]), result=None, stats=out["stats"],
+        t_reached=out["t_reached"], y_reached=jax.tree_util.tree_unflatten(state_tree, out["y_reached"]),
+        finite=out["finite"], margin=out["margin"], saved_margin=out["saved_margin"][0] if out["saved_margin"] else None,
+    )
+    return model, outcome
+

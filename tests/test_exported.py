@@ -1,0 +1,108 @@
+"""Solves kept on disk as exported programs (``powerbalance._analysis._exported``, the command
+line's store beside its compilation cache): a stored solve equals the traced one to the last bit,
+a second process (here: the in-process copies dropped) loads it without tracing, an edited source
+or a corrupt entry is traced again, and a failed solve is diagnosed exactly as without the store."""
+
+import numpy as np
+import pytest
+
+import powerbalance as pb
+from powerbalance._analysis import _exported
+
+T1 = 3.0  # the first contacts of both scenes come before 3 s: collision work is not zero
+
+
+@pytest.fixture
+def store(tmp_path, monkeypatch):
+    """A store of its own (the suite's is off, as the library's), and a count of the exports."""
+    folder = tmp_path / "programs"
+    monkeypatch.setattr(_exported, "_STORE", [None])
+    monkeypatch.setattr(_exported, "_LOADED", {})
+    monkeypatch.setattr(_exported, "_UNEXPORTABLE", set())
+    exports = []
+    export = _exported._export
+
+    def counted(*args):
+        exports.append(1)
+        return export(*args)
+
+    monkeypatch.setattr(_exported, "_export", counted)
+    _exported.use_store(str(folder))
+    return folder, exports
+
+
+def _pair():
+    """The reference row's first two oscillators."""
+    s = pb.preset("reference")
+    return pb.Scene(mass=s.mass[:2], stiffness=s.stiffness[:2], loss_factor=s.loss_factor[:2], gap=s.gap[:1],
+                    contact_stiffness=s.contact_stiffness[:1], contact_loss_factor=s.contact_loss_factor[:1], psd=s.psd,
+                    band=s.band, wave_speed=s.wave_speed)
+
+
+def _leaves(result):
+    import jax
+
+    return [np.asarray(a) for a in jax.tree_util.tree_leaves(result.state)]
+
+
+def test_the_store_is_off_unless_named():
+    assert _exported.store() is None
+
+
+def test_a_stored_solve_is_the_traced_one(store, monkeypatch):
+    folder, exports = store
+    scene = _pair()  # two oscillators: the smallest program with a contact
+    _exported.use_store(None)
+    traced = pb.simulate(scene, T1)
+    _exported.use_store(str(folder))
+    first = pb.simulate(scene, T1)
+    entries = sorted(folder.glob("*.jaxexport"))
+    assert len(entries) == 1 and len(exports) == 1
+    # what a new process reads back is the same program (called from disk: the slow test below)
+    assert _exported._load(str(entries[0])).mlir_module() == next(iter(_exported._LOADED.values())).mlir_module()
+    second = pb.simulate(scene, T1)  # this process's copy: no second export
+    assert len(exports) == 1
+    assert float(np.sum(traced.collision_work[-1])) > 0
+    for result in (first, second):
+        assert all(np.array_equal(a, b) for a, b in zip(_leaves(traced), _leaves(result), strict=True))
+        assert result.steps == traced.steps and result.rejected_steps == traced.rejected_steps
+        assert np.array_equal(np.asarray(result.balance_error), np.asarray(traced.balance_error))
+
+
+@pytest.mark.slow  # four programs compiled (20-30 s on 2 cores)
+def test_a_corrupt_entry_an_edited_source_and_a_failed_solve_take_the_traced_path(store, monkeypatch):
+    folder, exports = store
+    scene = pb.preset("reference")
+    _exported.use_store(None)
+    traced = pb.simulate(scene, T1)
+    _exported.use_store(str(folder))
+    pb.simulate(scene, T1)
+    entries = sorted(folder.glob("*.jaxexport"))
+
+    # read back from disk, as a new process does: no tracing, the same numbers
+    monkeypatch.setattr(_exported, "_LOADED", {})
+    loaded = pb.simulate(scene, T1)
+    assert len(exports) == 1
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(traced), _leaves(loaded), strict=True))
+
+    # a corrupt entry is traced again and replaced
+    entries[0].write_bytes(b"not an exported program")
+    monkeypatch.setattr(_exported, "_LOADED", {})
+    again = pb.simulate(scene, T1)
+    assert len(exports) == 2
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(traced), _leaves(again), strict=True))
+    assert entries[0].read_bytes() != b"not an exported program"
+
+    # an edited source: new keys
+    monkeypatch.setattr(_exported, "source_digest", lambda: "an edited source")
+    monkeypatch.setattr(_exported, "_LOADED", {})
+    pb.simulate(scene, T1)
+    assert len(list(folder.glob("*.jaxexport"))) == 2 and len(exports) == 3
+
+    # a step budget too small: the stored program reports the failure, the traced path diagnoses it
+    with pytest.raises(pb.SolveError) as stored:
+        pb.simulate(scene, T1, max_steps=5)
+    _exported.use_store(None)
+    with pytest.raises(pb.SolveError) as traced:
+        pb.simulate(scene, T1, max_steps=5)
+    assert str(stored.value) == str(traced.value) and "5" in str(traced.value)

@@ -11,10 +11,10 @@ import importlib as _importlib
 _PUBLIC = {
     "Solution": "._solution",
     "SolveError": "._solution",
-    "METHODS": ".adaptive",
+    "METHODS": "._methods",
     "SOLVERS": ".adaptive",
     "final_state_adaptive": ".adaptive",
-    "is_explicit": ".adaptive",
+    "is_explicit": "._methods",
     "solve_adaptive": ".adaptive",
     "PaperScheme": ".paper",
     "final_state_paper": ".paper",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 from typing import Any, Callable
 
 import diffrax
@@ -15,6 +14,7 @@ from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, PyTree
 
 from ._flat import flat_field
+from ._methods import METHODS, TABLE, evaluations, is_explicit
 from ._solution import Solution, SolveError, check_tolerances
 from ._structure import Sparsity
 from .auto import auto_outputs, auto_run, auto_start, solve_auto
@@ -23,40 +23,11 @@ from .rosenbrock import AbstractRosenbrock, Rodas4, Rodas5P
 
 __all__ = ["METHODS", "SOLVERS", "WeightedRMS", "controller", "final_state_adaptive", "integrate", "integrate_auto_stage", "is_explicit", "solve_adaptive", "stop_error", "evaluations"]
 
-def _ode_solvers() -> dict[str, type[diffrax.AbstractSolver]]:
-    """Every adaptive diffrax solver that takes a single ODE term and no arguments, by its
-    lower-case class name (``tsit5``, ``dopri5``, ``dopri8``, ``bosh3``, ``kvaerno5``, …).
-    Split (IMEX) and stochastic solvers, which need a ``MultiTerm``, are left out."""
-    found = {}
-    for name in dir(diffrax):
-        cls = getattr(diffrax, name)
-        if not (inspect.isclass(cls) and issubclass(cls, diffrax.AbstractAdaptiveSolver)):
-            continue
-        if name.startswith("Abstract") or inspect.isabstract(cls):
-            continue
-        try:
-            solver = cls()
-        except TypeError:  # needs arguments (a wrapper such as HalfSolver)
-            continue
-        if solver.term_structure is diffrax.AbstractTerm:
-            found[name.lower()] = cls
-    return found
-
-
-SOLVERS: dict[str, type[diffrax.AbstractSolver]] = {**_ode_solvers(), "rodas5p": Rodas5P, "rodas4": Rodas4}
-
-# Every adaptive method by name: the diffrax and Rosenbrock solvers, and "auto", which switches
-# between Tsit5 and Rodas5P as the problem stiffens and relaxes (:mod:`solvers.auto`).
-METHODS: tuple[str, ...] = ("auto", *SOLVERS)
-
-
-def is_explicit(method: str) -> bool:
-    """Whether ``method`` (a name of :data:`METHODS`, or any other) is an explicit Runge–Kutta
-    method, whose step is bounded by the fastest mode's stability rather than by accuracy."""
-    cls = SOLVERS.get(method)
-    if cls is None:
-        return False
-    return not (issubclass(cls, AbstractRosenbrock) or issubclass(cls, diffrax.AbstractImplicitSolver))
+# The classes of the methods of solvers._methods (which names them, for callers that must not
+# import diffrax): diffrax's, and this package's Rosenbrock methods.
+SOLVERS: dict[str, type[diffrax.AbstractSolver]] = {
+    name: {"rodas5p": Rodas5P, "rodas4": Rodas4}.get(name) or getattr(diffrax, cls) for name, (cls, _, _) in TABLE.items()
+}
 
 
 def _solver(method: str, sparsity: Sparsity | None) -> diffrax.AbstractSolver:
@@ -276,32 +247,3 @@ def _words(result: diffrax.RESULTS) -> str:
     """diffrax's message for a result, without the enumeration's wrapping."""
     text = str(result)
     return text[text.index("<") + 1 : text.rindex(">")] if "<" in text and text.endswith(">") else text
-
-
-def evaluations(method: str, stats: dict, sparsity: Sparsity | None, size: int) -> int:
-    """Right-hand-side evaluations of a solve of a state of ``size`` components, a Jacobian
-    counted as its forward-mode products (one per colour of ``sparsity``, one per component
-    without it; a stiffness probe of ``auto`` as one evaluation)."""
-    if method == "auto":
-        stiff = stats["num_stiff_attempted"]
-        explicit_steps = stats["num_steps"] - stiff
-        return explicit_steps * (_stages(diffrax.Tsit5()) + 1) + stiff * _implicit_cost(Rodas5P, sparsity, size) + 2
-    cls = SOLVERS[method]
-    if issubclass(cls, AbstractRosenbrock):
-        return stats["num_steps"] * _implicit_cost(cls, sparsity, size)
-    return stats["num_steps"] * _stages(cls()) + 1
-
-
-def _implicit_cost(cls: type[AbstractRosenbrock], sparsity: Sparsity | None, size: int) -> int:
-    """Evaluations per Rosenbrock step: one per stage, and the Jacobian's products."""
-    return cls.tableau.stages + (sparsity.n_colours if sparsity is not None else size)
-
-
-def _stages(solver: diffrax.AbstractSolver) -> int:
-    """Right-hand-side evaluations per attempted step of an explicit Runge–Kutta solver (FSAL
-    counted once); implicit solvers report their own counts in ``stats``."""
-    tableau = getattr(solver, "tableau", None)
-    if tableau is None:
-        return 1
-    stages = len(tableau.c) + 1
-    return stages - 1 if getattr(tableau, "fsal", False) else stages

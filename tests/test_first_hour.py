@@ -315,3 +315,23 @@ def test_a_long_full_band_moments_solve_warns_first(monkeypatch):
     with pytest.warns(pb.ValidityWarning, match=r"full band \(bandwidth=None\) on n = 80 carries 5.13e\+04 values"):
         with pytest.raises(RuntimeError, match="solve reached"):
             pb.simulate(row, 1.0, model="moments")
+
+
+@pytest.mark.slow  # two new processes, one of them compiling (8-12 s on 2 cores)
+def test_a_warm_run_is_served_from_disk_without_diffrax(tmp_path):
+    """The second `powerbalance run` with the same cache loads the exported solve
+    (powerbalance._analysis._exported): it neither traces the integrator nor imports diffrax,
+    SciPy's integrators or the sparsity patterns, and prints the same numbers."""
+    import json
+    import subprocess
+
+    env = {**os.environ, "POWERBALANCE_CACHE": str(tmp_path / "jax")}
+    code = ("import sys, powerbalance._cli as c; rc = c.main(['run', '--t1', '2', '--json']); "
+            "print([m for m in ('diffrax', 'scipy.integrate', 'scipy.sparse', 'solvers.adaptive') if m in sys.modules], file=sys.stderr); "
+            "sys.exit(rc)")
+    cold = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert "diffrax" in cold.stderr  # the first run traces
+    assert len(list((tmp_path / "jax" / "programs").glob("*.jaxexport"))) == 1
+    warm = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert warm.stderr.strip().splitlines()[-1] == "[]", warm.stderr
+    assert json.loads(warm.stdout)["collision_work"] == json.loads(cold.stdout)["collision_work"]

@@ -154,3 +154,38 @@ def test_cvode_reports_a_step_budget_it_cannot_keep():
         pb.simulate(REF, 12.0, solver="cvode-BDF", rtol=1e-9, atol=1e-12, n_save=2, max_steps=10)
     with pytest.raises(ValueError, match="solver: unknown 'cvode-bdf'"):
         pb.simulate(REF, 1.0, solver="cvode-bdf")
+
+
+def test_the_method_table_is_diffraxs():
+    """``solvers._methods`` names the adaptive methods without importing diffrax: its table
+    holds every adaptive diffrax solver that takes one ODE term and no arguments, with the
+    right explicitness and cost per step (counted from the tableaux, FSAL once), and the
+    Rosenbrock methods' stages."""
+    import inspect
+
+    import diffrax
+
+    from solvers._methods import TABLE
+    from solvers.rosenbrock import AbstractRosenbrock, Rodas4, Rodas5P
+
+    found = {}
+    for name in dir(diffrax):
+        cls = getattr(diffrax, name)
+        if not (inspect.isclass(cls) and issubclass(cls, diffrax.AbstractAdaptiveSolver)) or name.startswith("Abstract"):
+            continue
+        if inspect.isabstract(cls):
+            continue
+        try:
+            solver = cls()
+        except TypeError:  # a wrapper that needs arguments
+            continue
+        if solver.term_structure is not diffrax.AbstractTerm:
+            continue
+        tableau = getattr(solver, "tableau", None)
+        stages = 1 if tableau is None else len(tableau.c) + 1 - bool(getattr(tableau, "fsal", False))
+        explicit = not isinstance(solver, diffrax.AbstractImplicitSolver)
+        found[name.lower()] = (name, explicit, stages)
+    found["rodas5p"] = ("Rodas5P", False, Rodas5P.tableau.stages)
+    found["rodas4"] = ("Rodas4", False, Rodas4.tableau.stages)
+    assert issubclass(Rodas5P, AbstractRosenbrock)
+    assert TABLE == found

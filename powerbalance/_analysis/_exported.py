@@ -167,7 +167,8 @@ def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> 
     """``_program.solve_scene``'s ``(model, Outcome)`` from the exported program on disk (exported
     and stored first if missing), or ``None`` where the store is off or the caller must take the
     traced path: the solver failed (its diagnosis needs diffrax's objects), or an automatic solve
-    stiffened. The Outcome's ``result`` is ``None`` (the solve succeeded) and it has no carry."""
+    stiffened. The Outcome's ``result`` is ``None`` (the solve succeeded), it has no carry, and
+    its arrays (and the bound model's) are NumPy arrays."""
     folder = store()
     if folder is None or config.stage == "resume":
         return None
@@ -188,7 +189,9 @@ def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> 
             return None
         _save(path, exported)
     _LOADED[path] = exported
-    out = exported.call(*leaves)
+    # on the host at once: the caller's slicing and summing then runs in NumPy, not as eager JAX
+    # operations that each compile (or load) a program of their own
+    out = jax.device_get(exported.call(*leaves))
     if int(out["code"]) != 0 or bool(out["implicit"]):
         return None
     model_tree, state_tree = _structures(config, in_tree, tuple((np.shape(x), str(_dtype(x))) for x in leaves))

@@ -20,8 +20,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from solvers.adaptive import controller, integrate, integrate_auto_stage
-
 from .._models._base import AbstractModel
 from .._models._domain import DOMAIN_TOLERANCE
 from .._models._paper import PowerBalance, row_sparsity
@@ -111,6 +109,8 @@ class Outcome(eqx.Module):
 def solve_traced(values, widths, ts, rtol, atol, energy0, phase0, config: Config, carry=None):
     """The bound model and the :class:`Outcome` of one scene, traceable (jit, vmap); ``carry``:
     the explicit stage's, for ``config.stage == "resume"``."""
+    from solvers.adaptive import controller, integrate, integrate_auto_stage  # diffrax: only where a solve is traced
+
     model = bind(config, widths, trace_scene(values, config.n))
     y0 = model.initial_state(energy0, phase0)
     sparsity = row_sparsity(config.n, values.get("damage") is not None) if config.model == "paper" else None

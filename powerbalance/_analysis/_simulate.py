@@ -13,13 +13,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike, Float
 
-from solvers import (
-    CVODE_METHODS, METHODS, SCIPY_METHODS, PaperScheme, SolveError, is_explicit, solve_adaptive, solve_cvode, solve_scipy,
-)
-
-from solvers._solution import Solution, check_tolerances
-from solvers.adaptive import evaluations, stop_error
-from solvers.auto import needs_implicit
+# What a solve served from disk needs, and no more (powerbalance._analysis._exported): diffrax,
+# SciPy's integrators and the sparsity patterns are imported where a traced or host solve needs them.
+from solvers._methods import METHODS, evaluations, is_explicit
+from solvers._solution import Solution, SolveError, check_tolerances
+from solvers.paper import PaperScheme
 
 from .._limits import check_memory
 from .._models._base import AbstractModel, as_model
@@ -289,6 +287,8 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     if served is not None:
         model, out = served
     elif method == "auto":
+        from solvers.auto import needs_implicit
+
         # Tsit5's stretch first, in a program without Rodas5P; the implicit method is compiled
         # (or loaded) only if this scene stiffens, and the solve goes on from where it stopped.
         model, out = solve_scene(*args, config=dataclasses.replace(config, stage="explicit"))
@@ -302,6 +302,8 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     wall = time.perf_counter() - start
     stats = {k: int(v) for k, v in stats.items()}
     if int(code) != 0:
+        from solvers.adaptive import stop_error
+
         error = stop_error(method, out.result, np.asarray(out.ts), np.asarray(ts), float(t_reached), out.y_reached, stats, budget)
         raise spec.diagnose(model, error, method) from None
     if not bool(finite):
@@ -326,7 +328,7 @@ def _solve_compiled(scene, spec, method, ts, rtol, atol, budget, energy0, phase0
     degrading = scene.damage is not None
     sol = Solution(
         ts=out.ts, ys=out.ys, steps=stats["num_accepted_steps"], rejected=stats["num_rejected_steps"],
-        nfev=evaluations(method, stats, spec.jacobian_sparsity(scene.n, degrading), spec.state_size(scene.n, 0, degrading)),
+        nfev=evaluations(method, stats, lambda: spec.jacobian_sparsity(scene.n, degrading), spec.state_size(scene.n, 0, degrading)),
         status=0, message="reached t1", method=method, stats={**stats, "wall_time": wall},
     )
     return sol, model
@@ -340,6 +342,8 @@ def _bound(scene, spec):
 def _solve_adaptive_options(scene, spec, method, ts, rtol, atol, budget, energy0, phase0, options):
     """An adaptive solve with controller options (``pcoeff``, ``dtmin``, …): through
     :func:`solvers.solve_adaptive`, which takes them."""
+    from solvers import solve_adaptive
+
     model = _bound(scene, spec)
     y0 = model.initial_state(energy0, phase0)
     sparsity = spec.jacobian_sparsity(scene.n, scene.damage is not None)
@@ -357,6 +361,8 @@ def _solve_adaptive_options(scene, spec, method, ts, rtol, atol, budget, energy0
 def _solve_other(scene, spec, solver, scheme, ts, rtol, atol, max_steps, energy0, phase0):
     """A solver object's own solve (the paper's fixed-step scheme, ``scheme``) and the host solvers
     (SciPy, CVODE)."""
+    from solvers import CVODE_METHODS, SCIPY_METHODS, solve_cvode, solve_scipy
+
     model = _bound(scene, spec if scheme is None else spec.for_scheme())
     y0 = model.initial_state(energy0, phase0)
     ts = jnp.asarray(ts)

@@ -59,7 +59,7 @@ def test_a_stored_solve_is_the_traced_one(store, monkeypatch):
     entries = sorted(folder.glob("*.jaxexport"))
     assert len(entries) == 1 and len(exports) == 1
     # what a new process reads back is the same program (called from disk: the slow test below)
-    assert _exported._load(str(entries[0])).mlir_module() == next(iter(_exported._LOADED.values())).mlir_module()
+    assert _exported._load(str(entries[0]))[0].mlir_module() == next(iter(_exported._LOADED.values()))[0].mlir_module()
     second = pb.simulate(scene, T1)  # this process's copy: no second export
     assert len(exports) == 1
     assert float(np.sum(traced.collision_work[-1])) > 0

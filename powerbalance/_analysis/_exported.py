@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import io
 import os
+import pickle
 import tempfile
 from typing import Any
 
@@ -37,7 +39,7 @@ __all__ = ["solve_stored", "store", "use_store"]
 
 _STORE: list[str | None] = [None]
 _UNEXPORTABLE: set[str] = set()  # keys whose program could not be exported in this process
-_LOADED: dict[str, Any] = {}  # path -> Exported, read once per process (its call keeps its compiled program)
+_LOADED: dict[str, Any] = {}  # path -> (Exported, structures), read once per process (its call keeps its compiled program)
 _FOLDERS = ("powerbalance", "solvers")  # the sources the traced programs are made of
 
 
@@ -87,17 +89,20 @@ def _key(config, in_tree, leaves) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
 
 
-def _program(config, in_tree):
+def _program(config, in_tree, trees: dict):
     """The traceable solve of :mod:`._program` with flat inputs and plain containers out (what an
     exported program can carry): the bound model's and the states' leaves, the Outcome's arrays,
     the solver's result code and, for an automatic solve's explicit stage, whether it stopped to
-    switch to the implicit method."""
+    switch to the implicit method. Tracing it records the tree structures of the bound model and
+    of its state in ``trees``, so that a served call can rebuild them without binding the model
+    (the second-moment model's binding alone traces its input quadrature: 0.5 s)."""
     from solvers.auto import needs_implicit
 
     from ._program import solve_traced
 
     def solve(*leaves):
         model, out = solve_traced(*jax.tree_util.tree_unflatten(in_tree, leaves), config=config)
+        trees["model"], trees["state"] = jax.tree_util.tree_structure(model), jax.tree_util.tree_structure(out.ys)
         return {
             "model": jax.tree_util.tree_leaves(model),
             "ts": out.ts,
@@ -115,52 +120,66 @@ def _program(config, in_tree):
     return solve
 
 
-@functools.cache
-def _structures(config, in_tree, shapes):
-    """The tree structures of the bound model and of its state, from an abstract evaluation of
-    the binding alone (milliseconds: nothing of the integrator is traced)."""
-    from ._program import bind, trace_scene
+# An entry is one pickle: the serialised program and the two tree structures. Equinox marks a
+# module's dynamic fields in a structure with a sentinel that must come back as itself.
+def _sentinel():
+    from equinox._module._flatten import MISSING
 
-    def bound(*flat):
-        values, widths, ts, rtol, atol, energy0, phase0 = jax.tree_util.tree_unflatten(in_tree, flat)
-        model = bind(config, widths, trace_scene(values, config.n))
-        return model, model.initial_state(energy0, phase0)
+    return MISSING
 
-    model, state = jax.eval_shape(bound, *[jax.ShapeDtypeStruct(shape, dtype) for shape, dtype in shapes])
-    return jax.tree_util.tree_structure(model), jax.tree_util.tree_structure(state)
+
+class _Pickler(pickle.Pickler):
+    def persistent_id(self, obj):
+        return "equinox-missing" if obj is _sentinel() else None
+
+
+class _Unpickler(pickle.Unpickler):
+    def persistent_load(self, pid):
+        if pid != "equinox-missing":
+            raise pickle.UnpicklingError(f"unknown persistent id {pid!r}")
+        return _sentinel()
 
 
 def _load(path: str):
+    """``(exported, model structure, state structure)`` from the entry at ``path``, or ``None``
+    (missing, or unreadable: then it is traced again and replaced). The store is the user's own
+    cache, trusted as JAX trusts its compilation cache beside it."""
     from jax import export
 
     try:
         with open(path, "rb") as f:
-            return export.deserialize(bytearray(f.read()))
+            entry = _Unpickler(f).load()
+        return export.deserialize(bytearray(entry["program"])), entry["model"], entry["state"]
     except FileNotFoundError:
         return None
-    except Exception:  # an unreadable or truncated entry: traced again and replaced
+    except Exception:  # a truncated or foreign entry, or one naming a class that has moved
         return None
 
 
-def _save(path: str, exported) -> None:
+def _save(path: str, entry) -> None:
+    exported, model_tree, state_tree = entry
     try:
-        blob = exported.serialize()
-        folder = os.path.dirname(path)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".tmp-", delete=False) as f:
-            f.write(blob)
+        buffer = io.BytesIO()
+        _Pickler(buffer).dump({"program": bytes(exported.serialize()), "model": model_tree, "state": state_tree})
+        with tempfile.NamedTemporaryFile(dir=os.path.dirname(path), prefix=".tmp-", delete=False) as f:
+            f.write(buffer.getvalue())
         os.replace(f.name, path)
-    except (OSError, ImportError):  # a store that cannot be written only costs the next run its tracing
+    except (OSError, ImportError, pickle.PicklingError):  # an unwritable store only costs the next run its tracing
         pass
 
 
 def _export(config, in_tree, leaves):
-    """The solve's program traced and exported, or ``None`` if it holds a host callback."""
+    """``(exported, model structure, state structure)`` of the solve's program, or ``None`` if
+    it holds a host callback."""
     from jax import export
 
+    trees: dict = {}
     try:
-        return export.export(jax.jit(_program(config, in_tree)))(*[jax.ShapeDtypeStruct(np.shape(x), _dtype(x)) for x in leaves])
+        exported = export.export(jax.jit(_program(config, in_tree, trees)))(
+            *[jax.ShapeDtypeStruct(np.shape(x), _dtype(x)) for x in leaves])
     except NotImplementedError:  # "serialization of host_callbacks is not yet implemented"
         return None
+    return exported, trees["model"], trees["state"]
 
 
 def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> tuple[Any, Any] | None:
@@ -179,22 +198,22 @@ def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> 
     if key in _UNEXPORTABLE:
         return None
     path = os.path.join(folder, key + ".jaxexport")
-    exported = _LOADED.get(path)
-    if exported is None:
-        exported = _load(path)
-    if exported is None:
-        exported = _export(config, in_tree, leaves)
-        if exported is None:
+    entry = _LOADED.get(path)
+    if entry is None:
+        entry = _load(path)
+    if entry is None:
+        entry = _export(config, in_tree, leaves)
+        if entry is None:
             _UNEXPORTABLE.add(key)
             return None
-        _save(path, exported)
-    _LOADED[path] = exported
+        _save(path, entry)
+    _LOADED[path] = entry
+    exported, model_tree, state_tree = entry
     # on the host at once: the caller's slicing and summing then runs in NumPy, not as eager JAX
     # operations that each compile (or load) a program of their own
     out = jax.device_get(exported.call(*leaves))
     if int(out["code"]) != 0 or bool(out["implicit"]):
         return None
-    model_tree, state_tree = _structures(config, in_tree, tuple((np.shape(x), str(_dtype(x))) for x in leaves))
     model = jax.tree_util.tree_unflatten(model_tree, out["model"])
     outcome = Outcome(
         ts=out["ts"], ys=jax.tree_util.tree_unflatten(state_tree, out["ys"]), result=None, stats=out["stats"],

@@ -11,14 +11,13 @@ import dataclasses
 import functools
 from typing import Any
 
-import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from solvers.auto import needs_implicit
-from solvers import final_state_adaptive
-
+# diffrax and the solvers are imported where a program is traced: a sweep served from disk
+# (powerbalance._analysis._exported) needs neither
+from ._exported import call_stored
 from ._program import DOMAIN_TOLERANCE, Config, bind, row_sparsity, solve_scene, solve_traced, trace_scene
 
 __all__ = ["STATUS", "run_chunk", "solve_chunk", "gradient_chunk", "run_gradient_chunk"]
@@ -56,6 +55,8 @@ def _outputs(model, out) -> dict[str, Any]:
         balance = balance - jnp.sum(released, -1)
         degrading = {"released_work": released, "damage_index": damage.index(ys.internal_work),
                      "contact_damage_index": damage.contact_index(ys.collision_work)}
+    import diffrax
+
     ok = out.result == diffrax.RESULTS.successful
     budget = out.result == diffrax.RESULTS.max_steps_reached
     status = jnp.where(
@@ -107,11 +108,16 @@ def _solve(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndarr
     they stopped, their outputs replacing the first stage's: together in the chunk's vmapped
     program with both methods where many did, else one by one in ``simulate``'s own. A sweep that never stiffens never compiles the implicit method."""
     args = (np.float64(rtol), np.float64(atol))
+    served = _served(values, widths, ts, *args, config=dataclasses.replace(config, stage="explicit") if config.method == "auto" else config)
+    if served is not None:
+        return served
     if config.method != "auto":
         out, _ = solve_chunk(values, widths, ts, *args, config=config)
         return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
     out, carry = solve_chunk(values, widths, ts, *args, config=dataclasses.replace(config, stage="explicit"))
     out = {k: np.array(v) for k, v in jax.device_get(out).items()}
+    from solvers.auto import needs_implicit
+
     stiff = np.flatnonzero(np.asarray(jax.device_get(needs_implicit(carry))))
     resume = dataclasses.replace(config, stage="resume")
     if stiff.size > RESUME_ONE_BY_ONE * len(ts):
@@ -128,6 +134,28 @@ def _solve(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndarr
             for k, v in jax.device_get(_outputs_compiled(model, one)).items():
                 out[k][i] = np.asarray(v)
     return out
+
+
+def _served(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndarray] | None:
+    """The chunk's outputs from the program kept on disk (the command line's store,
+    :mod:`._exported`), or ``None``: the store is off, or a lane stiffened under "auto" (then the
+    traced path above, which resumes it)."""
+
+    def program(in_tree, trees):
+        def run(*leaves):
+            from solvers.auto import needs_implicit
+
+            v, w, t, r, a = jax.tree_util.tree_unflatten(in_tree, leaves)
+            out, carry = jax.vmap(lambda vv, tt: _lane(vv, w, tt, r, a, config))(v, t)
+            stiff = needs_implicit(carry) if config.stage == "explicit" else jnp.zeros(t.shape[0], bool)
+            return {"out": out, "stiff": stiff}
+
+        return run
+
+    served = call_stored("chunk", config, (values, widths, ts, rtol, atol), program)
+    if served is None or np.any(served[0]["stiff"]):
+        return None
+    return {k: np.array(v) for k, v in served[0]["out"].items()}
 
 
 def run_chunk(values: dict[str, np.ndarray], widths, ts: np.ndarray, rtol: float, atol: float, config: Config,
@@ -154,6 +182,8 @@ def run_chunk(values: dict[str, np.ndarray], widths, ts: np.ndarray, rtol: float
 
 
 def _total_collision_work(wrt_values, values, widths, t1, rtol, atol, config: Config, method: str):
+    from solvers import final_state_adaptive
+
     scene = trace_scene({**values, **wrt_values}, config.n)
     model = bind(config, widths, scene)
     sparsity = row_sparsity(config.n, values.get("damage") is not None) if config.model == "paper" else None

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["solve_stored", "store", "use_store"]
+__all__ = ["call_stored", "solve_stored", "store", "use_store"]
 
 _STORE: list[str | None] = [None]
 _UNEXPORTABLE: set[str] = set()  # keys whose program could not be exported in this process
@@ -77,19 +77,19 @@ def _dtype(x) -> np.dtype:
     return x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype
 
 
-def _key(config, in_tree, leaves) -> str:
+def _key(tag: str, config, in_tree, leaves) -> str:
     import jaxlib
     import equinox._errors as errors
 
     parts = [
         jax.__version__, jaxlib.__version__, jax.default_backend(), str(jax.config.jax_enable_x64), source_digest(),
-        str(getattr(errors, "EQX_ON_ERROR", "")), repr(config), str(in_tree),
+        str(getattr(errors, "EQX_ON_ERROR", "")), tag, repr(config), str(in_tree),
         repr([(np.shape(x), str(_dtype(x))) for x in leaves]),
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
 
 
-def _program(config, in_tree, trees: dict):
+def _solve_program(config, in_tree, trees: dict):
     """The traceable solve of :mod:`._program` with flat inputs and plain containers out (what an
     exported program can carry): the bound model's and the states' leaves, the Outcome's arrays,
     the solver's result code and, for an automatic solve's explicit stage, whether it stopped to
@@ -141,7 +141,7 @@ class _Unpickler(pickle.Unpickler):
 
 
 def _load(path: str):
-    """``(exported, model structure, state structure)`` from the entry at ``path``, or ``None``
+    """``(exported, trees)`` from the entry at ``path``, or ``None``
     (missing, or unreadable: then it is traced again and replaced). The store is the user's own
     cache, trusted as JAX trusts its compilation cache beside it."""
     from jax import export
@@ -149,7 +149,7 @@ def _load(path: str):
     try:
         with open(path, "rb") as f:
             entry = _Unpickler(f).load()
-        return export.deserialize(bytearray(entry["program"])), entry["model"], entry["state"]
+        return export.deserialize(bytearray(entry["program"])), entry["trees"]
     except FileNotFoundError:
         return None
     except Exception:  # a truncated or foreign entry, or one naming a class that has moved
@@ -157,10 +157,10 @@ def _load(path: str):
 
 
 def _save(path: str, entry) -> None:
-    exported, model_tree, state_tree = entry
+    exported, trees = entry
     try:
         buffer = io.BytesIO()
-        _Pickler(buffer).dump({"program": bytes(exported.serialize()), "model": model_tree, "state": state_tree})
+        _Pickler(buffer).dump({"program": bytes(exported.serialize()), "trees": trees})
         with tempfile.NamedTemporaryFile(dir=os.path.dirname(path), prefix=".tmp-", delete=False) as f:
             f.write(buffer.getvalue())
         os.replace(f.name, path)
@@ -168,18 +168,48 @@ def _save(path: str, entry) -> None:
         pass
 
 
-def _export(config, in_tree, leaves):
-    """``(exported, model structure, state structure)`` of the solve's program, or ``None`` if
-    it holds a host callback."""
+def _export(program, leaves):
+    """``(exported, trees)``: the program ``program(trees)`` (a function of the flat leaves,
+    which records what its caller needs to rebuild in ``trees``) traced and exported, or
+    ``None`` if it holds a host callback."""
     from jax import export
 
     trees: dict = {}
     try:
-        exported = export.export(jax.jit(_program(config, in_tree, trees)))(
-            *[jax.ShapeDtypeStruct(np.shape(x), _dtype(x)) for x in leaves])
+        exported = export.export(jax.jit(program(trees)))(*[jax.ShapeDtypeStruct(np.shape(x), _dtype(x)) for x in leaves])
     except NotImplementedError:  # "serialization of host_callbacks is not yet implemented"
         return None
-    return exported, trees["model"], trees["state"]
+    return exported, trees
+
+
+def call_stored(tag: str, config, args, program):
+    """``(outputs on the host, trees)`` of the stored program of ``args`` (a pytree of arrays and
+    modules; its structure, shapes and dtypes are part of the key, with ``tag`` and ``config``),
+    exported first from ``program(in_tree, trees)`` (a function of ``args``'s flat leaves that
+    returns plain containers of arrays) if it is not on disk; ``None`` where the store is off or
+    the program cannot be exported."""
+    folder = store()
+    if folder is None:
+        return None
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
+    key = _key(tag, config, in_tree, leaves)
+    if key in _UNEXPORTABLE:
+        return None
+    path = os.path.join(folder, key + ".jaxexport")
+    entry = _LOADED.get(path)
+    if entry is None:
+        entry = _load(path)
+    if entry is None:
+        entry = _export(lambda trees: program(in_tree, trees), leaves)
+        if entry is None:
+            _UNEXPORTABLE.add(key)
+            return None
+        _save(path, entry)
+    _LOADED[path] = entry
+    exported, trees = entry
+    # on the host at once: the caller's slicing and summing then runs in NumPy, not as eager JAX
+    # operations that each compile (or load) a program of their own
+    return jax.device_get(exported.call(*leaves)), trees
 
 
 def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> tuple[Any, Any] | None:
@@ -188,32 +218,18 @@ def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> 
     traced path: the solver failed (its diagnosis needs diffrax's objects), or an automatic solve
     stiffened. The Outcome's ``result`` is ``None`` (the solve succeeded), it has no carry, and
     its arrays (and the bound model's) are NumPy arrays."""
-    folder = store()
-    if folder is None or config.stage == "resume":
+    if config.stage == "resume":
         return None
     from ._program import Outcome
 
-    leaves, in_tree = jax.tree_util.tree_flatten((values, widths, ts, rtol, atol, energy0, phase0))
-    key = _key(config, in_tree, leaves)
-    if key in _UNEXPORTABLE:
+    served = call_stored("solve", config, (values, widths, ts, rtol, atol, energy0, phase0),
+                         lambda in_tree, trees: _solve_program(config, in_tree, trees))
+    if served is None:
         return None
-    path = os.path.join(folder, key + ".jaxexport")
-    entry = _LOADED.get(path)
-    if entry is None:
-        entry = _load(path)
-    if entry is None:
-        entry = _export(config, in_tree, leaves)
-        if entry is None:
-            _UNEXPORTABLE.add(key)
-            return None
-        _save(path, entry)
-    _LOADED[path] = entry
-    exported, model_tree, state_tree = entry
-    # on the host at once: the caller's slicing and summing then runs in NumPy, not as eager JAX
-    # operations that each compile (or load) a program of their own
-    out = jax.device_get(exported.call(*leaves))
+    out, trees = served
     if int(out["code"]) != 0 or bool(out["implicit"]):
         return None
+    model_tree, state_tree = trees["model"], trees["state"]
     model = jax.tree_util.tree_unflatten(model_tree, out["model"])
     outcome = Outcome(
         ts=out["ts"], ys=jax.tree_util.tree_unflatten(state_tree, out["ys"]), result=None, stats=out["stats"],

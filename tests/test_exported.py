@@ -106,3 +106,16 @@ def test_a_corrupt_entry_an_edited_source_and_a_failed_solve_take_the_traced_pat
     with pytest.raises(pb.SolveError) as traced:
         pb.simulate(scene, T1, max_steps=5)
     assert str(stored.value) == str(traced.value) and "5" in str(traced.value)
+
+
+@pytest.mark.slow  # two derivative programs compiled (10-20 s on 2 cores)
+def test_a_stored_sensitivity_is_the_traced_one(store):
+    folder, exports = store
+    scene = _pair()
+    _exported.use_store(None)
+    traced = pb.sensitivity(scene, T1, wrt=("gap",))
+    _exported.use_store(str(folder))
+    stored = pb.sensitivity(scene, T1, wrt=("gap",))
+    assert len(exports) == 2  # the stiffness probe (a simulate) and the derivative
+    assert np.array_equal(stored.value, traced.value)
+    assert np.array_equal(stored.jacobian["gap"], traced.jacobian["gap"]) and np.any(traced.jacobian["gap"] != 0)

@@ -11,11 +11,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from solvers import SOLVERS, SolveError, final_state_adaptive, final_state_paper
+# diffrax and the solvers' loops are imported where a derivative is traced: one served from
+# disk (powerbalance._analysis._exported) needs neither
+from solvers._methods import TABLE as SOLVERS
+from solvers._solution import SolveError
 
 from .._damage._damage import parameter_path
 from .._models._base import AbstractModel, as_model
 from .._scene import Scene, anonymous
+from ._exported import call_stored
 from ._simulate import simulate, solver_object
 from .._relations._smooth import Regularisation
 
@@ -143,6 +147,8 @@ class Sensitivity:
 
 
 def _output(params, scene, spec, wrt, of, solver, options):
+    from solvers import final_state_adaptive, final_state_paper
+
     s = eqx.tree_at(lambda sc: [_get(sc, f) for f in wrt], scene, [params[f] for f in wrt])
     model = spec.bind(s)
     y0 = model.initial_state(options["energy0"], options["phase0"])
@@ -168,6 +174,27 @@ def _jacobian(params, scene, spec, wrt, of, solver, options):
     else:
         jac, (value, ok) = jax.jacrev(_output, has_aux=True)(params, scene, spec, wrt, of, solver, options)
     return jac, value, ok
+
+
+def _jacobian_stored(params, scene, spec, wrt, of, solver, options):
+    """:func:`_jacobian` from the program kept on disk (the command line's store,
+    :mod:`._exported`), or ``None`` where the store is off or the solve takes a sparsity
+    pattern (a Rosenbrock method: the pattern is not part of the key). The arrays are its
+    inputs; everything else (the model's options, the outputs asked for, the solver) is the key."""
+    if options["sparsity"] is not None:
+        return None
+    dynamic, static = eqx.partition((params, scene, spec, options), eqx.is_array)
+    config = (tuple(wrt), of, solver, str(jax.tree_util.tree_structure(static)), repr(jax.tree_util.tree_leaves(static)))
+
+    def program(in_tree, trees):
+        def run(*leaves):
+            args = eqx.combine(jax.tree_util.tree_unflatten(in_tree, leaves), static)
+            return _jacobian(*args[:3], wrt, of, solver, args[3])
+
+        return run
+
+    served = call_stored("sensitivity", config, dynamic, program)
+    return None if served is None else served[0]
 
 
 def sensitivity(
@@ -287,7 +314,8 @@ def sensitivity(
     start = time.perf_counter()
     if spec.widths() is not None:  # traced: one compile for every width
         spec = spec.with_widths(jax.tree_util.tree_map(lambda w: jnp.asarray(w, float), spec.widths()))
-    jac, value, ok = _jacobian(params, anonymous(scene), spec, wrt, of, solver, options)
+    served = _jacobian_stored(params, anonymous(scene), spec, wrt, of, solver, options)
+    jac, value, ok = served if served is not None else _jacobian(params, anonymous(scene), spec, wrt, of, solver, options)
     jac = jax.block_until_ready(jac)
     wall = time.perf_counter() - start
     if not bool(ok):

@@ -141,7 +141,11 @@ def _use_cache(off: bool) -> None:
     # and the traced solves themselves, so that a warm run skips tracing (powerbalance._analysis._exported)
     from ._analysis._exported import use_store
 
-    use_store(os.path.join(path, "programs"))
+    try:
+        use_store(os.path.join(path, "programs"))
+    except OSError as error:  # e.g. a file where the folder should be: on without the store
+        print(f"powerbalance: warning: the program store {os.path.join(path, 'programs')!r} cannot be used "
+              f"({error.strerror or error}); tracing every solve", file=sys.stderr)
     # JAX keeps no program with a host callback in the cache, and equinox's runtime checks are
     # host callbacks unless EQX_ON_ERROR says otherwise. The only ones traced into a solve are
     # diffrax's checks of the saved times, which the command line's inputs pass by construction

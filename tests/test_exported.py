@@ -50,17 +50,18 @@ def test_the_store_is_off_unless_named():
 
 
 def test_a_stored_solve_is_the_traced_one(store, monkeypatch):
+    """Tsit5 (the smallest program: the default solver's explicit stage is the slow test's)."""
     folder, exports = store
     scene = _pair()  # two oscillators: the smallest program with a contact
     _exported.use_store(None)
-    traced = pb.simulate(scene, T1)
+    traced = pb.simulate(scene, T1, solver="tsit5", n_save=2)
     _exported.use_store(str(folder))
-    first = pb.simulate(scene, T1)
+    first = pb.simulate(scene, T1, solver="tsit5", n_save=2)
     entries = sorted(folder.glob("*.jaxexport"))
     assert len(entries) == 1 and len(exports) == 1
     # what a new process reads back is the same program (called from disk: the slow test below)
     assert _exported._load(str(entries[0]))[0].mlir_module() == next(iter(_exported._LOADED.values()))[0].mlir_module()
-    second = pb.simulate(scene, T1)  # this process's copy: no second export
+    second = pb.simulate(scene, T1, solver="tsit5", n_save=2)  # this process's copy: no second export
     assert len(exports) == 1
     assert float(np.sum(traced.collision_work[-1])) > 0
     for result in (first, second):

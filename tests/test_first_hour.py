@@ -271,6 +271,21 @@ def test_an_unusable_cache_gives_one_warning_and_the_command_goes_on(tmp_path, m
     assert err.startswith("powerbalance: warning: the compilation cache") and "running without it" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow  # a new process (3-4 s); its sibling for the compilation cache runs by default
+def test_an_unusable_program_store_gives_one_warning_and_the_command_goes_on(tmp_path):
+    """A file where the store's folder should be (`programs/` of the cache): one warning, and
+    the command goes on tracing its solves (a new process: the cache is set process-wide)."""
+    import subprocess
+
+    (tmp_path / "jax").mkdir()
+    (tmp_path / "jax" / "programs").write_text("")
+    env = {**os.environ, "POWERBALANCE_CACHE": str(tmp_path / "jax")}
+    out = subprocess.run([sys.executable, "-m", "powerbalance", "presets"], capture_output=True, text=True, env=env)
+    assert out.returncode == 0 and "reference" in out.stdout
+    assert out.stderr.startswith("powerbalance: warning: the program store") and "tracing every solve" in out.stderr
+    assert out.stderr.count("\n") == 1
+
+
 @pytest.mark.slow
 def test_a_corrupt_cache_entry_is_compiled_again(tmp_path):
     """Every entry of a warm cache overwritten with garbage: the next run compiles again and

@@ -77,6 +77,14 @@ def _dtype(x) -> np.dtype:
     return x.dtype if hasattr(x, "dtype") else np.asarray(x).dtype
 
 
+def _host_checks() -> bool:
+    """Whether equinox's runtime checks are host callbacks (``EQX_ON_ERROR=raise``, set by the
+    user): such a program cannot be exported, so none is tried (the command line sets "nan")."""
+    import equinox._errors as errors
+
+    return getattr(errors, "EQX_ON_ERROR", None) == "raise"
+
+
 def _key(tag: str, config, in_tree, leaves) -> str:
     import jaxlib
     import equinox._errors as errors
@@ -189,7 +197,7 @@ def call_stored(tag: str, config, args, program):
     returns plain containers of arrays) if it is not on disk; ``None`` where the store is off or
     the program cannot be exported."""
     folder = store()
-    if folder is None:
+    if folder is None or _host_checks():
         return None
     leaves, in_tree = jax.tree_util.tree_flatten(args)
     key = _key(tag, config, in_tree, leaves)

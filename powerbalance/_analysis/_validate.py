@@ -23,6 +23,7 @@ import math
 import time
 from typing import Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -136,6 +137,15 @@ def _compare(name: str, unit: str, samples: Any, model: Any) -> Comparison:
     return Comparison(name, unit, np.atleast_1d(mean), np.atleast_1d(ci), np.atleast_1d(np.asarray(model, float)), samples)
 
 
+@eqx.filter_jit
+def _mean_pair_statistics(model, states):
+    """The model's pair statistics at each state, averaged: one compiled program (eagerly, its
+    few dozen operations each compiled or loaded a program of their own: 0.5 s of a warm
+    `powerbalance validate`)."""
+    stats = jax.vmap(lambda y: model.at(y).pair_statistics(y))(states)
+    return {k: jnp.mean(v, axis=0) for k, v in stats.items()}
+
+
 def _model_per_collision(result, late: np.ndarray) -> dict[str, np.ndarray]:
     """The model's per-collision quantities of each pair, averaged over the saved times in
     ``late``: νᵣ, T̂, ε, X, t_c and the contact's share of D̂ (paper model); ν, ½m_i⟨V²⟩, ε and
@@ -143,8 +153,7 @@ def _model_per_collision(result, late: np.ndarray) -> dict[str, np.ndarray]:
     model = result.model
     states = jax.tree_util.tree_map(lambda a: a[late], result.state)
     # each state at its own properties (a degrading scene's, docs/model.md § 14)
-    stats = jax.vmap(lambda y: model.at(y).pair_statistics(y))(states)
-    out = {k: np.asarray(jnp.mean(v, axis=0)) for k, v in stats.items()}
+    out = {k: np.asarray(v) for k, v in _mean_pair_statistics(model, states).items()}
     for absent in ("transfer", "duration"):  # the second-moment model has neither
         out.setdefault(absent, np.full(model.scene.n - 1, np.nan))
     return out

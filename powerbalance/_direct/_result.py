@@ -159,7 +159,7 @@ class DirectResult(eqx.Module):
 def mean_and_ci(x: ArrayLike, axis: int = 0, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Mean over realisations (``axis``) and the half-width of its ``level`` confidence interval
     (normal approximation, 1.96 standard errors at 95 %); NaN entries are left out."""
-    from scipy.stats import norm
+    from scipy.special import ndtri  # norm.ppf's own kernel, without scipy.stats's import (1.4 s)
 
     x = np.asarray(x, dtype=float)
     count = np.sum(~np.isnan(x), axis=axis)
@@ -171,4 +171,4 @@ def mean_and_ci(x: ArrayLike, axis: int = 0, level: float = 0.95) -> tuple[np.nd
         dev = np.where(np.isnan(x), 0.0, x - np.expand_dims(mean, axis))
         var = np.sum(dev * dev, axis=axis) / np.maximum(count - 1, 1)
         sd = np.where(count > 1, np.sqrt(var), np.nan)
-        return mean, norm.ppf(0.5 + level / 2) * sd / np.sqrt(np.maximum(count, 1))
+        return mean, ndtri(0.5 + level / 2) * sd / np.sqrt(np.maximum(count, 1))

@@ -120,3 +120,44 @@ def test_a_stored_sensitivity_is_the_traced_one(store):
     assert len(exports) == 2  # the stiffness probe (a simulate) and the derivative
     assert np.array_equal(stored.value, traced.value)
     assert np.array_equal(stored.jacobian["gap"], traced.jacobian["gap"]) and np.any(traced.jacobian["gap"] != 0)
+
+
+class _UserSpectrum(pb.Spectrum):
+    """A user's own spectrum: code the store's source digest does not cover."""
+
+    name = "user"
+
+    def shape(self, f):
+        import jax.numpy as jnp
+
+        return jnp.ones_like(jnp.asarray(f, dtype=float))
+
+
+def test_a_users_own_class_is_never_stored(store):
+    """Inputs holding a class from outside the package are traced each time (two user classes of
+    one name in two modules would otherwise share a key): nothing is exported or written."""
+    from powerbalance._analysis._program import scene_values
+
+    folder, exports = store
+    own = scene_values(pb.preset("reference"))
+    user = scene_values(pb.preset("reference").replace(spectrum=_UserSpectrum()))
+    import jax
+
+    assert _exported._storable(jax.tree_util.tree_structure(own))
+    assert not _exported._storable(jax.tree_util.tree_structure(user))
+    assert _exported.call_stored("test", None, user, lambda in_tree, trees: None) is None
+    assert exports == [] and not any(folder.iterdir())
+
+
+def test_an_entry_that_cannot_be_written_leaves_nothing(tmp_path):
+    """A tree structure that does not pickle (a local class): no entry, no temporary file, no error."""
+
+    class Local:
+        pass
+
+    class Exported:
+        def serialize(self):
+            return b"program"
+
+    _exported._save(str(tmp_path / "entry.jaxexport"), (Exported(), {"model": Local()}))
+    assert list(tmp_path.iterdir()) == []

@@ -7,15 +7,20 @@ module keeps the traced program itself, serialised by ``jax.export``, beside tha
 whose program is on disk deserialises it (milliseconds) and calls it; XLA then loads the compiled
 executable from the compilation cache as before.
 
-An entry is keyed by everything the traced program depends on: the JAX and jaxlib versions, the
-backend, a digest of this package's own source files (an edited source never loads a stale
-program), equinox's error mode, the solve's :class:`Config` and the structure, shapes and dtypes
-of its inputs (the scene's excitation and damage kinds are structure). Only the successful,
-non-stiff case is served from disk: a program that reports a solver failure, or an automatic
-solve that wants its implicit stage, returns ``None`` and the caller takes the traced path, which
-reproduces the diagnosis (and compiles the implicit stage) exactly as without the store. An
-unreadable entry is replaced; a program that cannot be exported (a host callback: equinox's
-runtime checks under ``EQX_ON_ERROR=raise``) is simply never stored.
+An entry is keyed by everything the traced program depends on: the versions of JAX, jaxlib,
+diffrax, equinox, lineax, optimistix, NumPy and SciPy, the backend and precision settings, a
+digest of this package's own source files (an edited source never loads a stale program),
+equinox's error mode, the solve's :class:`Config` and the structure, shapes and dtypes of its
+inputs with each module's full class name (the scene's excitation and damage kinds are
+structure). Inputs holding a class from outside the package (a user's own ``pb.Spectrum``
+subclass: code the digest does not cover) are never stored. Only the successful, non-stiff case
+is served from disk: a program that reports a solver failure, or an automatic solve that wants
+its implicit stage, returns ``None`` and the caller takes the traced path, which reproduces the
+diagnosis (and compiles the implicit stage) exactly as without the store; a stiff scene thus
+runs its explicit stage twice (milliseconds warm, a second compile cold). An unreadable entry, or
+one that will not run, is replaced; a program that cannot be exported (a host callback:
+equinox's runtime checks under ``EQX_ON_ERROR=raise``) is simply never stored. Nothing in the
+store can stop a solve. Entries are never evicted: each version or source edit adds its own.
 
 The store is off unless :func:`use_store` names a folder: the library never writes outside what it
 is told; the command line turns it on with its compilation cache.
@@ -44,7 +49,10 @@ _FOLDERS = ("powerbalance", "solvers")  # the sources the traced programs are ma
 
 
 def use_store(path: str | None) -> None:
-    """Keep exported solves in the folder ``path`` (made if missing); ``None`` turns the store off."""
+    """Keep exported solves in the folder ``path`` (made if missing); ``None`` turns the store off.
+    Programs with host callbacks cannot be exported, and equinox's runtime checks are host
+    callbacks under its default ``EQX_ON_ERROR=raise``: the store serves nothing unless that is
+    set to ``"nan"`` (as the command line does, ``_cli._use_cache``)."""
     if path is not None:
         os.makedirs(path, exist_ok=True)
     _STORE[0] = path
@@ -85,13 +93,47 @@ def _host_checks() -> bool:
     return getattr(errors, "EQX_ON_ERROR", None) == "raise"
 
 
-def _key(tag: str, config, in_tree, leaves) -> str:
+# The packages whose code a traced program is made of, besides JAX and this package's own sources.
+_PACKAGES = ("diffrax", "equinox", "lineax", "optimistix", "numpy", "scipy")
+# Node types of an input tree the key may name: the containers, and the package's own modules.
+_OWN = ("powerbalance.", "solvers.")
+
+
+def _node_types(tree) -> list[type]:
+    data = tree.node_data()
+    if data is None:  # a leaf
+        return []
+    return [data[0]] + [t for child in tree.children() for t in _node_types(child)]
+
+
+def _storable(in_tree) -> bool:
+    """Whether every module of the inputs is one of the package's own: a user's subclass (of
+    ``pb.Spectrum``, say) is code the source digest does not cover, so its solves are traced."""
+    return all(t in (tuple, list, dict, type(None)) or t.__module__.startswith(_OWN) for t in _node_types(in_tree))
+
+
+@functools.cache
+def _versions() -> str:
+    from importlib import metadata
+
     import jaxlib
+
+    found = [jax.__version__, jaxlib.__version__]
+    for name in _PACKAGES:
+        try:
+            found.append(f"{name} {metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            found.append(f"{name} -")
+    return " ".join(found)
+
+
+def _key(tag: str, config, in_tree, leaves) -> str:
     import equinox._errors as errors
 
     parts = [
-        jax.__version__, jaxlib.__version__, jax.default_backend(), str(jax.config.jax_enable_x64), source_digest(),
-        str(getattr(errors, "EQX_ON_ERROR", "")), tag, repr(config), str(in_tree),
+        _versions(), jax.default_backend(), str(jax.config.jax_enable_x64), str(jax.config.jax_default_matmul_precision),
+        source_digest(), str(getattr(errors, "EQX_ON_ERROR", "")), tag, repr(config), str(in_tree),
+        " ".join(f"{t.__module__}.{t.__qualname__}" for t in _node_types(in_tree)),
         repr([(np.shape(x), str(_dtype(x))) for x in leaves]),
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
@@ -165,15 +207,30 @@ def _load(path: str):
 
 
 def _save(path: str, entry) -> None:
+    """Write ``entry`` at ``path`` atomically (a temporary file beside it, then renamed), readable
+    as the user's other files are; nothing that goes wrong here stops the solve: an entry that
+    cannot be written or pickled only costs the next run its tracing."""
     exported, trees = entry
+    temporary = None
     try:
         buffer = io.BytesIO()
         _Pickler(buffer).dump({"program": bytes(exported.serialize()), "trees": trees})
         with tempfile.NamedTemporaryFile(dir=os.path.dirname(path), prefix=".tmp-", delete=False) as f:
+            temporary = f.name
             f.write(buffer.getvalue())
-        os.replace(f.name, path)
-    except (OSError, ImportError, pickle.PicklingError):  # an unwritable store only costs the next run its tracing
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
+        os.replace(temporary, path)
+        temporary = None
+    except Exception:
         pass
+    finally:
+        if temporary is not None:
+            try:
+                os.unlink(temporary)
+            except OSError:
+                pass
 
 
 def _export(program, leaves):
@@ -185,8 +242,8 @@ def _export(program, leaves):
     trees: dict = {}
     try:
         exported = export.export(jax.jit(program(trees)))(*[jax.ShapeDtypeStruct(np.shape(x), _dtype(x)) for x in leaves])
-    except NotImplementedError:  # "serialization of host_callbacks is not yet implemented"
-        return None
+    except Exception:  # a host callback ("serialization of host_callbacks is not yet implemented"), or a
+        return None  # custom call without a compatibility guarantee: traced as without the store
     return exported, trees
 
 
@@ -200,6 +257,8 @@ def call_stored(tag: str, config, args, program):
     if folder is None or _host_checks():
         return None
     leaves, in_tree = jax.tree_util.tree_flatten(args)
+    if not _storable(in_tree):
+        return None
     key = _key(tag, config, in_tree, leaves)
     if key in _UNEXPORTABLE:
         return None
@@ -213,11 +272,21 @@ def call_stored(tag: str, config, args, program):
             _UNEXPORTABLE.add(key)
             return None
         _save(path, entry)
-    _LOADED[path] = entry
     exported, trees = entry
-    # on the host at once: the caller's slicing and summing then runs in NumPy, not as eager JAX
-    # operations that each compile (or load) a program of their own
-    return jax.device_get(exported.call(*leaves)), trees
+    try:
+        # on the host at once: the caller's slicing and summing then runs in NumPy, not as eager
+        # JAX operations that each compile (or load) a program of their own
+        out = jax.device_get(exported.call(*leaves))
+    except Exception:  # an entry that deserialised but does not run here: dropped, traced again
+        _LOADED.pop(path, None)
+        _UNEXPORTABLE.add(key)
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        return None
+    _LOADED[path] = entry
+    return out, trees
 
 
 def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> tuple[Any, Any] | None:

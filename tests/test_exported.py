@@ -49,6 +49,43 @@ def test_the_store_is_off_unless_named():
     assert _exported.store() is None
 
 
+def test_the_store_round_trips_a_program(store, monkeypatch):
+    """The store's own mechanics on a tiny program (no solve compiled): exported and written
+    once, read back from disk as a new process would, a new shape a new entry, a corrupt
+    entry traced again; the outputs on the host, the recorded structures with them."""
+    import jax
+
+    folder, exports = store
+
+    def program(in_tree, trees):
+        def run(*leaves):
+            x, y = jax.tree_util.tree_unflatten(in_tree, leaves)
+            trees["recorded"] = jax.tree_util.tree_structure((x, y))
+            return {"sum": x + y, "products": [x * y]}
+
+        return run
+
+    args = (np.arange(3.0), np.float64(2.0))
+    out, trees = _exported.call_stored("test", "a config", args, program)
+    assert isinstance(out["sum"], np.ndarray) and np.array_equal(out["sum"], [2.0, 3.0, 4.0])
+    assert np.array_equal(out["products"][0], [0.0, 2.0, 4.0])
+    assert trees["recorded"] == jax.tree_util.tree_structure(args)
+    entries = list(folder.glob("*.jaxexport"))
+    assert len(entries) == 1 and len(exports) == 1
+    monkeypatch.setattr(_exported, "_LOADED", {})  # as a new process: read from disk
+    again, trees = _exported.call_stored("test", "a config", args, program)
+    assert len(exports) == 1 and np.array_equal(again["sum"], out["sum"])
+    assert trees["recorded"] == jax.tree_util.tree_structure(args)
+    _exported.call_stored("test", "a config", (np.arange(4.0), np.float64(2.0)), program)
+    _exported.call_stored("test", "another config", args, program)
+    assert len(exports) == 3 and len(list(folder.glob("*.jaxexport"))) == 3
+    entries[0].write_bytes(b"not an exported program")
+    monkeypatch.setattr(_exported, "_LOADED", {})
+    again, _ = _exported.call_stored("test", "a config", args, program)
+    assert len(exports) == 4 and np.array_equal(again["sum"], out["sum"])
+
+
+@pytest.mark.slow  # two programs of the pair compiled (9-12 s on 2 cores); the store's mechanics are tested above
 def test_a_stored_solve_is_the_traced_one(store, monkeypatch):
     """Tsit5 (the smallest program: the default solver's explicit stage is the slow test's)."""
     folder, exports = store

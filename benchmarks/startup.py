@@ -1,5 +1,6 @@
 """A new user's first answers: each command in a new process, cold (empty compilation cache) and
-warm (the cache the cold run left), split into import, tracing, XLA compilation (or loading from
+warm (the cache the cold run left: JAX's compiled programs and, in its ``programs/``, the
+command line's exported traced solves, ``powerbalance._analysis._exported``), split into import, tracing, XLA compilation (or loading from
 the cache) and the rest (running, printing), against the trivial jitted JAX program and
 ``import jax`` measured in the same run.
 

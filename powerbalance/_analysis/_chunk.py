@@ -146,7 +146,7 @@ def _served(values, widths, ts, rtol, atol, config: Config) -> dict[str, np.ndar
             from solvers.auto import needs_implicit
 
             v, w, t, r, a = jax.tree_util.tree_unflatten(in_tree, leaves)
-            out, carry = jax.vmap(lambda vv, tt: _lane(vv, w, tt, r, a, config))(v, t)
+            out, carry = solve_chunk(v, w, t, r, a, config=config)
             stiff = needs_implicit(carry) if config.stage == "explicit" else jnp.zeros(t.shape[0], bool)
             return {"out": out, "stiff": stiff}
 

@@ -106,10 +106,12 @@ def _node_types(tree) -> list[type]:
     return [data[0]] + [t for child in tree.children() for t in _node_types(child)]
 
 
-def _storable(in_tree) -> bool:
-    """Whether every module of the inputs is one of the package's own: a user's subclass (of
-    ``pb.Spectrum``, say) is code the source digest does not cover, so its solves are traced."""
-    return all(t in (tuple, list, dict, type(None)) or t.__module__.startswith(_OWN) for t in _node_types(in_tree))
+def _storable(in_tree, types: list[type] | None = None) -> bool:
+    """Whether every module of the inputs (``types``: their node types, if already walked) is one
+    of the package's own: a user's subclass (of ``pb.Spectrum``, say) is code the source digest
+    does not cover, so its solves are traced."""
+    types = _node_types(in_tree) if types is None else types
+    return all(t in (tuple, list, dict, type(None)) or t.__module__.startswith(_OWN) for t in types)
 
 
 @functools.cache
@@ -127,13 +129,13 @@ def _versions() -> str:
     return " ".join(found)
 
 
-def _key(tag: str, config, in_tree, leaves) -> str:
+def _key(tag: str, config, in_tree, types: list[type], leaves) -> str:
     import equinox._errors as errors
 
     parts = [
         _versions(), jax.default_backend(), str(jax.config.jax_enable_x64), str(jax.config.jax_default_matmul_precision),
         source_digest(), str(getattr(errors, "EQX_ON_ERROR", "")), tag, repr(config), str(in_tree),
-        " ".join(f"{t.__module__}.{t.__qualname__}" for t in _node_types(in_tree)),
+        " ".join(f"{t.__module__}.{t.__qualname__}" for t in types),
         repr([(np.shape(x), str(_dtype(x))) for x in leaves]),
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
@@ -200,9 +202,7 @@ def _load(path: str):
         with open(path, "rb") as f:
             entry = _Unpickler(f).load()
         return export.deserialize(bytearray(entry["program"])), entry["trees"]
-    except FileNotFoundError:
-        return None
-    except Exception:  # a truncated or foreign entry, or one naming a class that has moved
+    except Exception:  # missing, truncated or foreign, or naming a class that has moved
         return None
 
 
@@ -257,9 +257,10 @@ def call_stored(tag: str, config, args, program):
     if folder is None or _host_checks():
         return None
     leaves, in_tree = jax.tree_util.tree_flatten(args)
-    if not _storable(in_tree):
+    types = _node_types(in_tree)
+    if not _storable(in_tree, types):
         return None
-    key = _key(tag, config, in_tree, leaves)
+    key = _key(tag, config, in_tree, types, leaves)
     if key in _UNEXPORTABLE:
         return None
     path = os.path.join(folder, key + ".jaxexport")

@@ -42,13 +42,13 @@ def _wall(gap: float, contact_loss_factor: float = 0.0, contact_stiffness: float
 
 
 @functools.lru_cache(maxsize=None)
-def _steady(gap: float, contact_loss_factor: float = 0.0, contact_stiffness: float = 1e5):
+def _steady(gap: float, contact_loss_factor: float = 0.0, contact_stiffness: float = 1e5, closure: str = "truncated"):
     import warnings
 
     scene = _wall(gap, contact_loss_factor, contact_stiffness)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pb.ValidityWarning)
-        return scene, pb.steady_state(scene)
+        return scene, pb.steady_state(scene, model=pb.MomentModel(closure=closure))
 
 
 def _free_variances(scene: pb.Scene) -> tuple[float, float]:
@@ -130,21 +130,27 @@ def _gibbs_collision_power(scene: pb.Scene) -> float:
     return (D / 2) * gamma / (2 * ZETA * OMEGA + gamma)
 
 
-def test_a_stiff_lightly_damped_contact_is_the_impulsive_limit():
+@pytest.mark.parametrize("closure", ["truncated", "soft"])
+def test_a_stiff_lightly_damped_contact_is_the_impulsive_limit(closure):
     """E6 in its rigid limit (k_c = 100k, η_c = 0.05, zero gap): the model's collision power is
-    within 5 % of the Gibbs result (measured 1.027×)."""
-    scene, steady = _steady(ZERO_GAP, 0.05, 100 * OMEGA**2)
+    within 5 % of the Gibbs result (measured 1.027× with the cut Gaussian, 0.962× with the soft
+    barrier, κ = 100)."""
+    scene, steady = _steady(ZERO_GAP, 0.05, 100 * OMEGA**2, closure)
     assert float(steady.collision_power[0]) == pytest.approx(_gibbs_collision_power(scene), rel=5e-2)
 
 
-@pytest.mark.xfail(strict=True, reason="impulsive impacts: 1.98x the Gibbs collision power at k_c = k, zero gap; "
-                                       "2.07x at a gap of 0.63 sigma (measured)")
+@pytest.mark.xfail(strict=True, reason="impulsive impacts: at k_c = k the cut Gaussian gives 1.98x the Gibbs collision "
+                                       "power at zero gap, 2.07x at a gap of 0.63 sigma; the soft barrier's density "
+                                       "1.16x and 1.43x (measured)")
+@pytest.mark.parametrize("closure", ["truncated", "soft"])
 @pytest.mark.parametrize("gap", [ZERO_GAP, 0.02])
-def test_a_soft_contact_dissipates_by_its_time_in_contact(gap):
+def test_a_soft_contact_dissipates_by_its_time_in_contact(gap, closure):
     """E6 for a soft contact (k_c = k, η_c = 0.05): the collision power is the dashpot's
     time-fraction in contact times the velocity variance; an impulsive model knows only a
-    restitution, and is twice too high."""
-    scene, steady = _steady(gap, 0.05, OMEGA**2)
+    restitution, and is too high: twice with the cut Gaussian, less with the Gibbs density of the
+    soft contact behind the rate (``closure="soft"``), whose impacts still lose the restitution's
+    1 − ε² each."""
+    scene, steady = _steady(gap, 0.05, OMEGA**2, closure)
     assert float(steady.collision_power[0]) == pytest.approx(_gibbs_collision_power(scene), rel=0.1)
 
 

@@ -158,7 +158,11 @@ class MomentModel(AbstractModel):
     impacts at Rice's rate (``docs/model.md`` § 11). ``bandwidth``: the neighbour blocks kept
     (``None``: all, the full covariance). ``closure``: the distribution of each pair's relative
     displacement behind the impact rate, ``"truncated"`` (default: a Gaussian cut at the gap, the
-    invariant measure of an elastic impact oscillator) or ``"gaussian"`` (uncut); the validation
+    invariant measure of an elastic impact oscillator), ``"soft"`` (the Gibbs density of the pair's
+    own springs and its contact spring, exact for an undamped contact of any stiffness, the cut
+    Gaussian in the rigid limit: counts the direct contacts from their own moments within
+    0.79–1.23 where the cut Gaussian counts 1.20–2.82, but as a model it is closer on the held-out
+    rows and further on the validation set, § 11.3) or ``"gaussian"`` (uncut); the validation
     benchmark measured the typical per-pair factor 1.40 against 1.72 (``docs/model.md`` § 11.5).
     ``input``: how the base motion drives the moments (``docs/model.md`` § 11.7):
     ``"equivalent"`` (the constant input term that makes the contact-free stationary covariance

@@ -10,7 +10,8 @@ stationary covariance of the contact-free row, C_lin (the frequency integral of 
 input through each oscillator's receptance), its fixed point. An impact of pair r is an
 instantaneous, momentum-conserving velocity jump of restitution ε; impacts arrive at Rice's
 rate of up-crossings of the gap by the relative displacement xᵣ = uᵣ − uᵣ₊₁, its density at
-the gap that of a Gaussian cut at the gap (``closure="truncated"``) or uncut (``"gaussian"``),
+the gap that of a Gaussian cut at the gap (``closure="truncated"``), of the Gibbs density of a
+contact of finite stiffness (``"soft"``) or of the uncut Gaussian (``"gaussian"``),
 the crossing speed conditionally Gaussian. Every relation, choice and its evidence:
 ``docs/model.md`` § 11.
 
@@ -37,6 +38,7 @@ from .._direct._ground_motion import arrival_delays
 from .._excitation import _stationary
 from .._excitation._envelopes import Stationary
 from .._scene import Scene
+from . import _soft_barrier
 
 __all__ = ["MomentState", "MomentBalance", "stationary_covariance", "QUADRATURE"]
 
@@ -203,7 +205,9 @@ class MomentBalance(eqx.Module):
     ``bandwidth``: the blocks Mᵣₛ kept, |r − s| ≤ b (``None``: all, b = n − 1, the full
     covariance; a band keeps the cost linear in n, its error measured in
     ``benchmarks/moments.py``). ``closure``: ``"truncated"`` (the relative displacement a Gaussian
-    cut at the gap, :func:`truncated_density`) or ``"gaussian"``. The restitution is that of a
+    cut at the gap, :func:`truncated_density`), ``"soft"`` (the Gibbs density of the pair's spring
+    and its contact spring, :mod:`._soft_barrier`, whose rigid limit is the cut Gaussian) or
+    ``"gaussian"``. The restitution is that of a
     free two-mass impact on the Kelvin–Voigt contact (:func:`kelvin_voigt_restitution`).
     """
 
@@ -349,7 +353,9 @@ class MomentBalance(eqx.Module):
         mu_c = mean[:, 1] + sxv / sxx * level  # E[ẋ | x = Δ]
         var_c = jnp.maximum(svv - sxv * sxv / sxx, _CONDITIONAL_FLOOR * svv)  # Var[ẋ | x = Δ]
         sd_c = jnp.sqrt(var_c)
-        if self.closure == "truncated":
+        if self.closure == "soft":
+            density = jax.vmap(_soft_barrier.gap_density)(level, sxx, self.barrier_stiffness())
+        elif self.closure == "truncated":
             density = truncated_density(level, sxx)
         else:
             density = jnp.exp(-0.5 * level * level / sxx) / jnp.sqrt(2 * jnp.pi * sxx)  # p_x(Δ)
@@ -390,6 +396,19 @@ class MomentBalance(eqx.Module):
         y = j1[None, :, None] * mu_s + jnp.einsum("jrab,rb->jra", g, weight)
         y = jnp.where(inside[..., None], y, 0.0)
         return {"rate": rate, "j1": j1, "j2": j2, "loss": loss, "y": y, "impact": density * 0.5 * m_i * i3, "weight": weight}
+
+    def barrier_stiffness(self) -> Float[Array, " n-1"]:
+        """κ = k_c/(m_i ω_x²) of each pair, ω_x² = ⟨ẋ²⟩/⟨x²⟩ of the contact-free pair (C_lin): the
+        contact's stiffness over the pair's own, the ratio of the two potentials of the Gibbs
+        density that ``closure="soft"`` takes (:mod:`._soft_barrier`), held in ``KAPPA_RANGE``."""
+        s, b = self.scene, self.bandwidth
+        d0 = self.stationary[b]
+        rel = d0[:-1] + d0[1:]
+        if b >= 1:  # without the neighbour blocks the pair's two oscillators are taken independent
+            d1 = self.stationary[b + 1, :-1]
+            rel = rel - d1 - jnp.swapaxes(d1, -1, -2)
+        kappa = s.contact_stiffness * rel[:, 0, 0] / (pair.interaction_mass(s.mass) * rel[:, 1, 1])
+        return jnp.clip(kappa, *_soft_barrier.KAPPA_RANGE)
 
     def _restoring_correction(self, g, cov, mean, level, mu, mu_c, sd_c, eps0):
         """∫₀^∞ Δε V² φ, ∫ Δε V³ φ and ∫ Δε² V³ φ (φ = N(V; μ_c, s_c²)) for the restoring impact law
@@ -634,7 +653,7 @@ class MomentBalance(eqx.Module):
         return None
 
 
-CLOSURES = ("gaussian", "truncated")
+CLOSURES = ("gaussian", "truncated", "soft")
 IMPACTS = ("free", "restoring")
 _SPEED_NODES = 32  # Gauss–Legendre nodes over the crossing speed for the restoring law
 

@@ -13,8 +13,13 @@ velocity's σ_δ̇, the kinetic energy of the relative motion at onset (½m_iV²
 collision work per contact and its fraction of the onset energy, and the collision power; per
 oscillator σ_u. Also, for the direct runs: Rice's rate from their own Gaussian moments (what a
 Gaussian closure of the right moments would give), the density of δ just below the gap against
-the Gaussian's, the rate the model's closure (the Gaussian cut at the gap) gives with their own moments, the excess kurtosis of δ, and the fraction of contacts that follow the last one
-before δ has gone 0.3σ_δ back out (re-contacts, "chatter").
+the Gaussian's, the rate the model's closures give with their own moments (the Gaussian cut at the
+gap, the default; the soft-barrier Gibbs density of ``closure="soft"``, and its density at the
+gap), the excess kurtosis of δ, and the fraction of contacts that follow the last one before δ has
+gone 0.3σ_δ back out (re-contacts, "chatter").
+
+``--closures-only`` recomputes the closures' columns from the direct moments stored in the JSON
+(no direct run): what a new closure is checked with first.
 
 The scene ``reference_pair`` is the reference row's first two oscillators alone (a pair with no
 other neighbour), to tell the impact closure's error from the row's.
@@ -107,6 +112,21 @@ def direct_statistics(scene: pb.Scene, realizations: int) -> dict:
     return out
 
 
+def closure_rates(scene: pb.Scene, direct: dict) -> None:
+    """Adds to each pair of ``direct`` the soft-barrier closure's rate and density at the gap from
+    the direct runs' own moments (σ_δ, mean δ, σ_δ̇), κ of the scene (``barrier_stiffness``)."""
+    from powerbalance._models._soft_barrier import gap_density
+
+    kappa = np.asarray(pb.MomentModel(closure="soft").bind(scene).barrier_stiffness())
+    for r, dp in enumerate(direct["pairs"]):
+        s_d, m_d, s_v = dp["sd_delta"], dp["mean_delta"], dp["sd_delta_dot"]
+        soft = float(gap_density(jnp.asarray(-m_d), jnp.asarray(s_d**2), jnp.asarray(kappa[r])))
+        gauss = math.exp(-0.5 * (m_d / s_d) ** 2) / (math.sqrt(2 * math.pi) * s_d)
+        dp["kappa"] = float(kappa[r])
+        dp["rate_soft_own_moments"] = soft * s_v / math.sqrt(2 * math.pi)
+        dp["soft_density_over_gaussian"] = soft / gauss
+
+
 def model_statistics(scene: pb.Scene, impact: str) -> dict:
     spec = pb.MomentModel(impact=impact)
     st = pb.steady_state(scene, model=spec)
@@ -143,8 +163,8 @@ def _table(rows: list[dict]) -> str:
              "Per pair: model/direct ratios (free impact law, the default; restoring law in brackets), and the neighbours'",
              "displacement correlation ρ = Corr(u_r, u_r+1), direct / free / restoring. Direct statistics over the second",
              "half of 60 s runs, saved at every step.", "",
-             "| scene | pair | contacts | " + " | ".join(RATIOS) + " | ρ direct / free / restoring | direct: Rice rate (own moments) / rate | cut-Gaussian rate (own moments) / rate | density at gap / Gaussian's | excess kurtosis | re-contacts |",
-             "| --- | --- | --- | " + " | ".join("---" for _ in RATIOS) + " | --- | --- | --- | --- | --- | --- |"]
+             "| scene | pair | contacts | " + " | ".join(RATIOS) + " | ρ direct / free / restoring | direct: Rice rate (own moments) / rate | cut-Gaussian rate (own moments) / rate | κ, soft-barrier rate (own moments) / rate | density at gap / Gaussian's: direct, soft barrier | excess kurtosis | re-contacts |",
+             "| --- | --- | --- | " + " | ".join("---" for _ in RATIOS) + " | --- | --- | --- | --- | --- | --- | --- |"]
     for row in rows:
         d, f, rs = row["direct"], row["free"], row["restoring"]
         for r, dp in enumerate(d["pairs"]):
@@ -152,7 +172,8 @@ def _table(rows: list[dict]) -> str:
             ratios = " | ".join(f"{fp[k] / dp[k]:.2f} ({rp[k] / dp[k]:.2f})" for k in RATIOS)
             lines.append(f"| {row['scene']} | {r + 1}–{r + 2} | {dp['contacts']} | {ratios} | {dp['correlation']:.3f} / "
                          f"{fp['correlation']:.3f} / {rp['correlation']:.3f} | {dp['rate_rice_own_moments'] / dp['rate']:.2f} | "
-                         f"{dp['rate_truncated_own_moments'] / dp['rate']:.2f} | {dp['density_at_gap_over_gaussian']:.2f} | {dp['excess_kurtosis']:.2f} | {dp['recontact_fraction']:.3f} |")
+                         f"{dp['rate_truncated_own_moments'] / dp['rate']:.2f} | {dp['kappa']:.3g}, {dp['rate_soft_own_moments'] / dp['rate']:.2f} | "
+                         f"{dp['density_at_gap_over_gaussian']:.2f}, {dp['soft_density_over_gaussian']:.2f} | {dp['excess_kurtosis']:.2f} | {dp['recontact_fraction']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -160,13 +181,23 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--realizations", type=int, default=200)
     parser.add_argument("--scenes", nargs="+", default=["reference", "reference_pair", "narrow_gap", "low_contact_damping", "soft_contact"])
+    parser.add_argument("--closures-only", action="store_true", help="recompute the closures' columns from the stored JSON")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
+    if args.closures_only:
+        stored = json.loads((RESULTS / "contact_statistics.json").read_text())
+        for row in stored["rows"]:
+            closure_rates(scene_named(row["scene"]), row["direct"])
+        (RESULTS / "contact_statistics.json").write_text(json.dumps(stored, indent=1))
+        (RESULTS / "contact_statistics.md").write_text(_table(stored["rows"]))
+        print(_table(stored["rows"]))
+        return
     rows = []
     for name in args.scenes:
         scene = scene_named(name)
         tic = time.perf_counter()
         row = {"scene": name, "realizations": args.realizations, "direct": direct_statistics(scene, args.realizations)}
+        closure_rates(scene, row["direct"])
         for impact in ("free", "restoring"):
             row[impact] = model_statistics(scene, impact)
         row["wall_s"] = time.perf_counter() - tic

@@ -1,11 +1,14 @@
 """The second-moment model's two inputs (and its two impact laws) against the direct ensembles.
 
     python -m benchmarks.inputs [--only validation heldout earthquake fuzz cost] [--realizations 1000]
+                                [--variants equivalent spectral restoring soft]
 
 Variants: ``MomentModel(input="equivalent")`` (the constant input term of ``docs/model.md``
-§ 11.2), ``input="spectral"`` (the cross-moments of § 11.7) and ``impact="restoring"`` (the
+§ 11.2), ``input="spectral"`` (the cross-moments of § 11.7), ``impact="restoring"`` (the
 equivalent input with the loss per impact of a pair pulled out of its contact by its own springs,
-§ 11.3).
+§ 11.3) and ``closure="soft"`` (the equivalent input with the Gibbs density of a contact of finite
+stiffness behind the impact rate, § 11.3). ``--variants`` runs some of them and merges their
+figures into the stored ones.
 
 1. ``validation`` and ``heldout``: collision work per pair at 60 s on the 28 scenes of the stored
    direct ensembles (``benchmarks/direct_ensembles.py``), and apart on the 16 held-out rows
@@ -51,6 +54,7 @@ VARIANTS = {
     "equivalent": dict(input="equivalent"),
     "spectral": dict(input="spectral"),
     "restoring": dict(input="equivalent", impact="restoring"),
+    "soft": dict(input="equivalent", closure="soft"),
 }
 
 
@@ -64,7 +68,7 @@ def _factor(pairs: list[tuple[float, float]]) -> float:
     return math.exp(float(np.mean([abs(math.log(a / b)) for a, b in pairs])))
 
 
-def validation(which: str = "validation") -> dict:
+def validation(which: str = "validation", names=tuple(VARIANTS)) -> dict:
     """The typical factors on the stored ensembles: the 28 validation scenes, or the held-out rows."""
     scenes = []
     chosen = direct_ensembles.scenes(24) if which == "validation" else direct_ensembles.heldout(16)
@@ -74,13 +78,13 @@ def validation(which: str = "validation") -> dict:
         mean = w.mean(0)
         ci = 1.96 * w.std(0, ddof=1) / math.sqrt(w.shape[0])
         row = {"scene": key, "direct": mean.tolist(), "resolved": (ci < 0.2 * mean).tolist()}
-        for name, options in VARIANTS.items():
-            r = _solve(scene, float(d["t1"]), options)
+        for name in names:
+            r = _solve(scene, float(d["t1"]), VARIANTS[name])
             row[name] = np.asarray(r.collision_work[-1]).tolist()
         scenes.append(row)
-        print(key, {n: np.round(np.array(row[n]) / mean, 3).tolist() for n in VARIANTS}, flush=True)
+        print(key, {n: np.round(np.array(row[n]) / mean, 3).tolist() for n in names}, flush=True)
     summary = {}
-    for name in VARIANTS:
+    for name in names:
         pairs = [(a, b) for row in scenes for a, b, ok in zip(row[name], row["direct"], row["resolved"]) if ok and a > 0]
         totals = [sum(row[name]) / sum(row["direct"]) for row in scenes]
         summary[name] = {
@@ -92,7 +96,7 @@ def validation(which: str = "validation") -> dict:
     return {"summary": summary, "scenes": scenes}
 
 
-def earthquake(realizations: int) -> dict:
+def earthquake(realizations: int, names=tuple(VARIANTS)) -> dict:
     from .equal_accuracy import groups
 
     out = {}
@@ -100,11 +104,11 @@ def earthquake(realizations: int) -> dict:
         w = case["works"]
         mean = w.mean(0)
         row = {"direct": mean.tolist(), "ci95": (1.96 * w.std(0, ddof=1) / math.sqrt(w.shape[0])).tolist(), "t1": case["t1"]}
-        for name, options in VARIANTS.items():
-            r = _solve(case["scene"], case["t1"], options)
+        for name in names:
+            r = _solve(case["scene"], case["t1"], VARIANTS[name])
             row[name] = (np.asarray(r.collision_work[-1]) / mean).tolist()
         out[case["name"]] = row
-        print(case["name"], {n: np.round(row[n], 3).tolist() for n in VARIANTS}, flush=True)
+        print(case["name"], {n: np.round(row[n], 3).tolist() for n in names}, flush=True)
     return out
 
 
@@ -158,17 +162,40 @@ def cost(repeats: int = 3) -> dict:
     return out
 
 
+def _merge(old: dict | None, new: dict, part: str) -> dict:
+    """``new`` (some variants) laid over ``old`` (the stored part): per variant in the summary, per
+    scene in the rows (matched by name)."""
+    if not old:
+        return new
+    if part in ("validation", "heldout"):
+        rows = {r["scene"]: r for r in old["scenes"]}
+        for r in new["scenes"]:
+            rows.setdefault(r["scene"], {}).update(r)
+        return {"summary": {**old["summary"], **new["summary"]}, "scenes": list(rows.values())}
+    if part == "earthquake":
+        # the variants are stored as ratios to the direct mean: merge only over the same ensemble
+        for k, v in new.items():
+            if k in old and not np.allclose(old[k]["direct"], v["direct"], rtol=1e-9, atol=0):
+                raise ValueError(f"earthquake {k!r}: the direct ensemble differs from the stored one (another "
+                                 "--realizations?): run every variant, not --variants")
+        return {k: {**old.get(k, {}), **v} for k, v in new.items()}
+    return new
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", nargs="*", default=["validation", "heldout", "earthquake", "fuzz", "cost"])
     parser.add_argument("--realizations", type=int, default=1000)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     args = parser.parse_args()
+    names = tuple(args.variants)
     path = RESULTS / "moments_inputs.json"
     result = json.loads(path.read_text()) if path.exists() else {}
     result["machine"] = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, jax {jax.__version__}"
     for part in args.only:
-        result[part] = {"validation": validation, "fuzz": fuzz, "cost": cost, "heldout": lambda: validation("heldout"),
-                        "earthquake": lambda: earthquake(args.realizations)}[part]()
+        new = {"validation": lambda: validation("validation", names), "fuzz": fuzz, "cost": cost,
+               "heldout": lambda: validation("heldout", names), "earthquake": lambda: earthquake(args.realizations, names)}[part]()
+        result[part] = _merge(result.get(part), new, part) if names != tuple(VARIANTS) else new
         path.write_text(json.dumps(result, indent=1))
 
 

@@ -404,6 +404,7 @@ def test_modulated_validation_keeps_histories_and_plots(modulated, tmp_path):
         pb.validate(PAIR, 5.0, direct=v.direct)
 
 
+@pytest.mark.slow  # 14.3 s, a direct ensemble of its own (the default run measured 5:33-5:43 in .ci/run with it)
 def test_direct_mean_input_under_kanai_tajimi():
     """The direct ensemble's mean input power W_in(t1)/t1 out of contact against the exact
     stationary integral: within its own 95 % interval plus 2 % (the input power reaches its

@@ -24,8 +24,9 @@ def solved(name):
 SLOW_CASES = ("n = 500", "random 0", "unequal pair k = [60, 25]",  # each pays a compile of its own (14 s and more on 2 cores)
               "horizon 1e4 s",  # a long solve, 27.7 s of the default run (5:38 with the damage tests, over its 5 minutes)
               "gap never closes",  # 24.8 s likewise; its closed forms stay in the default run
-              "contact stiffness 1e6 N/m")  # 16.4 s (a stiff compile of its own): the default run's stiff
+              "contact stiffness 1e6 N/m",  # 16.4 s (a stiff compile of its own): the default run's stiff
               # solves are test_auto's "random 1" switch and its fail-fast explicit solve
+              "|mu| = 0.3")  # 19.1 s (the default run measured 5:33-5:43 in .ci/run with it)
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n for n in CASES])

@@ -56,6 +56,7 @@ def test_5_1_threshold_of_collision_1():
     assert round(s0, 3) == 0.029 and abs(s0 - 0.028) < 0.0015  # 0.0292 J printed as 0.028 J
 
 
+@pytest.mark.slow  # 14.5 s, a scheme compile of its own (the default run measured 5:33-5:43 in .ci/run with it)
 @pytest.mark.xfail(strict=True, reason="measured: the printed scheme (K=1) takes 34 steps in 12 s, so 20 steps "
                    "cover 7.1 s, not about 12 s: contact shortens the half cycle to 0.31-0.36 s")
 def test_5_1_twenty_steps_cover_about_12_s():

@@ -178,6 +178,17 @@ def flip(m: Float[Array, "d n 2 2"], b: int) -> Float[Array, "d n 2 2"]:
     return jnp.stack([jnp.swapaxes(shift(m[b - k], k), -1, -2) for k in range(-b, b + 1)])
 
 
+def relative_block(m: Float[Array, "... d n 2 2"], b: int) -> Float[Array, "... n-1 2 2"]:
+    """The raw second moment of each pair's relative motion (xᵣ, ẋᵣ), xᵣ = uᵣ − uᵣ₊₁, from the band
+    storage: Mᵣᵣ + Mᵣ₊₁ᵣ₊₁ − Mᵣᵣ₊₁ − Mᵣᵣ₊₁ᵀ (the neighbour blocks taken zero without a band, b = 0)."""
+    d0 = m[..., b, :, :, :]
+    rel = d0[..., :-1, :, :] + d0[..., 1:, :, :]
+    if b >= 1:
+        d1 = m[..., b + 1, :-1, :, :]
+        rel = rel - d1 - jnp.swapaxes(d1, -1, -2)
+    return rel
+
+
 @functools.lru_cache(maxsize=64)
 def _pair_index(n: int, b: int) -> tuple[np.ndarray, ...]:
     """Gather indices into the band of C for G[j, p] = Cov(z_{p+j}, z_p − z_{p+1}), j = −b … b + 1:
@@ -314,8 +325,7 @@ class MomentBalance(eqx.Module):
         b = self.bandwidth
         if b < 1:
             raise ValueError("relative_moments: needs bandwidth >= 1")
-        d0, d1 = y.second_moment[..., b, :, :, :], y.second_moment[..., b + 1, :-1, :, :]
-        rel = d0[..., :-1, :, :] + d0[..., 1:, :, :] - d1 - jnp.swapaxes(d1, -1, -2)
+        rel = relative_block(y.second_moment, b)
         return rel[..., 0, 0], rel[..., 1, 1]
 
     def difference_energy(self, y: MomentState) -> Float[Array, "... n-1"]:
@@ -400,15 +410,11 @@ class MomentBalance(eqx.Module):
     def barrier_stiffness(self) -> Float[Array, " n-1"]:
         """κ = k_c/(m_i ω_x²) of each pair, ω_x² = ⟨ẋ²⟩/⟨x²⟩ of the contact-free pair (C_lin): the
         contact's stiffness over the pair's own, the ratio of the two potentials of the Gibbs
-        density that ``closure="soft"`` takes (:mod:`._soft_barrier`), held in ``KAPPA_RANGE``."""
-        s, b = self.scene, self.bandwidth
-        d0 = self.stationary[b]
-        rel = d0[:-1] + d0[1:]
-        if b >= 1:  # without the neighbour blocks the pair's two oscillators are taken independent
-            d1 = self.stationary[b + 1, :-1]
-            rel = rel - d1 - jnp.swapaxes(d1, -1, -2)
-        kappa = s.contact_stiffness * rel[:, 0, 0] / (pair.interaction_mass(s.mass) * rel[:, 1, 1])
-        return jnp.clip(kappa, *_soft_barrier.KAPPA_RANGE)
+        density that ``closure="soft"`` takes (:mod:`._soft_barrier`, which holds it in its
+        ``KAPPA_RANGE``)."""
+        s = self.scene
+        rel = relative_block(self.stationary, self.bandwidth)
+        return s.contact_stiffness * rel[:, 0, 0] / (pair.interaction_mass(s.mass) * rel[:, 1, 1])
 
     def _restoring_correction(self, g, cov, mean, level, mu, mu_c, sd_c, eps0):
         """∫₀^∞ Δε V² φ, ∫ Δε V³ φ and ∫ Δε² V³ φ (φ = N(V; μ_c, s_c²)) for the restoring impact law

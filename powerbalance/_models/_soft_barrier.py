@@ -71,8 +71,8 @@ def standard_moments(a: Array, kappa: Array) -> dict[str, Array]:
     """The soft-barrier density in standard units, p(t) ∝ φ(t) exp(−κ(t − a)₊²/2). On the closed
     side t = a + σ₂d₂ (σ₂ = 1/√(1 + κ), d₂ = w − aσ₂, w > aσ₂: completing the square, the closed
     side is N(κa/(1 + κ), σ₂²) times e^{−κa²σ₂²/2}); on the open side t = a − d₁ (d₁ = w + a,
-    w > −a). Returns the closed side's mass ``p2``, E[t − a], E[(t − a)²], σ₂, E[d₂], E[d₂²] and the
-    log-normaliser ``log_mass`` (log of the total weight of φ(t)e^{−κ(t − a)₊²/2}, plus a²/2)."""
+    w > −a). Returns E[t − a] (``mean``), E[(t − a)²] (``square``) and the log-normaliser
+    ``log_mass`` (log of the total weight of φ(t)e^{−κ(t − a)₊²/2}, plus a²/2)."""
     s2 = 1.0 / jnp.sqrt(1.0 + kappa)
     b2 = a * s2
     _, m11, m12 = truncated_tail(-a)
@@ -82,8 +82,7 @@ def standard_moments(a: Array, kappa: Array) -> dict[str, Array]:
     log2 = log2 + jnp.log(s2) + 0.5 * b2 * b2
     total = jnp.logaddexp(log1, log2)
     p1, p2 = jnp.exp(log1 - total), jnp.exp(log2 - total)
-    return {"p2": p2, "mean": -p1 * m11 + p2 * s2 * m21, "square": p1 * m12 + p2 * s2 * s2 * m22,
-            "sigma2": s2, "tail1": m21, "tail2": m22, "log_mass": total}
+    return {"mean": -p1 * m11 + p2 * s2 * m21, "square": p1 * m12 + p2 * s2 * s2 * m22, "log_mass": total}
 
 
 def _scaled_log_ndtr(a: Array) -> Array:

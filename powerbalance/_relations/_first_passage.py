@@ -1,0 +1,120 @@
+"""First passage of a Gaussian displacement over a barrier by the integral equation of the
+first-passage density (Madsen & Krenk 1984; ``docs/model.md`` § 13.2): the rate of up-crossings
+at t is the density of the first one at t plus that of every later one after a first at s < t,
+
+    ν⁺(t) = f(t) + ∫₀ᵗ f(s) ν⁺(t | s) ds,
+
+exact with ν⁺(t | s) the rate at t given the *first* up-crossing at s, and closed by taking it as
+the rate given *an* up-crossing at s, ν⁺(t | s) = ν₂(s, t)/ν⁺(s), where ν₂ is Rice's joint rate
+of up-crossings at s and at t,
+
+    ν₂(s, t) = p_{x(s), x(t)}(b, b) · E[ẋ(s)⁺ ẋ(t)⁺ | x(s) = x(t) = b],
+
+a four-variate Gaussian expectation of the motion's two-time covariances. The memory this
+carries (a crossing just made makes the next one unlikely for part of a cycle and likely a
+period later; a beating motion's crossings come in clumps a beat apart) is what the hazard
+rules approximate with one number. The equation is solved on an even grid by forward
+substitution (a unit lower-triangular system)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import ndtr
+from jaxtyping import Array, Float
+
+__all__ = ["positive_part_product", "joint_upcrossing_rate", "first_passage_integral"]
+
+_INV_SQRT_2PI = 0.3989422804014327
+# Gauss–Legendre nodes of each of the two panels of E[X⁺Y⁺]'s integral (split where E[Y⁺ | X]
+# has its knee, or halved where the knee is outside). Measured against SciPy's adaptive
+# quadrature on 1000 random (m₁, s₁, m₂, s₂, ρ), the error in units of (|m₁| + s₁)(|m₂| + s₂):
+# median 3e-12, largest 8e-4 with 2 × 12 nodes (3e-5 with 2 × 16, 3e-6 with 2 × 24; one panel of
+# 24 left 9e-3), the largest where |ρ| → 1 and the value itself is small. What it moves: the
+# probabilities of six isolated pairs with 2 × 12 and 2 × 24 nodes agree to 1e-6 (2 × 8: 1.7e-4).
+_NODES, _WEIGHTS = (jnp.asarray(v) for v in np.polynomial.legendre.leggauss(12))
+# the standard deviations of X the integral spans on either side of its mean
+_SPAN = 8.0
+
+
+def _panel(lo, hi, f):
+    half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
+    return jnp.sum(_WEIGHTS * half[..., None] * f(mid[..., None] + half[..., None] * _NODES), -1)
+
+
+def positive_part_product(
+    m1: Float[Array, "..."], s1: Float[Array, "..."], m2: Float[Array, "..."], s2: Float[Array, "..."], rho: Float[Array, "..."]
+) -> Float[Array, "..."]:
+    """E[X⁺Y⁺] of a bivariate Gaussian (X, Y) with means m₁, m₂, standard deviations s₁, s₂ > 0
+    and correlation ρ: ∫ x⁺ E[Y⁺ | X = x] p(x) dx over X = m₁ + s₁u, the inner expectation in
+    closed form (c φ(μ/c) + μ Φ(μ/c), μ = m₂ + ρ s₂ u, c = s₂√(1 − ρ²)), the outer by
+    Gauss–Legendre quadrature on u ∈ [max(−m₁/s₁, −8), 8], in two panels split at μ = 0 (where
+    the inner expectation bends sharply as |ρ| → 1), or in halves where μ = 0 lies outside."""
+    c = jnp.maximum(s2 * jnp.sqrt(jnp.maximum(1.0 - rho * rho, 0.0)), 1e-300)[..., None]
+
+    def integrand(u):
+        mu = m2[..., None] + (rho * s2)[..., None] * u
+        inner = c * _INV_SQRT_2PI * jnp.exp(-0.5 * (mu / c) ** 2) + mu * ndtr(mu / c)
+        return (m1[..., None] + s1[..., None] * u) * _INV_SQRT_2PI * jnp.exp(-0.5 * u * u) * inner
+
+    lo = jnp.maximum(-m1 / s1, -_SPAN)
+    hi = jnp.maximum(lo, _SPAN)
+    slope = rho * s2
+    knee = -m2 / jnp.where(slope == 0, 1.0, slope)
+    knee = jnp.where(slope == 0, lo, jnp.clip(knee, lo, hi))
+    knee = jnp.where((knee <= lo) | (knee >= hi), 0.5 * (lo + hi), knee)  # no knee inside: two halves
+    return _panel(lo, knee, integrand) + _panel(knee, hi, integrand)
+
+
+def joint_upcrossing_rate(
+    level: Float[Array, ""], cxx: Float[Array, "T T"], cxv: Float[Array, "T T"], cvv: Float[Array, "T T"]
+) -> Float[Array, "T T"]:
+    """ν₂(tⱼ, tᵢ) (1/s²) at i > j (zero on and above the diagonal): the joint rate of
+    up-crossings of ``level`` at tⱼ and at tᵢ by a zero-mean Gaussian x with two-time covariances
+    ``cxx``[i, j] = E[x(tᵢ)x(tⱼ)], ``cxv``[i, j] = E[x(tᵢ)ẋ(tⱼ)], ``cvv``[i, j] = E[ẋ(tᵢ)ẋ(tⱼ)]
+    (module docstring), evaluated on the T(T − 1)/2 pairs below the diagonal. Pairs of times
+    where x is still at rest, or so close that x(tᵢ) and x(tⱼ) are one variable to 1e-12, count
+    zero (an up-crossing is not followed by another within a vanishing time)."""
+    count = cxx.shape[0]
+    i, j = np.tril_indices(count, -1)
+    var = jnp.diagonal(cxx)
+    a11, a22, a12 = var[j], var[i], cxx[i, j]  # E[x(tⱼ)²], E[x(tᵢ)²], E[x(tᵢ)x(tⱼ)]
+    det = a11 * a22 - a12 * a12
+    ok = (a11 > 0) & (a22 > 0) & (det > 1e-12 * a11 * a22)
+    det = jnp.where(ok, det, 1.0)
+    a11, a22, a12 = jnp.where(ok, a11, 1.0), jnp.where(ok, a22, 1.0), jnp.where(ok, a12, 0.0)
+    i11, i22, i12 = a22 / det, a11 / det, -a12 / det  # the inverse of [[a11, a12], [a12, a22]]
+    density = jnp.exp(-0.5 * level * level * (i11 + i22 + 2.0 * i12)) / (2.0 * jnp.pi * jnp.sqrt(det))
+    # Cov(velocities (ẋⱼ, ẋᵢ), displacements (xⱼ, xᵢ)): rows ẋ, columns x
+    own = jnp.diagonal(cxv)
+    b11, b12, b21, b22 = own[j], cxv[i, j], cxv[j, i], own[i]  # E[ẋⱼxⱼ], E[ẋⱼxᵢ], E[ẋᵢxⱼ], E[ẋᵢxᵢ]
+    k11, k12 = b11 * i11 + b12 * i12, b11 * i12 + b12 * i22
+    k21, k22 = b21 * i11 + b22 * i12, b21 * i12 + b22 * i22
+    m1, m2 = level * (k11 + k12), level * (k21 + k22)  # E[ẋⱼ | b, b], E[ẋᵢ | b, b]
+    vvar = jnp.diagonal(cvv)
+    c11 = vvar[j] - (k11 * b11 + k12 * b12)
+    c22 = vvar[i] - (k21 * b21 + k22 * b22)
+    c12 = cvv[i, j] - (k11 * b21 + k12 * b22)
+    s1 = jnp.sqrt(jnp.maximum(jnp.where(ok, c11, 1.0), 1e-300))
+    s2 = jnp.sqrt(jnp.maximum(jnp.where(ok, c22, 1.0), 1e-300))
+    rho = jnp.clip(jnp.where(ok, c12, 0.0) / (s1 * s2), -1.0, 1.0)
+    product = positive_part_product(jnp.where(ok, m1, 0.0), s1, jnp.where(ok, m2, 0.0), s2, rho)
+    return jnp.zeros(cxx.shape, cxx.dtype).at[i, j].set(jnp.where(ok, density * product, 0.0))
+
+
+def first_passage_integral(
+    level: Float[Array, ""], cxx: Float[Array, "T T"], cxv: Float[Array, "T T"], cvv: Float[Array, "T T"],
+    dt: float, rate: Float[Array, " T"],
+) -> Float[Array, " T"]:
+    """P(first up-crossing of ``level`` by tᵢ) on the even grid tᵢ = i·``dt`` from rest, from
+    the integral equation (module docstring) with the two-time covariances of
+    :func:`joint_upcrossing_rate` and Rice's single rate ``rate`` ν⁺(tᵢ) at the same level:
+    fᵢ + dt Σ_{j<i} ν₂(tⱼ, tᵢ)/ν⁺(tⱼ) fⱼ = ν⁺(tᵢ), then P = dt Σ_{j≤i} fⱼ, clipped to [0, 1]
+    (the closure can overshoot where the level is below about one standard deviation)."""
+    joint = joint_upcrossing_rate(level, cxx, cxv, cvv)
+    moving = rate > 1e-300
+    kernel = joint / jnp.where(moving, rate, 1.0)[None, :] * moving[None, :]
+    system = jnp.eye(rate.shape[0]) + dt * kernel
+    density = jax.scipy.linalg.solve_triangular(system, rate, lower=True, unit_diagonal=True)
+    return jnp.clip(dt * jnp.cumsum(density), 0.0, 1.0)

@@ -1,0 +1,124 @@
+"""The integral equation of the first-passage density (docs/model.md § 13.2): E[X⁺Y⁺] against
+SciPy's quadrature and its closed-form limits, the joint up-crossing rate against an explicit
+four-variate conditioning written apart, its limits (independence at long lags, a stationary
+motion's rate a function of the lag alone), and the first-passage probability's limits (zero
+where the motion is at rest, the Poisson law where crossings are rare and independent)."""
+
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.stats
+import jax
+import jax.numpy as jnp
+
+from powerbalance._relations import _first_passage
+from powerbalance._relations._crossing import upcrossing_rate
+
+# compiled once each (op by op, the T × T × nodes arrays cost seconds)
+positive_part_product = jax.jit(_first_passage.positive_part_product)
+joint_upcrossing_rate = jax.jit(_first_passage.joint_upcrossing_rate)
+first_passage_integral = jax.jit(_first_passage.first_passage_integral, static_argnames="dt")
+
+
+def _positive_part_product_quad(m1, s1, m2, s2, rho):
+    cov = [[s1 * s1, rho * s1 * s2], [rho * s1 * s2, s2 * s2]]
+    pdf = scipy.stats.multivariate_normal([m1, m2], cov).pdf
+    value, _ = scipy.integrate.dblquad(lambda y, x: x * y * pdf([x, y]), 0, m1 + 12 * s1, 0, m2 + 12 * s2,
+                                       epsabs=1e-13, epsrel=1e-11)
+    return value
+
+
+@pytest.mark.parametrize("m1, s1, m2, s2, rho", [
+    (0.0, 1.0, 0.0, 1.0, 0.0), (0.3, 0.7, -0.2, 1.4, 0.6), (-1.5, 0.5, 0.8, 0.9, -0.8), (2.0, 1.0, 1.0, 2.0, 0.95),
+    (-0.4, 1.2, -0.6, 0.8, -0.3),
+])
+def test_positive_part_product_is_the_double_integral(m1, s1, m2, s2, rho):
+    """Within the quadrature's measured accuracy (module constants: 2 × 12 nodes; these five
+    cases measured within 6e-6 of the scale (|m₁| + s₁)(|m₂| + s₂))."""
+    got = float(positive_part_product(*(jnp.asarray(v, float) for v in (m1, s1, m2, s2, rho))))
+    scale = (abs(m1) + s1) * (abs(m2) + s2)
+    assert abs(got - _positive_part_product_quad(m1, s1, m2, s2, rho)) < 1e-5 * scale
+
+
+def test_positive_part_product_limits():
+    """ρ = 0: E[X⁺]E[Y⁺] with E[X⁺] = sφ(m/s) + mΦ(m/s); ρ = 1 and X = Y: E[(X⁺)²] =
+    (m² + s²)Φ(m/s) + msφ(m/s)."""
+    m, s = 0.4, 0.9
+    first = s * scipy.stats.norm.pdf(m / s) + m * scipy.stats.norm.cdf(m / s)
+    got = float(positive_part_product(*(jnp.asarray(v, float) for v in (m, s, -m, 2 * s, 0.0))))
+    other = 2 * s * scipy.stats.norm.pdf(-m / (2 * s)) - m * scipy.stats.norm.cdf(-m / (2 * s))
+    assert abs(got - first * other) < 1e-10  # measured 2e-12
+    square = (m * m + s * s) * scipy.stats.norm.cdf(m / s) + m * s * scipy.stats.norm.pdf(m / s)
+    got = float(positive_part_product(*(jnp.asarray(v, float) for v in (m, s, m, s, 1.0))))
+    assert abs(got - square) < 1e-10
+
+
+def _oscillator_covariances(ts, omega=3.0, zeta=0.05):
+    """Two-time covariances of a stationary oscillator's displacement under white noise
+    (R(τ) = σ² e^{−ζω|τ|}(cos ω_d τ + ζω/ω_d sin ω_d|τ|), σ² = 1), and their derivatives."""
+    wd = omega * np.sqrt(1 - zeta * zeta)
+    a = zeta * omega
+    lag = ts[:, None] - ts[None, :]  # t_i − t_j
+    u = np.abs(lag)
+    e = np.exp(-a * u)
+    r = e * (np.cos(wd * u) + a / wd * np.sin(wd * u))
+    dr = -e * (omega**2 / wd) * np.sin(wd * u) * np.sign(lag)  # dR/dτ at τ = t_i − t_j
+    ddr = -omega**2 * e * (np.cos(wd * u) - a / wd * np.sin(wd * u))  # d²R/dτ²
+    # E[x(tᵢ)ẋ(tⱼ)] = −R′(tᵢ − tⱼ), E[ẋ(tᵢ)ẋ(tⱼ)] = −R″(tᵢ − tⱼ)
+    return r, -dr, -ddr
+
+
+def _joint_rate_explicit(level, cxx, cxv, cvv, i, j):
+    """ν₂(tⱼ, tᵢ) by explicit conditioning of (xⱼ, xᵢ, ẋⱼ, ẋᵢ) and SciPy's double integral."""
+    cov = np.array([
+        [cxx[j, j], cxx[i, j], cxv[j, j], cxv[j, i]],
+        [cxx[i, j], cxx[i, i], cxv[i, j], cxv[i, i]],
+        [cxv[j, j], cxv[i, j], cvv[j, j], cvv[i, j]],
+        [cxv[j, i], cxv[i, i], cvv[i, j], cvv[i, i]],
+    ])
+    sxx, sxv, svv = cov[:2, :2], cov[:2, 2:], cov[2:, 2:]
+    gain = sxv.T @ np.linalg.inv(sxx)
+    mean = gain @ np.array([level, level])
+    cond = svv - gain @ sxv
+    density = scipy.stats.multivariate_normal([0, 0], sxx).pdf([level, level])
+    s1, s2 = np.sqrt(cond[0, 0]), np.sqrt(cond[1, 1])
+    return density * _positive_part_product_quad(mean[0], s1, mean[1], s2, cond[0, 1] / (s1 * s2))
+
+
+def test_joint_rate_is_the_explicit_conditioning():
+    ts = np.linspace(0.0, 6.0, 25)
+    cxx, cxv, cvv = _oscillator_covariances(ts)
+    level = 1.3
+    joint = np.asarray(joint_upcrossing_rate(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv))))
+    for i, j in [(3, 1), (10, 2), (24, 0), (17, 16), (12, 5)]:
+        assert abs(joint[i, j] - _joint_rate_explicit(level, cxx, cxv, cvv, i, j)) < 1e-9 * max(1.0, joint[i, j])
+    assert np.all(np.triu(joint) == 0.0) and np.all(joint >= 0)
+
+
+def test_joint_rate_limits():
+    """Long lags: the crossings are independent, ν₂ → ν⁺²; a stationary motion: ν₂ a function of
+    the lag alone."""
+    ts = np.linspace(0.0, 200.0, 101)
+    cxx, cxv, cvv = _oscillator_covariances(ts, omega=3.0, zeta=0.1)
+    level = 1.0
+    joint = np.asarray(joint_upcrossing_rate(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv))))
+    nu = float(upcrossing_rate(level, 1.0, 9.0))
+    assert abs(joint[100, 0] / nu**2 - 1) < 1e-5  # measured 5.6e-7: the quadrature's accuracy (module constants)
+    np.testing.assert_allclose(np.diagonal(joint, -7)[:-1], np.diagonal(joint, -7)[1:], rtol=1e-8)
+
+
+def test_first_passage_limits():
+    """At rest, no crossing; where every crossing is independent of the last (a lag of many
+    correlation times between grid points, a high level), the Poisson law 1 − exp(−Σν⁺dt)
+    up to its second order; and always a probability in [0, 1] that grows with time."""
+    ts = np.linspace(0.0, 400.0, 201)
+    cxx, cxv, cvv = _oscillator_covariances(ts, omega=3.0, zeta=0.5)  # correlation e^{−3} a step apart
+    dt = 2.0
+    level = 3.5
+    rate = upcrossing_rate(level, np.diagonal(cxx), np.diagonal(cvv), np.diagonal(cxv))
+    p = np.asarray(first_passage_integral(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv)), dt, rate))
+    mean = dt * np.cumsum(np.asarray(rate))
+    assert abs(p[-1] - (-np.expm1(-mean[-1]))) < 0.5 * mean[-1] ** 2 * 0.05
+    assert np.all(np.diff(p) >= 0) and 0 <= p[0] and p[-1] <= 1
+    rest = first_passage_integral(level, *(jnp.zeros((5, 5)) for _ in range(3)), 0.1, jnp.zeros(5))
+    assert np.all(np.asarray(rest) == 0.0)

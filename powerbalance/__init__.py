@@ -96,6 +96,7 @@ _PUBLIC = {
     "pounding_probability": ("._analysis._pounding", "pounding_probability"),
     "separation": ("._analysis._pounding", "separation"),
     "gap_tradeoff": ("._analysis._pounding", "gap_tradeoff"),
+    "FIRST_PASSAGE_RULES": ("._relations._crossing", "FIRST_PASSAGE_RULES"),
     "plot_gap_tradeoff": ("._plot", "plot_gap_tradeoff"),
     "RelativeMotion": ("._excitation._response", "RelativeMotion"),
     "relative_motion": ("._excitation._response", "relative_motion"),

@@ -89,7 +89,9 @@ def _parser() -> argparse.ArgumentParser:
     sep.add_argument("--preset", help="a built-in scene (default: reference)")
     sep.add_argument("--t1", type=float, default=60.0, help="duration in s (default 60)")
     sep.add_argument("--probability", type=float, default=0.1, help="target probability of at least one contact by t1 (default 0.1)")
-    sep.add_argument("--rule", default="vanmarcke", choices=["vanmarcke", "poisson"], help="first-passage rule (default vanmarcke)")
+    sep.add_argument("--rule", default="integral", choices=["integral", "vanmarcke", "poisson"],  # pb.FIRST_PASSAGE_RULES, without importing JAX
+                     help="first-passage rule (default integral: the integral equation of the first-passage density; "
+                          "vanmarcke, poisson: hazard rules)")
     sep.add_argument("--json", action="store_true", help="print one JSON object")
     sep.add_argument("--plot", metavar="FILE.png", help="pounding probability of each pair against its gap, the required gap and the rules marked")
     st = sub.add_parser("steady", help="the stationary powers of a stationary scene (second-moment model), solved for directly")

@@ -3,6 +3,7 @@ against closed forms, Der Kiureghian's correlation against the Lyapunov covarian
 (identical neighbours never pound, more gap less pounding), the root found where it should be,
 bad input refused by name, and the probability against the direct simulation."""
 
+import functools
 import json
 
 import jax.numpy as jnp
@@ -96,26 +97,38 @@ def test_vanmarcke_tends_to_poisson_for_broad_band_motion_at_high_levels():
     assert abs(ratio - 1.0) < 1e-6
 
 
-def test_identical_neighbours_without_wave_delay_never_pound():
+# The integral rule's tests use 10 s (T = 81 on its grid: its T² joint rates per level are the
+# cost); the hazard rules' 30 s.
+T1 = {"integral": 10.0, "vanmarcke": 30.0}
+
+
+@pytest.mark.parametrize("rule", pb.FIRST_PASSAGE_RULES)
+def test_identical_neighbours_without_wave_delay_never_pound(rule):
     same = REF.replace(stiffness=12.0, wave_speed=1e12)
-    p = pb.pounding_probability(same, 30.0)
+    p = pb.pounding_probability(same, 10.0, rule=rule)
     assert np.all(p.probability == 0.0) and np.all(p.mean_contacts == 0.0)
 
 
-def test_probability_falls_as_the_gap_grows():
+@pytest.mark.parametrize("rule", ["integral", "vanmarcke"])
+def test_probability_falls_as_the_gap_grows(rule):
     from powerbalance._analysis._pounding import probability_against_gap
 
-    gaps = np.linspace(0.05, 0.6, 12)
-    p = probability_against_gap(REF, 30.0, gaps)
+    gaps = np.linspace(0.03, 0.6, 8)
+    p = probability_against_gap(REF, T1[rule], gaps, rule=rule)
     assert np.all(np.diff(p, axis=0) <= 1e-12) and p[0].min() > 0.9 and p[-1].max() < 0.05
 
 
-def test_separation_puts_the_target_probability_at_the_required_gap():
-    sep = pb.separation(REF, 30.0, 0.2)
+@pytest.mark.parametrize("rule, tolerance", [("integral", 1e-5), ("vanmarcke", 1e-6)])
+def test_separation_puts_the_target_probability_at_the_required_gap(rule, tolerance):
+    """The root: 12 Illinois iterations over the whole range (hazard rules), 4 from a ±10 %
+    bracket around the Vanmarcke root or 12 over the whole range where it misses (integral; on
+    the reference at 30 s measured 8e-5 of P with 3 iterations, 2e-10 with 6 from ±25 %)."""
+    t1 = T1[rule]
+    sep = pb.separation(REF, t1, 0.2, rule=rule)
     for r, gap in enumerate(sep.required_gap):
         gaps = np.array(REF.gap, float)
         gaps[r] = gap
-        assert abs(pb.pounding_probability(REF.replace(gap=gaps.tolist()), 30.0).final[r] - 0.2) < 1e-6
+        assert abs(pb.pounding_probability(REF.replace(gap=gaps.tolist()), t1, rule=rule).final[r] - 0.2) < tolerance
     assert np.all(sep.abs_rule >= sep.srss_rule) and np.all(sep.srss_rule >= sep.double_difference_rule - 1e-12)
     assert np.all(np.abs(sep.correlation) <= 1)
 
@@ -127,8 +140,9 @@ def test_separation_puts_the_target_probability_at_the_required_gap():
         (lambda: pb.separation(REF, 30.0, 0.0), "probability: must be in (0, 1), got 0.0"),
         (lambda: pb.pounding_probability(REF, 0.0), "t1: must be > 0 and finite, got 0.0"),
         (lambda: pb.pounding_probability(REF, -3), "t1: must be > 0 and finite, got -3"),
-        (lambda: pb.pounding_probability(REF, 10.0, rule="gumbel"), "rule: expected one of vanmarcke, poisson, got 'gumbel'"),
+        (lambda: pb.pounding_probability(REF, 10.0, rule="gumbel"), "rule: expected one of integral, vanmarcke, poisson, got 'gumbel'"),
         (lambda: pb.pounding_probability(REF.replace(loss_factor=[0.1, 0, 0.1, 0.1, 0.1]), 10.0), "loss_factor"),
+        (lambda: pb.separation(REF, 10.0, 0.1, rule="gumbel"), "rule: expected one of integral, vanmarcke, poisson, got 'gumbel'"),
     ],
 )
 def test_bad_input_is_refused_by_name(call, message):
@@ -145,18 +159,40 @@ def test_separation_cli_json(capsys):
     assert set(out) >= {"abs", "srss", "double_difference", "correlation", "peak", "mean_contacts_at_gap"}
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("r, gap", [(0, 0.25), (1, 0.3), (2, 0.3)])
-def test_the_probability_is_the_direct_fraction_on_an_isolated_pair(r, gap):
-    """Only pair r can touch (the other gaps 100 m): the fraction of 2000 direct realisations
-    with a contact by 60 s against the single-barrier Vanmarcke rule, within 0.03 (measured:
-    0.007, 0.004, 0.010 apart)."""
+@functools.lru_cache(maxsize=None)
+def _isolated_reference(r, gap):
+    """The reference row with only pair r able to touch (the other gaps 100 m), and the fraction
+    of 2000 direct realisations with a contact by 60 s (one ensemble for both rules)."""
     gaps = [100.0] * 4
     gaps[r] = gap
     scene = REF.replace(gap=gaps)
     direct = pb.simulate_direct(scene, 60.0, 2000, progress=False)
-    fraction = float(np.mean(np.asarray(direct.contacts.onsets)[:, r] >= 1))
-    assert abs(pb.pounding_probability(scene, 60.0).final[r] - fraction) < 0.03
+    return scene, float(np.mean(np.asarray(direct.contacts.onsets)[:, r] >= 1))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("r, gap", [(0, 0.25), (1, 0.3), (2, 0.3)])
+@pytest.mark.parametrize("rule", ["integral", "vanmarcke"])
+def test_the_probability_is_the_direct_fraction_on_an_isolated_pair(r, gap, rule):
+    """Only pair r can touch: the direct fraction against both rules, within 0.03."""
+    scene, fraction = _isolated_reference(r, gap)
+    p = float(pb.pounding_probability(scene, 60.0, rule=rule).final[r])
+    assert abs(p - fraction) < 0.03, (p, fraction)
+
+
+@pytest.mark.slow
+def test_the_integral_rule_holds_where_vanmarcke_clumps_too_much():
+    """Row 1000 (neighbours of 3.34 and 2.71 rad/s: a relative motion that beats), pair 1-2
+    alone able to touch at 0.282 m: 2000 Gaussian direct realisations of 60 s give 0.514 with a
+    contact (benchmarks/results/pounding_gaussian.json); the integral equation within 0.03 of the
+    fraction, Vanmarcke's hazard 0.14 under it (measured: 0.533 and 0.372)."""
+    scene = pb.validation_scene(1000).replace(gap=[0.282, 3.6])
+    direct = pb.simulate_direct(scene, 60.0, 2000, progress=False, amplitudes="gaussian")
+    fraction = float(np.mean(np.asarray(direct.contacts.onsets)[:, 0] >= 1))
+    integral = float(pb.pounding_probability(scene, 60.0).final[0])
+    vanmarcke = float(pb.pounding_probability(scene, 60.0, rule="vanmarcke").final[0])
+    assert abs(integral - fraction) < 0.03, (integral, fraction)
+    assert fraction - vanmarcke > 0.1, (vanmarcke, fraction)
 
 
 @pytest.mark.slow

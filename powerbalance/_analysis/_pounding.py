@@ -15,7 +15,8 @@ import numpy as np
 
 from .._excitation._envelopes import Stationary
 from .._excitation._response import RelativeMotion, amplitudes, delayed_state, relative_motion, undelayed_states
-from .._relations._crossing import FIRST_PASSAGE_RULES, first_passage_hazard, upcrossing_rate
+from .._relations._crossing import FIRST_PASSAGE_RULES, HAZARD_RULES, first_passage_hazard, upcrossing_rate
+from .._relations._first_passage import first_passage_integral
 from .._scene import Scene, check_horizon
 from .._damage._damage import refuse_damage
 
@@ -30,6 +31,13 @@ __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "pr
 # 30 s, p = 0.2), and by at most 2.4e-4 from the full quadrature's (Kanai-Tajimi, gaps 0.2 and
 # 0.3 m), against a 95 % interval of ±0.02 on 2000 direct realisations.
 TIME_STEP = 0.25
+# The time step (s) of the integral rule's grid (its T × T two-time covariances). Measured on
+# four isolated pairs (reference 3-4 at 0.238 m, a rise-hold-decay 1-2 at 0.13 m, rows 1001 and
+# 1000): the probability at 0.5 / 0.25 / 0.125 / 0.0625 s is 0.857 / 0.847 / 0.836 / 0.836,
+# 0.689 / 0.643 / 0.631 / 0.631, 0.819 / 0.822 / 0.821 / 0.821, 0.559 / 0.533 / 0.530 / 0.530:
+# converged to 2e-4 at 0.125 s (the kernel's rise within a period after a crossing is what a
+# coarser grid misses).
+INTEGRAL_STEP = 0.125
 POUNDING_QUADRATURE = {"GL_NODES": 8, "UNIFORM_PANELS": 16}
 
 
@@ -72,32 +80,75 @@ def _times(t1: float, step: float | None = None) -> np.ndarray:
     return np.linspace(0.0, float(t1), steps + 1)
 
 
+def _grid(t1: float, rule: str) -> np.ndarray:
+    """The times of a rule's hazard integral, or of its integral equation."""
+    return _times(t1, INTEGRAL_STEP if rule not in HAZARD_RULES else None)
+
+
+def _two_time(z, zv):
+    """E[x(tᵢ)x(tⱼ)], E[x(tᵢ)ẋ(tⱼ)], E[ẋ(tᵢ)ẋ(tⱼ)] (T, T) of a motion x = Σ Re(zξ), ẋ = Σ Re(zᵥξ)
+    over independent standard complex Gaussians ξ, from its weighted node amplitudes z, zᵥ (T, W)
+    (real products: a complex one is slower on the CPU)."""
+    zr, zi, vr, vi = jnp.real(z), jnp.imag(z), jnp.real(zv), jnp.imag(zv)
+    return zr @ zr.T + zi @ zi.T, zr @ vr.T + zi @ vi.T, vr @ vr.T + vi @ vi.T
+
+
+def _integral_probability(level, z, zv, dt):
+    """P(first up-crossing of ``level`` by each time) of the motion of node amplitudes z, zᵥ
+    (:func:`_two_time`) by the integral equation."""
+    cxx, cxv, cvv = _two_time(z, zv)
+    rate = upcrossing_rate(level, jnp.diagonal(cxx), jnp.diagonal(cvv), jnp.diagonal(cxv))
+    return first_passage_integral(level, cxx, cxv, cvv, dt, rate)
+
+
+def _weighted(scene, ts_np, delays=None):
+    """Every oscillator's weighted node amplitudes (T, W, n) of displacement and velocity, with
+    the phase e^{iωt} of two-time covariances, under the scene's delays (or ``delays``)."""
+    w, weights, disp, vel = amplitudes(scene, ts_np, delays, POUNDING_QUADRATURE)
+    phase = (jnp.exp(1j * jnp.asarray(ts_np)[:, None] * w[None, :]) * jnp.sqrt(weights))[..., None]
+    return disp * phase, vel * phase
+
+
 @functools.partial(jax.jit, static_argnames=("t1", "rule"))
 def _probability(scene, t1, rule):
-    ts = _times(t1)  # concrete: the moments are stepped exactly on them
-    motion = relative_motion(scene, ts, quadrature=POUNDING_QUADRATURE)
-    ts = jnp.asarray(ts)
+    ts_np = _grid(t1, rule)  # concrete: the moments are stepped exactly on them
+    motion = relative_motion(scene, ts_np, quadrature=POUNDING_QUADRATURE)
+    ts = jnp.asarray(ts_np)
     level = scene.gap[None, :]
-    hazard = first_passage_hazard(level, motion.relative_variance, motion.relative_velocity_variance,
-                                  motion.relative_displacement_velocity, motion.relative_moment1, rule)
     rate = upcrossing_rate(level, motion.relative_variance, motion.relative_velocity_variance,
                            motion.relative_displacement_velocity)
     dt = jnp.diff(ts)[:, None]
     cumulative = lambda h: jnp.concatenate([jnp.zeros((1, h.shape[1])), jnp.cumsum(0.5 * (h[1:] + h[:-1]) * dt, 0)])
-    return -jnp.expm1(-cumulative(hazard)), cumulative(rate), motion
+    if rule in HAZARD_RULES:
+        hazard = first_passage_hazard(level, motion.relative_variance, motion.relative_velocity_variance,
+                                      motion.relative_displacement_velocity, motion.relative_moment1, rule)
+        return -jnp.expm1(-cumulative(hazard)), cumulative(rate), motion
+    disp, vel = _weighted(scene, ts_np)
+
+    def pair(r):
+        z = disp[:, :, r] - disp[:, :, r + 1]
+        zv = vel[:, :, r] - vel[:, :, r + 1]
+        return _integral_probability(scene.gap[r], z, zv, float(ts_np[1] - ts_np[0]))
+
+    probability = jax.lax.map(pair, jnp.arange(scene.n - 1)).T  # one traced pair for all
+    return probability, cumulative(rate), motion
 
 
-def pounding_probability(scene: Scene, t1: float, *, rule: str = "vanmarcke") -> Pounding:
+def pounding_probability(scene: Scene, t1: float, *, rule: str = "integral") -> Pounding:
     """The probability that each pair of ``scene`` touches at least once by ``t1`` (s), from the
     contact-free relative motion δᵣ = uᵣ − uᵣ₊₁ from rest (its variances under the scene's
     spectrum, envelope and travelling wave, exact) and a first-passage ``rule`` over the gap
-    Δᵣ: ``"vanmarcke"`` (default: crossings of a narrow-band motion come in clumps) or
-    ``"poisson"`` (independent crossings); ``docs/model.md`` § 13 gives both and which the direct
-    simulation supports. A recorded motion enters through its fitted spectrum and envelope (the
-    ensemble it stands for)."""
+    Δᵣ: ``"integral"`` (default: the integral equation of the first-passage density, with the
+    joint rate of up-crossings at two times from the motion's two-time covariances, on a
+    ``INTEGRAL_STEP`` grid), or a hazard of the moments at each time alone, ``"vanmarcke"``
+    (crossings of a narrow-band motion come in clumps) or ``"poisson"`` (independent crossings).
+    ``docs/model.md`` § 13.2 gives all three and what the direct simulation supports: on 198
+    isolated pairs' gaps the integral rule is within 0.03 of 2000 Gaussian direct realisations
+    on 187, Vanmarcke's on 149. A recorded motion enters through its fitted spectrum and envelope
+    (the ensemble it stands for)."""
     _check(scene, t1, rule)
     probability, mean, motion = _probability(scene, float(t1), rule)
-    return Pounding(scene, _times(float(t1)), np.asarray(probability), np.asarray(mean), rule, motion)
+    return Pounding(scene, _grid(float(t1), rule), np.asarray(probability), np.asarray(mean), rule, motion)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,7 +197,11 @@ def _root(excess, hi, iterations):
     falsi that halves the weight of an end kept twice), on x = level², where log ∫h dt is nearly
     linear; vectorised over the leading axis of ``hi``."""
     x_lo, x_hi = (1e-5 * hi) ** 2, hi**2  # not 0: Vanmarcke's hazard is 0/0 there
-    f_lo, f_hi = excess(jnp.sqrt(x_lo)), excess(hi)
+    return _illinois(excess, x_lo, excess(jnp.sqrt(x_lo)), x_hi, excess(hi), iterations)
+
+
+def _illinois(excess, x_lo, f_lo, x_hi, f_hi, iterations):
+    """Illinois iterations on x = level² from a bracket (f_lo > 0 ≥ f_hi)."""
 
     def body(_, state):
         x_lo, f_lo, x_hi, f_hi, side = state
@@ -159,12 +214,30 @@ def _root(excess, hi, iterations):
         x_hi, f_hi = jnp.where(low, x_hi, x), jnp.where(low, f_hi, f)
         return x_lo, f_lo, x_hi, f_hi, jnp.where(low, 1, -1)
 
-    x_lo, f_lo, x_hi, f_hi, _ = jax.lax.fori_loop(0, iterations, body, (x_lo, f_lo, x_hi, f_hi, jnp.zeros(hi.shape, int)))
+    x_lo, f_lo, x_hi, f_hi, _ = jax.lax.fori_loop(0, iterations, body, (x_lo, f_lo, x_hi, f_hi, jnp.zeros(x_lo.shape, int)))
     return jnp.sqrt(jnp.where(jnp.abs(f_lo) < jnp.abs(f_hi), x_lo, x_hi))
 
 
-# Illinois iterations of the level searches (each: one evaluation of the hazard's integral).
+# The bracket of a search started from a level already near the root: [guess/NEAR, guess·NEAR]
+# (INTEGRAL_ROOT_ITERATIONS from it), or the whole range [1e-5·hi, hi] where it does not hold the
+# root (ROOT_ITERATIONS from that).
+NEAR = 1.1
+
+
+def _root_near(excess, guess, hi, iterations):
+    """:func:`_root` from a bracket around ``guess`` (shape (1,)): two evaluations at its ends and
+    ``iterations`` from it, or where it misses the root :func:`_root` over the whole range."""
+    lo_b, hi_b = guess / NEAR, guess * NEAR
+    f_lo, f_hi = excess(lo_b), excess(hi_b)
+    held = jnp.all((f_lo > 0) & (f_hi <= 0))
+    return jax.lax.cond(held, lambda: _illinois(excess, lo_b**2, f_lo, hi_b**2, f_hi, iterations),
+                        lambda: _root(excess, hi, ROOT_ITERATIONS))
+
+
+# Illinois iterations of the level searches (each: one evaluation of the hazard's integral, or
+# of the integral equation, whose searches start near the root: the hazard rule's).
 ROOT_ITERATIONS = 12
+INTEGRAL_ROOT_ITERATIONS = 4
 
 
 def _log_excess(level, var, vvar, dv, m1, ts, rule, target):
@@ -235,16 +308,68 @@ def _separation(scene, t1, target, rule):
     return required, peak, motion.correlation[-1]
 
 
-def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str = "vanmarcke") -> Separation:
+def _integral_excess(level, z, zv, dt, target):
+    """The root function of the integral rule's searches, log(−log(1 − P)) − log target, at
+    ``level`` (shape (1,)) for the motion of node amplitudes z, zᵥ."""
+    p = jnp.clip(_integral_probability(level[0], z, zv, dt)[-1], 1e-300, 1.0 - 1e-16)
+    return jnp.reshape(jnp.log(-jnp.log1p(-p)) - jnp.log(target), (1,))
+
+
+@functools.partial(jax.jit, static_argnames=("t1",))
+def _separation_integral(scene, t1, target, start, start_peak):
+    """Required gaps and peaks by the integral rule, each search started near the hazard rule's
+    root (``start``, ``start_peak``); a trial gap moves the level and the wave's delay across the
+    pair, so each builds its pair's two-time covariances again."""
+    ts_np = _grid(t1, "integral")
+    dt = float(ts_np[1] - ts_np[0])
+    base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
+    w, weights, states, system = undelayed_states(scene, ts_np, POUNDING_QUADRATURE)
+    phase = jnp.exp(1j * jnp.asarray(ts_np)[:, None] * w[None, :]) * jnp.sqrt(weights)
+
+    def column(c, delay):  # oscillator c's weighted amplitudes (T, W) at the wave's delay
+        y = delayed_state(scene, states, system, c, delay)
+        return y[..., 0] * phase, (y[..., 1] + 1j * w * y[..., 0]) * phase
+
+    sigma = jnp.sqrt(jnp.max(jnp.sum(weights[:, None] * jnp.abs(states[..., 0]) ** 2, 1), 0))  # (n,), largest over t
+
+    def search(excess, scale, guess):  # the whole range, where the bracket near the guess misses: up to 40 scales
+        return _root_near(excess, jnp.reshape(guess, (1,)), jnp.reshape(40.0 * scale, (1,)), INTEGRAL_ROOT_ITERATIONS)[0]
+
+    def peak(c):
+        z, zv = column(c, base[c])
+        return search(lambda b: _integral_excess(b, z, zv, dt, target), sigma[c], start_peak[c])
+
+    def pair(r):
+        z0, v0 = column(r, base[r])
+
+        def excess(gap):
+            z1, v1 = column(r + 1, base[r] + gap[0] / scene.wave_speed)
+            return _integral_excess(gap, z0 - z1, v0 - v1, dt, target)
+
+        return search(excess, sigma[r] + sigma[r + 1], start[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
+
+    required = jax.lax.map(pair, jnp.arange(scene.n - 1))
+    peaks = jax.lax.map(peak, jnp.arange(scene.n))
+    return required, peaks
+
+
+def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str = "integral") -> Separation:
     """Per pair, the gap at which the probability of at least one contact by ``t1`` equals
     ``probability`` (its own gap varied, which moves the level and the wave's delay across it),
     and beside it ABS, SRSS and the double-difference rule from the peak displacements of the
-    same probability (:class:`Separation`)."""
+    same probability (:class:`Separation`), all by the first-passage ``rule`` of
+    :func:`pounding_probability`. The integral rule's searches start from the Vanmarcke rule's
+    roots (a bracket of ×/÷ ``NEAR`` around them, the whole range where it misses) and cost T²
+    joint rates per trial: seconds where Vanmarcke's take a tenth of one."""
     _check(scene, t1, rule)
     if isinstance(probability, bool) or not isinstance(probability, (int, float, np.floating)) or not 0 < probability < 1:
         raise ValueError(f"probability: must be in (0, 1), got {probability!r}")
     target = -np.log1p(-float(probability))
-    required, peak, rho = (np.asarray(x) for x in _separation(scene, float(t1), target, rule))
+    hazard_rule = rule if rule in HAZARD_RULES else "vanmarcke"
+    required, peak, rho = _separation(scene, float(t1), target, hazard_rule)
+    if rule not in HAZARD_RULES:
+        required, peak = _separation_integral(scene, float(t1), target, required, peak)
+    required, peak, rho = (np.asarray(x) for x in (required, peak, rho))
     u1, u2 = peak[:-1], peak[1:]
     return Separation(
         scene, float(t1), float(probability), rule, required, peak, rho, u1 + u2, np.sqrt(u1**2 + u2**2),
@@ -254,14 +379,23 @@ def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str =
 
 @functools.partial(jax.jit, static_argnames=("t1", "rule"))
 def _against_gap(scene, t1, gaps, rule):
+    ts = _grid(t1, rule)
+
     def one(r, g):
         moved = eqx.tree_at(lambda s: s.gap, scene, scene.gap.at[r].set(g))
-        return _probability(moved, t1, rule)[0][-1, r]
+        if rule in HAZARD_RULES:
+            return _probability(moved, t1, rule)[0][-1, r]
+        disp, vel = _weighted(moved, ts)
+        z, zv = disp[:, :, r] - disp[:, :, r + 1], vel[:, :, r] - vel[:, :, r + 1]
+        return _integral_probability(g, z, zv, float(ts[1] - ts[0]))[-1]
 
-    return jnp.stack([jax.vmap(lambda g: one(r, g))(gaps) for r in range(scene.n - 1)], -1)
+    if rule in HAZARD_RULES:
+        return jnp.stack([jax.vmap(lambda g: one(r, g))(gaps) for r in range(scene.n - 1)], -1)
+    # the integral rule's T × T covariances, one gap at a time
+    return jnp.stack([jax.lax.map(lambda g: one(r, g), gaps) for r in range(scene.n - 1)], -1)
 
 
-def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "vanmarcke") -> np.ndarray:
+def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "integral") -> np.ndarray:
     """P(at least one contact by ``t1``) of each pair (columns) at each of ``gaps`` (rows, m),
     that pair's gap set to the value and the others held (vmapped: one compiled program)."""
     _check(scene, t1, rule)
@@ -271,7 +405,7 @@ def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "vanma
     return np.asarray(_against_gap(scene, float(t1), jnp.asarray(gaps), rule))
 
 
-def gap_tradeoff(scene: Scene, t1: float, gaps, *, model: str = "moments", rule: str = "vanmarcke", progress: bool | None = None):
+def gap_tradeoff(scene: Scene, t1: float, gaps, *, model: str = "moments", rule: str = "integral", progress: bool | None = None):
     """What a smaller gap costs: for every gap of ``gaps`` (m; all pairs at that gap) the
     collision work per pair by ``t1`` (``model``, through :func:`powerbalance.sweep`, whatever
     the scene's spectrum, envelope or record) and the pounding

@@ -305,7 +305,7 @@ def _with_pounding(ds, lanes, t1s: np.ndarray, level: float, output: str | None,
     dims = ds["collision_work"].dims[: len(lanes.shape)] + ("pair",)
     extra = xr.Dataset({
         "pounding_probability": (dims, probability.reshape(lanes.shape + (pairs,)),
-                                 {"long_name": "probability of at least one contact by t1 (first-passage rule vanmarcke)"}),
+                                 {"long_name": "probability of at least one contact by t1 (first-passage rule integral)"}),
         "required_gap": (dims, gap.reshape(lanes.shape + (pairs,)),
                          {"units": "m", "long_name": f"gap at which the pounding probability by t1 is {level:g}"}),
     })

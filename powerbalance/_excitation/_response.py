@@ -133,24 +133,30 @@ def _setup(scene, delays, quadrature=None):
 
 def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None = None, quadrature: dict | None = None):
     """(ω nodes (W,), weights (W,), Y (T, W, n), V (T, W, n)): the node amplitudes of every
-    oscillator's displacement and velocity at ``ts`` under a stationary envelope (closed form),
-    so that E[uᵣuₛ] = Σ weights·Re(Yᵣ Ȳₛ). With zero ``delays``, a delay τᵣ is the factor
-    e^{−iωτᵣ} on oscillator r's column: what a search over a gap (which moves the delay across
-    it) evaluates without solving again."""
-    if not isinstance(scene.envelope, Stationary):
-        raise ValueError("amplitudes: the closed form is for a stationary envelope")
+    oscillator's displacement and velocity at ``ts``, so that E[uᵣuₛ] = Σ weights·Re(Yᵣ Ȳₛ) and,
+    at two times, E[uᵣ(t)uₛ(t′)] = Σ weights·Re(Yᵣ(t) Ȳₛ(t′) e^{iω(t − t′)}). Under a stationary
+    envelope in closed form (any ``ts``; with zero ``delays``, a delay τᵣ is the factor
+    e^{−iωτᵣ} on oscillator r's column: what a search over a gap, which moves the delay across
+    it, evaluates without solving again); under any other stepped exactly as
+    :func:`relative_motion` steps them (``ts`` evenly spaced from 0, concrete)."""
+    stationary = isinstance(scene.envelope, Stationary)
     uniform = _uniform(ts)
-    dt = float(np.asarray(ts)[1] - np.asarray(ts)[0]) if uniform else None
+    if not stationary and not uniform:
+        raise ValueError("ts: a non-stationary envelope is stepped on evenly spaced (concrete) times from 0")
+    ts_np = np.asarray(ts, float) if uniform else None
     ts = jnp.asarray(ts, dtype=float)
     delays, w, weights, a, mu1, mu2, b = _setup(scene, delays, quadrature)
 
     split = lambda y: (y[..., 0], y[..., 1] + 1j * w[:, None] * y[..., 0])
-    if uniform:  # exact steps of dt: Y ← ΦY + A⁻¹(Φ − I)b
-        phi = _expm(a, mu1, mu2, dt)
-        g0 = _solve2(a, _matvec(phi - jnp.eye(2, dtype=complex), b))
-        step = lambda y, _: (_matvec(phi, y) + g0, split(_matvec(phi, y) + g0))
+    if uniform:  # exact steps of the saved interval (Y ← ΦY + A⁻¹(Φ − I)b when stationary)
+        advance, _ = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
+
+        def step(y, t0):
+            y = advance(y, t0)
+            return y, split(y)
+
         y0 = jnp.zeros(b.shape, complex)
-        _, (disp, vel) = jax.lax.scan(step, y0, None, length=ts.shape[0] - 1)
+        _, (disp, vel) = jax.lax.scan(step, y0, jnp.asarray(ts_np[:-1]))
         zero = jnp.zeros((1,) + b.shape[:-1], complex)
         return w, weights, jnp.concatenate([zero, disp]), jnp.concatenate([zero, vel])
 

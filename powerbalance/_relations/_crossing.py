@@ -9,9 +9,12 @@ import jax.numpy as jnp
 from jax.scipy.special import ndtr
 from jaxtyping import Array, ArrayLike, Float
 
-__all__ = ["FIRST_PASSAGE_RULES", "upcrossing_rate", "first_passage_hazard", "der_kiureghian_correlation"]
+__all__ = ["FIRST_PASSAGE_RULES", "HAZARD_RULES", "upcrossing_rate", "first_passage_hazard", "der_kiureghian_correlation"]
 
-FIRST_PASSAGE_RULES = ("vanmarcke", "poisson")
+# The hazard rules (a hazard of the first crossing from the moments at each time alone); the
+# integral equation of :mod:`._first_passage`, which carries the motion's memory, is "integral".
+HAZARD_RULES = ("vanmarcke", "poisson")
+FIRST_PASSAGE_RULES = ("integral",) + HAZARD_RULES
 
 _INV_SQRT_2PI = 0.3989422804014327
 
@@ -60,7 +63,7 @@ def first_passage_hazard(
     if rule == "poisson":
         return nu
     if rule != "vanmarcke":
-        raise ValueError(f"rule: expected one of {', '.join(FIRST_PASSAGE_RULES)}, got {rule!r}")
+        raise ValueError(f"rule: expected one of {', '.join(HAZARD_RULES)}, got {rule!r}")
     moving = (jnp.asarray(variance, float) > 0) & (jnp.asarray(velocity_variance, float) > 0)
     var = jnp.where(moving, jnp.asarray(variance, float), 1.0)
     l2 = jnp.where(moving, jnp.asarray(velocity_variance, float), 1.0)

@@ -95,6 +95,39 @@ def test_joint_rate_is_the_explicit_conditioning():
     assert np.all(np.triu(joint) == 0.0) and np.all(joint >= 0)
 
 
+def test_joint_rate_is_the_explicit_conditioning_of_a_building_up_motion():
+    """A non-stationary motion (E[xẋ] ≠ 0 at equal times): covariances of x = Σ Re(zξ) from
+    random node amplitudes z, zᵥ, the same conditioning written apart."""
+    rng = np.random.default_rng(7)
+    z = rng.normal(size=(9, 30)) + 1j * rng.normal(size=(9, 30))
+    zv = rng.normal(size=(9, 30)) + 1j * rng.normal(size=(9, 30))
+    cxx, cxv, cvv = (np.real(a @ np.conj(b).T) for a, b in ((z, z), (z, zv), (zv, zv)))
+    assert np.min(np.abs(np.diagonal(cxv))) > 0.1
+    level = 2.0
+    joint = np.asarray(joint_upcrossing_rate(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv))))
+    for i, j in [(1, 0), (5, 2), (8, 0), (8, 7), (6, 3)]:
+        assert abs(joint[i, j] - _joint_rate_explicit(level, cxx, cxv, cvv, i, j)) < 1e-5 * max(1.0, joint[i, j])
+
+
+def test_the_probability_is_differentiable_from_rest():
+    """d P(t1)/d level by forward-mode and reverse-mode derivatives equals the central
+    difference, finite while the motion builds up from rest (rates below 1e-100 count zero)."""
+    from powerbalance._analysis import _pounding
+    import powerbalance as pb
+
+    ts = np.linspace(0.0, 3.0, 25)
+    disp, vel = _pounding._weighted(pb.preset("reference"), ts)
+    z, zv = disp[:, :, 0] - disp[:, :, 1], vel[:, :, 0] - vel[:, :, 1]
+    p = jax.jit(lambda b: _pounding._integral_probability(b, z, zv, 0.125)[-1])
+    for level in (0.05, 0.2, 0.4):
+        grad = float(jax.grad(p)(level))
+        forward = float(jax.jacfwd(p)(level))
+        h = 1e-5 * level
+        central = (float(p(level + h)) - float(p(level - h))) / (2 * h)
+        assert np.isfinite(grad) and abs(grad - central) <= 1e-5 * abs(central) + 1e-12, (level, grad, central)
+        assert abs(forward - grad) <= 1e-9 * abs(grad) + 1e-15
+
+
 def test_joint_rate_limits():
     """Long lags: the crossings are independent, ν₂ → ν⁺²; a stationary motion: ν₂ a function of
     the lag alone."""
@@ -111,14 +144,20 @@ def test_first_passage_limits():
     """At rest, no crossing; where every crossing is independent of the last (a lag of many
     correlation times between grid points, a high level), the Poisson law 1 − exp(−Σν⁺dt)
     up to its second order; and always a probability in [0, 1] that grows with time."""
-    ts = np.linspace(0.0, 400.0, 201)
-    cxx, cxv, cvv = _oscillator_covariances(ts, omega=3.0, zeta=0.5)  # correlation e^{−3} a step apart
-    dt = 2.0
+    ts = np.linspace(0.0, 400.0, 101)
+    cxx, cxv, cvv = _oscillator_covariances(ts, omega=3.0, zeta=0.5)  # correlation e^{−6} a step apart
+    dt = 4.0
     level = 3.5
     rate = upcrossing_rate(level, np.diagonal(cxx), np.diagonal(cvv), np.diagonal(cxv))
     p = np.asarray(first_passage_integral(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv)), dt, rate))
-    mean = dt * np.cumsum(np.asarray(rate))
-    assert abs(p[-1] - (-np.expm1(-mean[-1]))) < 0.5 * mean[-1] ** 2 * 0.05
+    # independent crossings: fᵢ = ν⁺ᵢ(1 − dt Σ_{j<i} fⱼ), the discrete Poisson law
+    nu = np.asarray(rate)
+    f = np.zeros_like(nu)
+    for i in range(len(nu)):
+        f[i] = nu[i] * (1 - dt * f[:i].sum())
+    poisson = dt * (np.cumsum(f) - 0.5 * f - 0.5 * f[0])
+    assert np.max(np.abs(p - poisson)) < 1e-3 * poisson[-1]
+    assert abs(poisson[-1] - (-np.expm1(-dt * nu.sum()))) < 0.01  # and it is 1 − exp(−∫ν⁺) to O(ν dt)
     assert np.all(np.diff(p) >= 0) and 0 <= p[0] and p[-1] <= 1
     rest = first_passage_integral(level, *(jnp.zeros((5, 5)) for _ in range(3)), 0.1, jnp.zeros(5))
     assert np.all(np.asarray(rest) == 0.0)

@@ -97,15 +97,15 @@ def test_vanmarcke_tends_to_poisson_for_broad_band_motion_at_high_levels():
     assert abs(ratio - 1.0) < 1e-6
 
 
-# The integral rule's tests use 10 s (T = 81 on its grid: its T² joint rates per level are the
+# The integral rule's tests use 6 s (T = 49 on its grid: its T² joint rates per level are the
 # cost); the hazard rules' 30 s.
-T1 = {"integral": 10.0, "vanmarcke": 30.0}
+T1 = {"integral": 6.0, "vanmarcke": 30.0}
 
 
 @pytest.mark.parametrize("rule", pb.FIRST_PASSAGE_RULES)
 def test_identical_neighbours_without_wave_delay_never_pound(rule):
     same = REF.replace(stiffness=12.0, wave_speed=1e12)
-    p = pb.pounding_probability(same, 10.0, rule=rule)
+    p = pb.pounding_probability(same, 6.0, rule=rule)
     assert np.all(p.probability == 0.0) and np.all(p.mean_contacts == 0.0)
 
 
@@ -113,7 +113,7 @@ def test_identical_neighbours_without_wave_delay_never_pound(rule):
 def test_probability_falls_as_the_gap_grows(rule):
     from powerbalance._analysis._pounding import probability_against_gap
 
-    gaps = np.linspace(0.03, 0.6, 8)
+    gaps = np.linspace(0.01, 0.6, 8)
     p = probability_against_gap(REF, T1[rule], gaps, rule=rule)
     assert np.all(np.diff(p, axis=0) <= 1e-12) and p[0].min() > 0.9 and p[-1].max() < 0.05
 
@@ -211,14 +211,16 @@ def test_gap_tradeoff_is_the_sweep_and_the_probability_side_by_side(tmp_path):
 
 
 @pytest.mark.slow  # the modulated separation's own compile (about 12 s)
-def test_separation_under_a_modulated_envelope_puts_the_target_at_the_required_gap():
+@pytest.mark.parametrize("rule", ["integral", "vanmarcke"])
+def test_separation_under_a_modulated_envelope_puts_the_target_at_the_required_gap(rule):
     """Under a rise-hold-decay envelope the delay across a pair is a shift in time of the
     undelayed states: each pair's required gap, set as that pair's gap alone, gives the target
-    probability by the stepped moments of pounding_probability (measured: within 1.7e-6; the
-    two ways differ at second order in the envelope's sub-step)."""
+    probability by the stepped moments of pounding_probability (measured: within 1.7e-6 with
+    Vanmarcke's rule; the two ways differ at second order in the envelope's sub-step)."""
     scene = pb.preset("kanai_tajimi").replace(envelope=pb.RiseHoldDecay(2.0, 8.0, 6.0))
-    sep = pb.separation(scene, 20.0, 0.2)
+    sep = pb.separation(scene, 20.0, 0.2, rule=rule)
     for r in range(scene.n - 1):
         gaps = np.asarray(scene.gap, float).copy()
         gaps[r] = sep.required_gap[r]
-        assert abs(pb.pounding_probability(scene.replace(gap=gaps.tolist()), 20.0).final[r] - 0.2) < 1e-5
+        p = pb.pounding_probability(scene.replace(gap=gaps.tolist()), 20.0, rule=rule).final[r]
+        assert abs(p - 0.2) < 1e-5, p

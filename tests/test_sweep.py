@@ -288,7 +288,8 @@ def test_list_of_scenes_groups_them_by_excitation(tsit5_grid):
 @pytest.mark.slow  # the pounding programs at t1 = 12 s: compiles of their own
 def test_sweep_reports_the_pounding_probability_and_the_required_gap(tsit5_grid):
     """With ``pounding=p`` every scene carries pb.pounding_probability's final values and
-    pb.separation's required gap at p, the same numbers as those functions give for the scene;
+    pb.separation's required gap at p (the default, integral rule), the same numbers as those
+    functions give for the scene;
     the contact stiffness does not enter them (the contact-free motion)."""
     ds = pb.sweep(REF, gap=[0.05, 0.2], contact_stiffness=[50.0, 500.0], solver="tsit5", chunk_size=CHUNK, order="given",
                   pounding=0.1, progress=False)

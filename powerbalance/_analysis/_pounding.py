@@ -87,8 +87,8 @@ def _grid(t1: float, rule: str) -> np.ndarray:
 
 def _two_time(z, zv):
     """E[x(tᵢ)x(tⱼ)], E[x(tᵢ)ẋ(tⱼ)], E[ẋ(tᵢ)ẋ(tⱼ)] (T, T) of a motion x = Σ Re(zξ), ẋ = Σ Re(zᵥξ)
-    over independent standard complex Gaussians ξ, from its weighted node amplitudes z, zᵥ (T, W)
-    (real products: a complex one is slower on the CPU)."""
+    over independent complex Gaussians ξ with E|ξ|² = 2 (the random phases of § 13.1), from its
+    weighted node amplitudes z, zᵥ (T, W) (real products: a complex one is slower on the CPU)."""
     zr, zi, vr, vi = jnp.real(z), jnp.imag(z), jnp.real(zv), jnp.imag(zv)
     return zr @ zr.T + zi @ zi.T, zr @ vr.T + zi @ vi.T, vr @ vr.T + vi @ vi.T
 
@@ -397,7 +397,9 @@ def _against_gap(scene, t1, gaps, rule):
 
 def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "integral") -> np.ndarray:
     """P(at least one contact by ``t1``) of each pair (columns) at each of ``gaps`` (rows, m),
-    that pair's gap set to the value and the others held (vmapped: one compiled program)."""
+    that pair's gap set to the value and the others held (one compiled program: the gaps vmapped
+    under a hazard rule, mapped one by one under the integral rule, whose T × T arrays are the
+    memory)."""
     _check(scene, t1, rule)
     gaps = np.asarray(gaps, dtype=float)
     if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):

@@ -51,7 +51,7 @@ def positive_part_product(
     closed form (c φ(μ/c) + μ Φ(μ/c), μ = m₂ + ρ s₂ u, c = s₂√(1 − ρ²)), the outer by
     Gauss–Legendre quadrature on u ∈ [max(−m₁/s₁, −8), 8], in two panels split at μ = 0 (where
     the inner expectation bends sharply as |ρ| → 1), or in halves where μ = 0 lies outside."""
-    c = jnp.maximum(s2 * jnp.sqrt(jnp.maximum(1.0 - rho * rho, 0.0)), 1e-300)[..., None]
+    c = jnp.maximum(s2 * jnp.sqrt(jnp.maximum(1.0 - rho * rho, 1e-30)), 1e-300)[..., None]  # a floor: a finite slope at |ρ| = 1
 
     def integrand(u):
         mu = m2[..., None] + (rho * s2)[..., None] * u
@@ -110,11 +110,14 @@ def first_passage_integral(
     """P(first up-crossing of ``level`` by tᵢ) on the even grid tᵢ = i·``dt`` from rest, from
     the integral equation (module docstring) with the two-time covariances of
     :func:`joint_upcrossing_rate` and Rice's single rate ``rate`` ν⁺(tᵢ) at the same level:
-    fᵢ + dt Σ_{j<i} ν₂(tⱼ, tᵢ)/ν⁺(tⱼ) fⱼ = ν⁺(tᵢ), then P = dt Σ_{j≤i} fⱼ, clipped to [0, 1]
-    (the closure can overshoot where the level is below about one standard deviation)."""
+    fᵢ + dt Σ_{j<i} ν₂(tⱼ, tᵢ)/ν⁺(tⱼ) fⱼ = ν⁺(tᵢ) (the trapezoidal rule: f₀ = 0 and
+    ν₂(t, t⁻) = 0), then P the trapezoidal integral of f, clipped to [0, 1] and made
+    non-decreasing: the closure's density can dip below zero (by 4e-5 of P on the reference at
+    its own gaps) and overshoot where the level is below about one standard deviation."""
     joint = joint_upcrossing_rate(level, cxx, cxv, cvv)
-    moving = rate > 1e-300
+    moving = rate > 1e-100  # below, the rate counts zero (and its square stays finite in the derivative)
     kernel = joint / jnp.where(moving, rate, 1.0)[None, :] * moving[None, :]
     system = jnp.eye(rate.shape[0]) + dt * kernel
     density = jax.scipy.linalg.solve_triangular(system, rate, lower=True, unit_diagonal=True)
-    return jnp.clip(dt * jnp.cumsum(density), 0.0, 1.0)
+    probability = dt * (jnp.cumsum(density) - 0.5 * density - 0.5 * density[0])
+    return jax.lax.cummax(jnp.clip(probability, 0.0, 1.0))

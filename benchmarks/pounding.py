@@ -102,6 +102,20 @@ def _scale(scene, t1):
     return np.sqrt(np.max(np.asarray(m.relative_variance), axis=0))
 
 
+RULES = pb.FIRST_PASSAGE_RULES
+
+
+def _rules(scene, t1, r) -> dict:
+    """Pair r's pounding probability by t1 with every first-passage rule."""
+    return {rule: float(pb.pounding_probability(scene, t1, rule=rule).final[r]) for rule in RULES}
+
+
+def _required(base, t1, p) -> dict:
+    """Every pair's required gap at p with every rule (the default's warm time apart)."""
+    out = {rule: np.asarray(pb.separation(base, t1, p, rule=rule).required_gap) for rule in RULES}
+    return out
+
+
 def validation_scenes(count: int) -> list[tuple[str, pb.Scene, float]]:
     """The validation set's generated rows (``pb.validation_scene(0 … count − 1)``, the rows the
     models are validated on), 60 s each."""
@@ -124,21 +138,16 @@ def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, 
                 s = _isolated(scene, r, float(g), far)
                 hit = _ensemble(s, t1, realizations)[:, r]
                 k = int(hit.sum())
-                entry["isolated"].append({
-                    "pair": r + 1, "gap": float(g), "direct": k / realizations, "ci": wilson(k, realizations),
-                    "vanmarcke": float(pb.pounding_probability(s, t1, rule="vanmarcke").final[r]),
-                    "poisson": float(pb.pounding_probability(s, t1, rule="poisson").final[r]),
-                })
+                entry["isolated"].append({"pair": r + 1, "gap": float(g), "direct": k / realizations, "ci": wilson(k, realizations),
+                                          **_rules(s, t1, r)})
         # the whole row, every gap the same
         for g in (multipliers * float(np.median(sigma)) if whole_rows else []):
             s = scene.replace(gap=float(g))
             hit = _ensemble(s, t1, realizations)
-            pv = pb.pounding_probability(s, t1, rule="vanmarcke").final
-            pp = pb.pounding_probability(s, t1, rule="poisson").final
             for r in range(scene.n - 1):
                 k = int(hit[:, r].sum())
                 entry["row"].append({"pair": r + 1, "gap": float(g), "direct": k / realizations, "ci": wilson(k, realizations),
-                                     "vanmarcke": float(pv[r]), "poisson": float(pp[r])})
+                                     **_rules(s, t1, r)})
         # required gaps, isolated pairs: bisection on direct ensembles
         base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
         for p in levels:
@@ -148,13 +157,15 @@ def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, 
             start = time.perf_counter()
             sep = pb.separation(base, t1, p)
             model_warm_s = time.perf_counter() - start
+            by_rule = _required(base, t1, p)
             for r in range(scene.n - 1):
                 start = time.perf_counter()
                 lo, hi = _bisect(scene, t1, r, sigma[r], far, p, realizations)
                 direct_gap = 0.5 * (lo + hi)
                 entry["required"].append({
                     "pair": r + 1, "probability": p, "direct": direct_gap, "bracket": [lo, hi],
-                    "model": float(sep.required_gap[r]), "abs": float(sep.abs_rule[r]), "srss": float(sep.srss_rule[r]),
+                    "model": float(sep.required_gap[r]), **{f"model_{k}": float(v[r]) for k, v in by_rule.items()},
+                    "abs": float(sep.abs_rule[r]), "srss": float(sep.srss_rule[r]),
                     "double_difference": float(sep.double_difference_rule[r]),
                     "direct_bisection_s": time.perf_counter() - start, "separation_s": model_s, "separation_warm_s": model_warm_s,
                 })
@@ -170,24 +181,57 @@ def _write(out: dict, name: str = "pounding.json") -> None:
 
 
 def summary(out: dict) -> str:
-    lines = ["| scene | isolated: max abs(P − direct), Vanmarcke | Poisson | row: Vanmarcke | Poisson | required gap p = 0.1, worst model/direct | p = 0.5 | ABS unsafe / SRSS unsafe / double diff. unsafe (of pairs × 2) | separation (warm) / direct bisection |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |"]
+    """Per scene: the largest |P − direct| of each rule over the isolated pairs' gaps and the whole
+    rows', how many isolated gaps each rule puts within 0.03 of the direct fraction, the worst
+    required gap of the default rule, the code rules' unsafe counts and the cost."""
+    head = " | ".join(f"isolated: max abs(P − direct), {k}" for k in RULES)
+    lines = [f"| scene | {head} | within 0.03 ({' / '.join(RULES)}) | row: max abs, {' / '.join(RULES)} | required gap p = 0.1, worst model/direct | p = 0.5 | ABS unsafe / SRSS unsafe / double diff. unsafe (of pairs × 2) | separation (warm) / direct bisection |",
+             "| --- | " + " | ".join("---:" for _ in RULES) + " | ---: | ---: | ---: | ---: | --- | ---: |"]
+    total = {k: 0 for k in RULES}
+    count = 0
     for e in out["scenes"]:
-        iso = e["isolated"]
-        row = e["row"]
-        dv = max(abs(x["vanmarcke"] - x["direct"]) for x in iso)
-        dp = max(abs(x["poisson"] - x["direct"]) for x in iso)
-        rv = max((abs(x["vanmarcke"] - x["direct"]) for x in row), default=float("nan"))
-        rp = max((abs(x["poisson"] - x["direct"]) for x in row), default=float("nan"))
+        iso, row = e["isolated"], e["row"]
+        worst = {k: max((abs(x[k] - x["direct"]) for x in iso if k in x), default=float("nan")) for k in RULES}
+        within = {k: sum(abs(x[k] - x["direct"]) <= 0.03 for x in iso if k in x) for k in RULES}
+        for k in RULES:
+            total[k] += within[k]
+        count += len(iso)
+        rows = " / ".join(f"{max((abs(x[k] - x['direct']) for x in row if k in x), default=float('nan')):.3f}" for k in RULES)
         req = e["required"]
-        worst = {p: max((x["model"] / x["direct"] for x in req if x["probability"] == p), key=lambda v: abs(np.log(v)),
+        ratio = {p: max((x["model"] / x["direct"] for x in req if x["probability"] == p), key=lambda v: abs(np.log(v)),
                         default=float("nan")) for p in (0.1, 0.5)}
         unsafe = {k: sum(x[k] < x["direct"] for x in req) for k in ("abs", "srss", "double_difference")}
         cost = (np.mean([x["separation_warm_s"] for x in req]) / np.sum([x["direct_bisection_s"] for x in req if x["probability"] == 0.1])
                 if req else float("nan"))
-        lines.append(f"| {e['name']} | {dv:.3f} | {dp:.3f} | {rv:.3f} | {rp:.3f} | {worst[0.1]:.3f} | {worst[0.5]:.3f} | "
+        lines.append(f"| {e['name']} | " + " | ".join(f"{worst[k]:.3f}" for k in RULES)
+                     + f" | {' / '.join(str(within[k]) for k in RULES)} of {len(iso)} | {rows} | {ratio[0.1]:.3f} | {ratio[0.5]:.3f} | "
                      f"{unsafe['abs']} / {unsafe['srss']} / {unsafe['double_difference']} of {len(req)} | {cost:.3g} |")
+    lines.append("")
+    lines.append("Isolated gaps within 0.03 of the direct fraction, all scenes: "
+                 + ", ".join(f"{k} {total[k]} of {count}" for k in RULES) + ".")
     return "\n".join(lines)
+
+
+def reevaluate(out: dict, rows: int, validation: int = 0) -> dict:
+    """The model columns of stored results recomputed with every rule (the direct fractions and
+    bisections kept): what a new rule is measured with, without new direct ensembles."""
+    known = {name: (scene, t1) for name, scene, t1 in scenes(rows) + validation_scenes(validation)}
+    for e in out["scenes"]:
+        print(e["name"], flush=True)
+        scene, t1 = known[e["name"]]
+        far = FAR * float(np.max(_scale(scene, t1)))
+        for x in e["isolated"]:
+            x.update(_rules(_isolated(scene, x["pair"] - 1, x["gap"], far), t1, x["pair"] - 1))
+        for x in e["row"]:
+            x.update(_rules(scene.replace(gap=x["gap"]), t1, x["pair"] - 1))
+        base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
+        for p in sorted({x["probability"] for x in e["required"]}):
+            by_rule = _required(base, t1, p)
+            for x in e["required"]:
+                if x["probability"] == p:
+                    x.update({f"model_{k}": float(v[x["pair"] - 1]) for k, v in by_rule.items()})
+                    x["model"] = x[f"model_{RULES[0]}"]
+    return out
 
 
 def measure_cost(realizations: int, rows: int) -> dict:
@@ -230,6 +274,8 @@ def main() -> None:
     parser.add_argument("--amplitudes", choices=["fixed", "gaussian"], default="fixed",
                         help="the direct ensembles' draw (gaussian: results/pounding_gaussian.*)")
     parser.add_argument("--fractions-only", action="store_true", help="leave out the required gaps' bisections")
+    parser.add_argument("--rules-only", action="store_true",
+                        help="recompute the model columns of the stored results (every rule) without new direct ensembles")
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
@@ -238,6 +284,19 @@ def main() -> None:
     levels = () if args.fractions_only else (0.1, 0.5)
     warnings.simplefilter("ignore", pb.ValidityWarning)
     start = time.perf_counter()
+    if args.rules_only:
+        stem = ("pounding_validation" if args.validation else "pounding") + suffix
+        with open(os.path.join(RESULTS, f"{stem}.json")) as f:
+            stored = json.load(f)
+        out = reevaluate(stored, args.rows, args.validation)
+        out["rules_machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
+        out["rules_wall_s"] = time.perf_counter() - start
+        _write(out, f"{stem}.json")
+        text = summary(out)
+        with open(os.path.join(RESULTS, f"{stem}.md"), "w") as f:
+            f.write(text + "\n")
+        print(text)
+        return
     if args.validation:
         stem = "pounding_validation" + suffix
         out = measure(args.realizations, 0, validation_scenes(args.validation), whole_rows=False, levels=levels[:1],

@@ -192,19 +192,28 @@ def summary(out: dict) -> str:
     for e in out["scenes"]:
         iso, row = e["isolated"], e["row"]
         worst = {k: max((abs(x[k] - x["direct"]) for x in iso if k in x), default=float("nan")) for k in RULES}
-        within = {k: sum(abs(x[k] - x["direct"]) <= 0.03 for x in iso if k in x) for k in RULES}
+        within = {k: (sum(abs(x[k] - x["direct"]) <= 0.03 for x in iso if k in x) if any(k in x for x in iso) else "—")
+                  for k in RULES}
         for k in RULES:
-            total[k] += within[k]
+            total[k] += within[k] if within[k] != "—" else 0
         count += len(iso)
         rows = " / ".join(f"{max((abs(x[k] - x['direct']) for x in row if k in x), default=float('nan')):.3f}" for k in RULES)
         req = e["required"]
         ratio = {p: max((x["model"] / x["direct"] for x in req if x["probability"] == p), key=lambda v: abs(np.log(v)),
                         default=float("nan")) for p in (0.1, 0.5)}
+        close = {p: sum(abs(x["model"] / x["direct"] - 1) <= 0.05 for x in req if x["probability"] == p) for p in (0.1, 0.5)}
+        ratio_v = {p: max((x["model_vanmarcke"] / x["direct"] for x in req if x["probability"] == p and "model_vanmarcke" in x),
+                          key=lambda v: abs(np.log(v)), default=float("nan")) for p in (0.1, 0.5)}
+        close_v = {p: sum(abs(x["model_vanmarcke"] / x["direct"] - 1) <= 0.05 for x in req
+                          if x["probability"] == p and "model_vanmarcke" in x) for p in (0.1, 0.5)}
+        pairs = {p: sum(x["probability"] == p for x in req) for p in (0.1, 0.5)}
         unsafe = {k: sum(x[k] < x["direct"] for x in req) for k in ("abs", "srss", "double_difference")}
         cost = (np.mean([x["separation_warm_s"] for x in req]) / np.sum([x["direct_bisection_s"] for x in req if x["probability"] == 0.1])
                 if req else float("nan"))
         lines.append(f"| {e['name']} | " + " | ".join(f"{worst[k]:.3f}" for k in RULES)
-                     + f" | {' / '.join(str(within[k]) for k in RULES)} of {len(iso)} | {rows} | {ratio[0.1]:.3f} | {ratio[0.5]:.3f} | "
+                     + f" | {' / '.join(str(within[k]) for k in RULES)} of {len(iso)} | {rows} | "
+                     f"{ratio[0.1]:.3f} ({close[0.1]} of {pairs[0.1]} within 5 %; Vanmarcke {ratio_v[0.1]:.3f}, {close_v[0.1]}) | "
+                     f"{ratio[0.5]:.3f} ({close[0.5]} of {pairs[0.5]}; Vanmarcke {ratio_v[0.5]:.3f}, {close_v[0.5]}) | "
                      f"{unsafe['abs']} / {unsafe['srss']} / {unsafe['double_difference']} of {len(req)} | {cost:.3g} |")
     lines.append("")
     lines.append("Isolated gaps within 0.03 of the direct fraction, all scenes: "
@@ -212,21 +221,28 @@ def summary(out: dict) -> str:
     return "\n".join(lines)
 
 
-def reevaluate(out: dict, rows: int, validation: int = 0) -> dict:
+def reevaluate(out: dict, rows: int, validation: int = 0, required_only: bool = False) -> dict:
     """The model columns of stored results recomputed with every rule (the direct fractions and
-    bisections kept): what a new rule is measured with, without new direct ensembles."""
+    bisections kept): what a new rule is measured with, without new direct ensembles.
+    ``required_only``: the required gaps alone, by the default rule (a stored ``model`` of an
+    entry without rule columns was Vanmarcke's, kept as ``model_vanmarcke``)."""
     known = {name: (scene, t1) for name, scene, t1 in scenes(rows) + validation_scenes(validation)}
     for e in out["scenes"]:
         print(e["name"], flush=True)
         scene, t1 = known[e["name"]]
         far = FAR * float(np.max(_scale(scene, t1)))
-        for x in e["isolated"]:
+        for x in ([] if required_only else e["isolated"]):
             x.update(_rules(_isolated(scene, x["pair"] - 1, x["gap"], far), t1, x["pair"] - 1))
-        for x in e["row"]:
+        for x in ([] if required_only else e["row"]):
             x.update(_rules(scene.replace(gap=x["gap"]), t1, x["pair"] - 1))
         base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
         for p in sorted({x["probability"] for x in e["required"]}):
-            by_rule = _required(base, t1, p)
+            if required_only:
+                for x in e["required"]:
+                    x.setdefault("model_vanmarcke", x["model"])
+                by_rule = {RULES[0]: np.asarray(pb.separation(base, t1, p).required_gap)}
+            else:
+                by_rule = _required(base, t1, p)
             for x in e["required"]:
                 if x["probability"] == p:
                     x.update({f"model_{k}": float(v[x["pair"] - 1]) for k, v in by_rule.items()})
@@ -243,14 +259,19 @@ def measure_cost(realizations: int, rows: int) -> dict:
         sigma = _scale(scene, t1)
         far = FAR * float(np.max(sigma))
         base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
-        start = time.perf_counter()
-        sep = pb.separation(base, t1, 0.1)
-        first = time.perf_counter() - start
-        warm = []
-        for _ in range(3):
+        timed = {}
+        for rule in RULES[:2]:  # the default (integral) and Vanmarcke's
             start = time.perf_counter()
-            sep = pb.separation(base, t1, 0.1)
-            warm.append(time.perf_counter() - start)
+            sep = pb.separation(base, t1, 0.1, rule=rule)
+            first = time.perf_counter() - start
+            warm = []
+            for _ in range(3):
+                start = time.perf_counter()
+                sep = pb.separation(base, t1, 0.1, rule=rule)
+                warm.append(time.perf_counter() - start)
+            timed[rule] = (first, float(np.median(warm)), sep)
+        first, _, sep = timed[RULES[0]]
+        warm = [timed[RULES[0]][1]]
         direct_s, gaps = 0.0, []
         for r in range(scene.n - 1):
             start = time.perf_counter()
@@ -258,8 +279,11 @@ def measure_cost(realizations: int, rows: int) -> dict:
             direct_s += time.perf_counter() - start
             gaps.append([float(sep.required_gap[r]), 0.5 * (lo + hi)])
         entry = {"name": name, "n": scene.n, "t1": t1, "separation_first_s": first, "separation_warm_s": float(np.median(warm)),
-                 "direct_bisection_s": direct_s, "ratio": float(np.median(warm)) / direct_s, "gaps_model_direct": gaps}
-        print(entry["name"], f"{entry['separation_warm_s']:.3g} s against {direct_s:.3g} s: {entry['ratio']:.3g}", flush=True)
+                 "direct_bisection_s": direct_s, "ratio": float(np.median(warm)) / direct_s, "gaps_model_direct": gaps,
+                 "vanmarcke_first_s": timed["vanmarcke"][0], "vanmarcke_warm_s": timed["vanmarcke"][1],
+                 "vanmarcke_ratio": timed["vanmarcke"][1] / direct_s}
+        print(entry["name"], f"{entry['separation_warm_s']:.3g} s against {direct_s:.3g} s: {entry['ratio']:.3g} "
+              f"(Vanmarcke {entry['vanmarcke_ratio']:.3g})", flush=True)
         out["scenes"].append(entry)
     return out
 
@@ -276,6 +300,7 @@ def main() -> None:
     parser.add_argument("--fractions-only", action="store_true", help="leave out the required gaps' bisections")
     parser.add_argument("--rules-only", action="store_true",
                         help="recompute the model columns of the stored results (every rule) without new direct ensembles")
+    parser.add_argument("--required-only", action="store_true", help="with --rules-only: the required gaps alone, default rule")
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
@@ -288,7 +313,7 @@ def main() -> None:
         stem = ("pounding_validation" if args.validation else "pounding") + suffix
         with open(os.path.join(RESULTS, f"{stem}.json")) as f:
             stored = json.load(f)
-        out = reevaluate(stored, args.rows, args.validation)
+        out = reevaluate(stored, args.rows, args.validation, args.required_only)
         out["rules_machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
         out["rules_wall_s"] = time.perf_counter() - start
         _write(out, f"{stem}.json")
@@ -305,9 +330,10 @@ def main() -> None:
     elif args.cost_only:
         stem = "pounding_cost"
         out = measure_cost(args.realizations, args.rows)
-        lines = ["| scene | n | separation, warm (s) | first call (s) | direct bisection, all pairs (s) | ratio |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
-        lines += [f"| {e['name']} | {e['n']} | {e['separation_warm_s']:.3g} | {e['separation_first_s']:.3g} | "
-                  f"{e['direct_bisection_s']:.3g} | {e['ratio']:.3g} |" for e in out["scenes"]]
+        lines = ["| scene | n | separation (integral), warm (s) | first call (s) | Vanmarcke, warm (s) | direct bisection, all pairs (s) | ratio, integral | ratio, Vanmarcke |",
+                 "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        lines += [f"| {e['name']} | {e['n']} | {e['separation_warm_s']:.3g} | {e['separation_first_s']:.3g} | {e['vanmarcke_warm_s']:.3g} | "
+                  f"{e['direct_bisection_s']:.3g} | {e['ratio']:.3g} | {e['vanmarcke_ratio']:.3g} |" for e in out["scenes"]]
         text = "\n".join(lines)
     else:
         stem = "pounding" + suffix

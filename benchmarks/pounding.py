@@ -111,9 +111,8 @@ def _rules(scene, t1, r) -> dict:
 
 
 def _required(base, t1, p) -> dict:
-    """Every pair's required gap at p with every rule (the default's warm time apart)."""
-    out = {rule: np.asarray(pb.separation(base, t1, p, rule=rule).required_gap) for rule in RULES}
-    return out
+    """Every pair's required gap at p with every rule."""
+    return {rule: np.asarray(pb.separation(base, t1, p, rule=rule).required_gap) for rule in RULES}
 
 
 def validation_scenes(count: int) -> list[tuple[str, pb.Scene, float]]:

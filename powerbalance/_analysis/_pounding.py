@@ -101,11 +101,16 @@ def _integral_probability(level, z, zv, dt):
     return first_passage_integral(level, cxx, cxv, cvv, dt, rate)
 
 
-def _weighted(scene, ts_np, delays=None):
+def _phase(ts_np, w, weights):
+    """√weight · e^{iωt} (T, W): what turns node amplitudes into those of two-time covariances."""
+    return jnp.exp(1j * jnp.asarray(ts_np)[:, None] * w[None, :]) * jnp.sqrt(weights)
+
+
+def _weighted(scene, ts_np):
     """Every oscillator's weighted node amplitudes (T, W, n) of displacement and velocity, with
-    the phase e^{iωt} of two-time covariances, under the scene's delays (or ``delays``)."""
-    w, weights, disp, vel = amplitudes(scene, ts_np, delays, POUNDING_QUADRATURE)
-    phase = (jnp.exp(1j * jnp.asarray(ts_np)[:, None] * w[None, :]) * jnp.sqrt(weights))[..., None]
+    the phase e^{iωt} of two-time covariances, under the scene's delays."""
+    w, weights, disp, vel = amplitudes(scene, ts_np, quadrature=POUNDING_QUADRATURE)
+    phase = _phase(ts_np, w, weights)[..., None]
     return disp * phase, vel * phase
 
 
@@ -144,7 +149,7 @@ def pounding_probability(scene: Scene, t1: float, *, rule: str = "integral") -> 
     (crossings of a narrow-band motion come in clumps) or ``"poisson"`` (independent crossings).
     ``docs/model.md`` § 13.2 gives all three and what the direct simulation supports: on 198
     isolated pairs' gaps the integral rule is within 0.03 of 2000 Gaussian direct realisations
-    on 187, Vanmarcke's on 149. A recorded motion enters through its fitted spectrum and envelope
+    on 191, Vanmarcke's on 149. A recorded motion enters through its fitted spectrum and envelope
     (the ensemble it stands for)."""
     _check(scene, t1, rule)
     probability, mean, motion = _probability(scene, float(t1), rule)
@@ -324,7 +329,7 @@ def _separation_integral(scene, t1, target, start, start_peak):
     dt = float(ts_np[1] - ts_np[0])
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
     w, weights, states, system = undelayed_states(scene, ts_np, POUNDING_QUADRATURE)
-    phase = jnp.exp(1j * jnp.asarray(ts_np)[:, None] * w[None, :]) * jnp.sqrt(weights)
+    phase = _phase(ts_np, w, weights)
 
     def column(c, delay):  # oscillator c's weighted amplitudes (T, W) at the wave's delay
         y = delayed_state(scene, states, system, c, delay)

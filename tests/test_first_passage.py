@@ -161,3 +161,24 @@ def test_first_passage_limits():
     assert np.all(np.diff(p) >= 0) and 0 <= p[0] and p[-1] <= 1
     rest = first_passage_integral(level, *(jnp.zeros((5, 5)) for _ in range(3)), 0.1, jnp.zeros(5))
     assert np.all(np.asarray(rest) == 0.0)
+
+
+def test_ramp_expectation_is_phi_plus_a_Phi():
+    """E[(a + Z)⁺] = φ(a) + aΦ(a) by one erfc (docstring: within 1.4e-12 relative on [−37, 37]),
+    against SciPy's own normal functions, where the direct form cancels least (|a| ≤ 8)."""
+    a = np.linspace(-8.0, 8.0, 4001)
+    exact = scipy.stats.norm.pdf(a) + a * scipy.stats.norm.cdf(a)
+    got = np.asarray(jax.jit(_first_passage._ramp_expectation)(jnp.asarray(a)))
+    assert np.max(np.abs(got / exact - 1)) < 1e-11
+
+
+def test_joint_rate_from_a_stored_conditioning_is_the_joint_rate():
+    """The level-free conditioning, computed once, gives at any level what the whole joint rate
+    gives (a building's own peak search reuses it)."""
+    cxx, cxv, cvv = _oscillator_covariances(np.arange(12) * 0.2)
+    given = jax.jit(_first_passage.conditioning)(*(jnp.asarray(c) for c in (cxx, cxv, cvv)))
+    at = jax.jit(_first_passage.joint_rate_at, static_argnums=2)
+    for level in (0.5, 1.7):
+        np.testing.assert_allclose(np.asarray(at(jnp.asarray(level), given, 12)),
+                                   np.asarray(joint_upcrossing_rate(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv)))),
+                                   rtol=1e-13, atol=0)

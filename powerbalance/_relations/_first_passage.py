@@ -18,15 +18,19 @@ substitution (a unit lower-triangular system)."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.special import ndtr
+from jax.scipy.special import erfc
 from jaxtyping import Array, Float
 
-__all__ = ["positive_part_product", "joint_upcrossing_rate", "first_passage_integral"]
+__all__ = ["Conditioning", "conditioning", "positive_part_product", "joint_rate_at", "joint_upcrossing_rate",
+           "first_passage_integral", "first_passage_probability"]
 
 _INV_SQRT_2PI = 0.3989422804014327
+_INV_SQRT_2 = 0.7071067811865476
 # Gauss–Legendre nodes of each of the two panels of E[X⁺Y⁺]'s integral (split where E[Y⁺ | X]
 # has its knee, or halved where the knee is outside). Measured against SciPy's adaptive
 # quadrature on 1000 random (m₁, s₁, m₂, s₂, ρ), the error in units of (|m₁| + s₁)(|m₂| + s₂):
@@ -39,8 +43,20 @@ _SPAN = 8.0
 
 
 def _panel(lo, hi, f):
+    """Gauss–Legendre on [lo, hi] of f, the nodes on the leading axis (the sum a dot product: a
+    reduction over a short trailing axis is several times slower on the CPU)."""
     half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
-    return jnp.sum(_WEIGHTS * half[..., None] * f(mid[..., None] + half[..., None] * _NODES), -1)
+    nodes = jnp.reshape(_NODES, (-1,) + (1,) * jnp.ndim(mid))
+    return half * jnp.tensordot(_WEIGHTS, f(mid[None] + half[None] * nodes), axes=1)
+
+
+def _ramp_expectation(a: Float[Array, "..."]) -> Float[Array, "..."]:
+    """E[(a + Z)⁺] = φ(a) + aΦ(a) of a standard Gaussian Z, as (a)⁺ + φ(|a|) − |a| Q(|a|), with
+    Q(x) = erfc(x/√2)/2 the upper tail: one erfc (``ndtr`` evaluates erf and erfc both, six
+    times the cost here). Relative error against the exact value: 1.4e-12 on [−37, 37] (the
+    cancellation of φ − xQ ≈ φ/x² costs x² ulps), 5e-11 at a = −30."""
+    x = jnp.abs(a)
+    return jnp.maximum(a, 0.0) + _INV_SQRT_2PI * jnp.exp(-0.5 * x * x) - 0.5 * x * erfc(x * _INV_SQRT_2)
 
 
 def positive_part_product(
@@ -48,23 +64,86 @@ def positive_part_product(
 ) -> Float[Array, "..."]:
     """E[X⁺Y⁺] of a bivariate Gaussian (X, Y) with means m₁, m₂, standard deviations s₁, s₂ > 0
     and correlation ρ: ∫ x⁺ E[Y⁺ | X = x] p(x) dx over X = m₁ + s₁u, the inner expectation in
-    closed form (c φ(μ/c) + μ Φ(μ/c), μ = m₂ + ρ s₂ u, c = s₂√(1 − ρ²)), the outer by
+    closed form (c E[(μ/c + Z)⁺], μ = m₂ + ρ s₂ u, c = s₂√(1 − ρ²)), the outer by
     Gauss–Legendre quadrature on u ∈ [max(−m₁/s₁, −8), 8], in two panels split at μ = 0 (where
     the inner expectation bends sharply as |ρ| → 1), or in halves where μ = 0 lies outside."""
-    c = jnp.maximum(s2 * jnp.sqrt(jnp.maximum(1.0 - rho * rho, 1e-30)), 1e-300)[..., None]  # a floor: a finite slope at |ρ| = 1
+    c = jnp.maximum(s2 * jnp.sqrt(jnp.maximum(1.0 - rho * rho, 1e-30)), 1e-300)  # a floor: a finite slope at |ρ| = 1
+    slope = rho * s2
+    inverse = 1.0 / c
 
     def integrand(u):
-        mu = m2[..., None] + (rho * s2)[..., None] * u
-        inner = c * _INV_SQRT_2PI * jnp.exp(-0.5 * (mu / c) ** 2) + mu * ndtr(mu / c)
-        return (m1[..., None] + s1[..., None] * u) * _INV_SQRT_2PI * jnp.exp(-0.5 * u * u) * inner
+        return (m1 + s1 * u) * jnp.exp(-0.5 * u * u) * _ramp_expectation((m2 + slope * u) * inverse)
 
     lo = jnp.maximum(-m1 / s1, -_SPAN)
     hi = jnp.maximum(lo, _SPAN)
-    slope = rho * s2
     knee = -m2 / jnp.where(slope == 0, 1.0, slope)
     knee = jnp.where(slope == 0, lo, jnp.clip(knee, lo, hi))
     knee = jnp.where((knee <= lo) | (knee >= hi), 0.5 * (lo + hi), knee)  # no knee inside: two halves
-    return _panel(lo, knee, integrand) + _panel(knee, hi, integrand)
+    return _INV_SQRT_2PI * c * (_panel(lo, knee, integrand) + _panel(knee, hi, integrand))
+
+
+def _lower_pairs(count: int):
+    """(i, j) of the pairs below the diagonal of a count × count matrix, row by row (those of
+    ``np.tril_indices(count, -1)``), computed in the program from the pair's number
+    p = i(i − 1)/2 + j: as constants they are megabytes of the compiled program's text for every
+    evaluation it traces, and seconds of its compile."""
+    p = jnp.arange(count * (count - 1) // 2)
+    i = jnp.floor(0.5 * (1.0 + jnp.sqrt(1.0 + 8.0 * p))).astype(p.dtype)
+    i = i - (i * (i - 1) // 2 > p) + ((i + 1) * i // 2 <= p)  # the square root's rounding, either way
+    return i, p - i * (i - 1) // 2
+
+
+class Conditioning(NamedTuple):
+    """What ν₂ needs of the two-time covariances, on the T(T − 1)/2 pairs (tᵢ, tⱼ) below the
+    diagonal, at any level b: ν₂ = ``norm``·exp(−b²``exponent``/2)·E[X⁺Y⁺] with X, Y the
+    velocities ẋ(tⱼ), ẋ(tᵢ) given x(tⱼ) = x(tᵢ) = b, of means b·``mean_j``, b·``mean_i``,
+    standard deviations ``s_j``, ``s_i`` and correlation ``rho`` (none depends on b); ``ok``
+    false where the pair counts zero (:func:`joint_upcrossing_rate`)."""
+
+    ok: Float[Array, " P"]
+    norm: Float[Array, " P"]
+    exponent: Float[Array, " P"]
+    mean_j: Float[Array, " P"]
+    mean_i: Float[Array, " P"]
+    s_j: Float[Array, " P"]
+    s_i: Float[Array, " P"]
+    rho: Float[Array, " P"]
+
+
+def conditioning(cxx: Float[Array, "T T"], cxv: Float[Array, "T T"], cvv: Float[Array, "T T"]) -> Conditioning:
+    """The level-free part of :func:`joint_upcrossing_rate` (:class:`Conditioning`): computed
+    once where only the level changes (a building's own peak, whose covariances are fixed)."""
+    count = cxx.shape[0]
+    i, j = _lower_pairs(count)
+    var = jnp.diagonal(cxx)
+    a11, a22, a12 = var[j], var[i], cxx[i, j]  # E[x(tⱼ)²], E[x(tᵢ)²], E[x(tᵢ)x(tⱼ)]
+    det = a11 * a22 - a12 * a12
+    ok = (a11 > 0) & (a22 > 0) & (det > 1e-12 * a11 * a22)
+    det = jnp.where(ok, det, 1.0)
+    a11, a22, a12 = jnp.where(ok, a11, 1.0), jnp.where(ok, a22, 1.0), jnp.where(ok, a12, 0.0)
+    i11, i22, i12 = a22 / det, a11 / det, -a12 / det  # the inverse of [[a11, a12], [a12, a22]]
+    # Cov(velocities (ẋⱼ, ẋᵢ), displacements (xⱼ, xᵢ)): rows ẋ, columns x
+    own = jnp.diagonal(cxv)
+    b11, b12, b21, b22 = own[j], cxv[i, j], cxv[j, i], own[i]  # E[ẋⱼxⱼ], E[ẋⱼxᵢ], E[ẋᵢxⱼ], E[ẋᵢxᵢ]
+    k11, k12 = b11 * i11 + b12 * i12, b11 * i12 + b12 * i22
+    k21, k22 = b21 * i11 + b22 * i12, b21 * i12 + b22 * i22
+    vvar = jnp.diagonal(cvv)
+    c11 = vvar[j] - (k11 * b11 + k12 * b12)
+    c22 = vvar[i] - (k21 * b21 + k22 * b22)
+    c12 = cvv[i, j] - (k11 * b21 + k12 * b22)
+    s1 = jnp.sqrt(jnp.maximum(jnp.where(ok, c11, 1.0), 1e-300))
+    s2 = jnp.sqrt(jnp.maximum(jnp.where(ok, c22, 1.0), 1e-300))
+    rho = jnp.clip(jnp.where(ok, c12, 0.0) / (s1 * s2), -1.0, 1.0)
+    return Conditioning(ok, 1.0 / (2.0 * jnp.pi * jnp.sqrt(det)), i11 + i22 + 2.0 * i12,
+                        jnp.where(ok, k11 + k12, 0.0), jnp.where(ok, k21 + k22, 0.0), s1, s2, rho)
+
+
+def joint_rate_at(level: Float[Array, ""], given: Conditioning, count: int) -> Float[Array, "T T"]:
+    """ν₂(tⱼ, tᵢ) (T, T; zero on and above the diagonal) at ``level`` from its level-free part."""
+    density = given.norm * jnp.exp(-0.5 * level * level * given.exponent)
+    product = positive_part_product(level * given.mean_j, given.s_j, level * given.mean_i, given.s_i, given.rho)
+    i, j = _lower_pairs(count)
+    return jnp.zeros((count, count), density.dtype).at[i, j].set(jnp.where(given.ok, density * product, 0.0))
 
 
 def joint_upcrossing_rate(
@@ -76,31 +155,7 @@ def joint_upcrossing_rate(
     (module docstring), evaluated on the T(T − 1)/2 pairs below the diagonal. Pairs of times
     where x is still at rest, or so close that x(tᵢ) and x(tⱼ) are one variable to 1e-12, count
     zero (an up-crossing is not followed by another within a vanishing time)."""
-    count = cxx.shape[0]
-    i, j = np.tril_indices(count, -1)
-    var = jnp.diagonal(cxx)
-    a11, a22, a12 = var[j], var[i], cxx[i, j]  # E[x(tⱼ)²], E[x(tᵢ)²], E[x(tᵢ)x(tⱼ)]
-    det = a11 * a22 - a12 * a12
-    ok = (a11 > 0) & (a22 > 0) & (det > 1e-12 * a11 * a22)
-    det = jnp.where(ok, det, 1.0)
-    a11, a22, a12 = jnp.where(ok, a11, 1.0), jnp.where(ok, a22, 1.0), jnp.where(ok, a12, 0.0)
-    i11, i22, i12 = a22 / det, a11 / det, -a12 / det  # the inverse of [[a11, a12], [a12, a22]]
-    density = jnp.exp(-0.5 * level * level * (i11 + i22 + 2.0 * i12)) / (2.0 * jnp.pi * jnp.sqrt(det))
-    # Cov(velocities (ẋⱼ, ẋᵢ), displacements (xⱼ, xᵢ)): rows ẋ, columns x
-    own = jnp.diagonal(cxv)
-    b11, b12, b21, b22 = own[j], cxv[i, j], cxv[j, i], own[i]  # E[ẋⱼxⱼ], E[ẋⱼxᵢ], E[ẋᵢxⱼ], E[ẋᵢxᵢ]
-    k11, k12 = b11 * i11 + b12 * i12, b11 * i12 + b12 * i22
-    k21, k22 = b21 * i11 + b22 * i12, b21 * i12 + b22 * i22
-    m1, m2 = level * (k11 + k12), level * (k21 + k22)  # E[ẋⱼ | b, b], E[ẋᵢ | b, b]
-    vvar = jnp.diagonal(cvv)
-    c11 = vvar[j] - (k11 * b11 + k12 * b12)
-    c22 = vvar[i] - (k21 * b21 + k22 * b22)
-    c12 = cvv[i, j] - (k11 * b21 + k12 * b22)
-    s1 = jnp.sqrt(jnp.maximum(jnp.where(ok, c11, 1.0), 1e-300))
-    s2 = jnp.sqrt(jnp.maximum(jnp.where(ok, c22, 1.0), 1e-300))
-    rho = jnp.clip(jnp.where(ok, c12, 0.0) / (s1 * s2), -1.0, 1.0)
-    product = positive_part_product(jnp.where(ok, m1, 0.0), s1, jnp.where(ok, m2, 0.0), s2, rho)
-    return jnp.zeros(cxx.shape, cxx.dtype).at[i, j].set(jnp.where(ok, density * product, 0.0))
+    return joint_rate_at(level, conditioning(cxx, cxv, cvv), cxx.shape[0])
 
 
 def first_passage_integral(
@@ -114,7 +169,11 @@ def first_passage_integral(
     ν₂(t, t⁻) = 0), then P the trapezoidal integral of f, clipped to [0, 1] and made
     non-decreasing: the closure's density can dip below zero (by 4e-5 of P on the reference at
     its own gaps) and overshoot where the level is below about one standard deviation."""
-    joint = joint_upcrossing_rate(level, cxx, cxv, cvv)
+    return first_passage_probability(joint_upcrossing_rate(level, cxx, cxv, cvv), rate, dt)
+
+
+def first_passage_probability(joint: Float[Array, "T T"], rate: Float[Array, " T"], dt: float) -> Float[Array, " T"]:
+    """:func:`first_passage_integral` from the joint rates ν₂ (:func:`joint_rate_at`)."""
     moving = rate > 1e-100  # below, the rate counts zero (and its square stays finite in the derivative)
     kernel = joint / jnp.where(moving, rate, 1.0)[None, :] * moving[None, :]
     system = jnp.eye(rate.shape[0]) + dt * kernel

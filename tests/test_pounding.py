@@ -99,6 +99,50 @@ def test_vanmarcke_tends_to_poisson_for_broad_band_motion_at_high_levels():
 
 # The integral rule's tests use 6 s (T = 49 on its grid: its T² joint rates per level are the
 # cost); the hazard rules' 30 s.
+def test_vanmarcke_hazard_has_a_finite_derivative_where_its_bandwidth_is_clipped():
+    """Early in a build-up λ₁² can exceed λ₀λ₂ by rounding, q² is clipped to 0 and q^1.2's
+    derivative there was 0·∞ (a NaN slope for the integral rule's searches): now finite, and
+    the hazard's derivative in the level is the central difference's."""
+    import jax
+
+    hazard = jax.jit(lambda v: first_passage_hazard(v[0], v[1], v[2], v[3], v[4]))
+    tangent = jax.jit(lambda v, dv: jax.jvp(hazard, (v,), (dv,))[1])
+    clipped = jnp.asarray([0.5, 1.0, 9.0, 0.2, 3.0000001])  # level, λ₀, λ₂, E[xẋ], λ₁ with λ₁² > λ₀λ₂
+    assert np.isfinite(float(tangent(clipped, jnp.ones(5))))
+    v, level = jnp.asarray([0.5, 1.0, 9.0, 0.2, 2.0]), jnp.asarray([1.0, 0, 0, 0, 0])
+    slope = float(tangent(v, level))
+    central = (float(hazard(v + 1e-6 * level)) - float(hazard(v - 1e-6 * level))) / 2e-6
+    assert abs(slope - central) < 1e-6 * abs(slope)
+
+
+def test_secant_search_falls_back_to_the_whole_range_from_a_poor_start():
+    """The integral rule's root (Newton from a hazard rule's root and slope, then secant steps):
+    two evaluations from a good start and slope, three from a start 3 % off, four from a slope
+    2× off or of the wrong size; from a start far off, the Illinois search over the whole range after at
+    most four (14 more); every way the root of e = −log(x/x*) − (x/x* − 1)/2, x = level²
+    (monotone, nearly linear near the root, as the integral rule's excess)."""
+    import jax
+    from powerbalance._analysis._pounding import _root_from
+
+    calls = []
+    root = 0.3
+
+    def excess(level):
+        jax.debug.callback(lambda: calls.append(1))
+        v = level**2 / root**2
+        return -jnp.log(v) - 0.5 * (v - 1.0)
+
+    hi = jnp.asarray([10.0])
+    slope = -1.5 / root**2
+    search = jax.jit(lambda guess, s: _root_from(excess, guess, s, hi))
+    for guess, s, most in [(0.301, slope, 2), (0.31, slope, 3), (0.29, 0.5 * slope, 4), (0.29, 2 * slope, 4),
+                           (0.31, -1e6, 4), (3.0, slope, 4 + 14), (0.01, slope, 4 + 14)]:
+        calls.clear()
+        got = float(search(jnp.asarray([guess]), jnp.asarray([s]))[0])
+        assert abs(got - root) < 1e-6 * root, (guess, s, got)
+        assert len(calls) <= most, (guess, s, len(calls))
+
+
 T1 = {"integral": 6.0, "vanmarcke": 30.0}
 
 
@@ -118,11 +162,11 @@ def test_probability_falls_as_the_gap_grows(rule):
     assert np.all(np.diff(p, axis=0) <= 1e-12) and p[0].min() > 0.9 and p[-1].max() < 0.05
 
 
-@pytest.mark.parametrize("rule, tolerance", [("integral", 1e-5), ("vanmarcke", 1e-6)])
+@pytest.mark.parametrize("rule, tolerance", [("integral", 1e-6), ("vanmarcke", 1e-6)])
 def test_separation_puts_the_target_probability_at_the_required_gap(rule, tolerance):
-    """The root: 12 Illinois iterations over the whole range (hazard rules), 4 from a ±10 %
-    bracket around the Vanmarcke root or 12 over the whole range where it misses (integral; on
-    the reference at 30 s measured 8e-5 of P with 3 iterations, 2e-10 with 6 from ±25 %)."""
+    """The root: 12 Illinois iterations over the whole range (hazard rules); a Newton step from
+    the Vanmarcke root with its slope and one or two secant steps (integral; measured within
+    4.6e-7 of P here, 7e-10 at 30 s; 1e-5 was the tolerance of the bracketed search before it)."""
     t1 = T1[rule]
     sep = pb.separation(REF, t1, 0.2, rule=rule)
     for r, gap in enumerate(sep.required_gap):

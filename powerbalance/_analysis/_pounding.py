@@ -16,7 +16,7 @@ import numpy as np
 from .._excitation._envelopes import Stationary
 from .._excitation._response import RelativeMotion, amplitudes, delayed_state, relative_motion, undelayed_states
 from .._relations._crossing import FIRST_PASSAGE_RULES, HAZARD_RULES, first_passage_hazard, upcrossing_rate
-from .._relations._first_passage import first_passage_integral
+from .._relations._first_passage import conditioning, first_passage_integral, first_passage_probability, joint_rate_at
 from .._scene import Scene, check_horizon
 from .._damage._damage import refuse_damage
 
@@ -29,7 +29,12 @@ __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "pr
 # (60 s, p = 0.1) the required gaps and peaks with 0.1 s and 16 nodes, with 0.25 s, and with 8
 # nodes agree to 5 digits; a probability moves by at most 1.2e-4 from 0.1 s to 0.25 s (reference,
 # 30 s, p = 0.2), and by at most 2.4e-4 from the full quadrature's (Kanai-Tajimi, gaps 0.2 and
-# 0.3 m), against a 95 % interval of ±0.02 on 2000 direct realisations.
+# 0.3 m), against a 95 % interval of ±0.02 on 2000 direct realisations. Resonance breakpoints
+# at 4 levels, not 10 (the levels beyond 4ʲζ ≈ 1 fall outside the band and their panels carry no
+# weight, only cost): against 10 levels the probabilities of 32 isolated pairs at 2.5 of their
+# largest relative standard deviations (reference, Kanai-Tajimi rise-hold-decay, El Centro, rows
+# 1001 and 1005; integral and Vanmarcke rules) move by at most 3e-6 (3 levels: 1e-6 and 7e-5
+# with 6 nodes a panel; 6 nodes at 4 levels: 8e-4).
 TIME_STEP = 0.25
 # The time step (s) of the integral rule's grid (its T × T two-time covariances). Measured on
 # four isolated pairs (reference 3-4 at 0.238 m, a rise-hold-decay 1-2 at 0.13 m, rows 1001 and
@@ -38,7 +43,18 @@ TIME_STEP = 0.25
 # converged to 2e-4 at 0.125 s (the kernel's rise within a period after a crossing is what a
 # coarser grid misses).
 INTEGRAL_STEP = 0.125
-POUNDING_QUADRATURE = {"GL_NODES": 8, "UNIFORM_PANELS": 16}
+POUNDING_QUADRATURE = {"GL_NODES": 8, "PEAK_LEVELS": 4, "UNIFORM_PANELS": 16}
+# The integral rule's: a tabulated spectrum's panels merged eight into one (a record's fitted
+# spectrum has 250 breakpoints, 8 nodes each: most of the nodes, and of the T × T covariances'
+# cost). Measured on El Centro at 40 s: the integral rule's probabilities at 1.5-3.5 relative
+# standard deviations move by at most 1e-5 and its required gaps by 1e-5 (relative), while its
+# separation runs 4 times faster; Vanmarcke's probabilities move by up to 1.5e-3 (its λ₁ is the
+# sensitive part), so the hazard rules keep every breakpoint.
+INTEGRAL_QUADRATURE = dict(POUNDING_QUADRATURE, SPECTRUM_STRIDE=8)
+
+
+def _quadrature(rule: str) -> dict:
+    return POUNDING_QUADRATURE if rule in HAZARD_RULES else INTEGRAL_QUADRATURE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,7 +125,7 @@ def _phase(ts_np, w, weights):
 def _weighted(scene, ts_np):
     """Every oscillator's weighted node amplitudes (T, W, n) of displacement and velocity, with
     the phase e^{iωt} of two-time covariances, under the scene's delays."""
-    w, weights, disp, vel = amplitudes(scene, ts_np, quadrature=POUNDING_QUADRATURE)
+    w, weights, disp, vel = amplitudes(scene, ts_np, quadrature=INTEGRAL_QUADRATURE)
     phase = _phase(ts_np, w, weights)[..., None]
     return disp * phase, vel * phase
 
@@ -117,7 +133,7 @@ def _weighted(scene, ts_np):
 @functools.partial(jax.jit, static_argnames=("t1", "rule"))
 def _probability(scene, t1, rule):
     ts_np = _grid(t1, rule)  # concrete: the moments are stepped exactly on them
-    motion = relative_motion(scene, ts_np, quadrature=POUNDING_QUADRATURE)
+    motion = relative_motion(scene, ts_np, quadrature=_quadrature(rule))
     ts = jnp.asarray(ts_np)
     level = scene.gap[None, :]
     rate = upcrossing_rate(level, motion.relative_variance, motion.relative_velocity_variance,
@@ -197,52 +213,107 @@ def _survival_log(level, var, vvar, dv, m1, ts, rule):
     return jnp.sum(0.5 * (h[1:] + h[:-1]) * jnp.diff(ts)[:, None], 0)
 
 
-def _root(excess, hi, iterations):
+def _root(excess, hi):
     """The root of ``excess`` (positive near 0, negative at ``hi``) by the Illinois method (regula
-    falsi that halves the weight of an end kept twice), on x = level², where log ∫h dt is nearly
-    linear; vectorised over the leading axis of ``hi``."""
-    x_lo, x_hi = (1e-5 * hi) ** 2, hi**2  # not 0: Vanmarcke's hazard is 0/0 there
-    return _illinois(excess, x_lo, excess(jnp.sqrt(x_lo)), x_hi, excess(hi), iterations)
+    falsi that halves the weight of an end kept twice) over [1e-5·hi, hi] (not 0: Vanmarcke's
+    hazard is 0/0 there), ``ROOT_ITERATIONS`` iterations on x = level², where log ∫h dt is
+    nearly linear; vectorised over the leading axis of ``hi`` (:func:`_search`)."""
+    return _search(excess, hi)
 
 
-def _illinois(excess, x_lo, f_lo, x_hi, f_hi, iterations):
-    """Illinois iterations on x = level² from a bracket (f_lo > 0 ≥ f_hi)."""
-
-    def body(_, state):
-        x_lo, f_lo, x_hi, f_hi, side = state
-        x = jnp.clip((x_lo * f_hi - x_hi * f_lo) / (f_hi - f_lo), x_lo, x_hi)
-        f = excess(jnp.sqrt(x))
-        low = f > 0  # the root lies above x
-        f_hi = jnp.where(low & (side > 0), 0.5 * f_hi, f_hi)
-        f_lo = jnp.where(~low & (side < 0), 0.5 * f_lo, f_lo)
-        x_lo, f_lo = jnp.where(low, x, x_lo), jnp.where(low, f, f_lo)
-        x_hi, f_hi = jnp.where(low, x_hi, x), jnp.where(low, f_hi, f)
-        return x_lo, f_lo, x_hi, f_hi, jnp.where(low, 1, -1)
-
-    x_lo, f_lo, x_hi, f_hi, _ = jax.lax.fori_loop(0, iterations, body, (x_lo, f_lo, x_hi, f_hi, jnp.zeros(x_lo.shape, int)))
-    return jnp.sqrt(jnp.where(jnp.abs(f_lo) < jnp.abs(f_hi), x_lo, x_hi))
+def _secant(x0, e0, x1, e1):
+    return x1 - e1 * (x1 - x0) / jnp.where(e1 == e0, 1.0, e1 - e0)
 
 
-# The bracket of a search started from a level already near the root: [guess/NEAR, guess·NEAR]
-# (INTEGRAL_ROOT_ITERATIONS from it), or the whole range [1e-5·hi, hi] where it does not hold the
-# root (ROOT_ITERATIONS from that).
-NEAR = 1.1
+# The integral rule's searches: the largest |excess| (the log of −log P(no contact), see
+# :func:`_integral_excess`) left after the first secant step at which the second is taken;
+# beyond it, or where a step leaves the plausible range, the whole range.
+SECANT_TRUST = 0.05
+# The secant root's own error: about c|e₀e₁| with c ≈ 0.015 (the excess nearly linear in
+# level²; measured on the reference's 4 pairs and 5 peaks at 60 s: e₀ = 5e-3-0.14, e₁ = 1e-4-6e-3,
+# then |e₂| = 4e-9-9e-6). Below SECANT_SETTLED the search ends there (P at the root measured
+# within 5e-7 of the target on the reference at 6 s and 1e-10 at 60 s); above, a third
+# evaluation and a second secant step follow.
+SECANT_SETTLED = 1e-5
+# the most evaluations of the Newton-and-secant chain before the whole range
+SECANT_STEPS = 4
+
+# the states of :func:`_root_from`'s loop: what the evaluation it has just made was for
+_FIRST, _NEWTON, _SECANT, _LOW, _HIGH, _ILLINOIS = range(6)
 
 
-def _root_near(excess, guess, hi, iterations):
-    """:func:`_root` from a bracket around ``guess`` (shape (1,)): two evaluations at its ends and
-    ``iterations`` from it, or where it misses the root :func:`_root` over the whole range."""
-    lo_b, hi_b = guess / NEAR, guess * NEAR
-    f_lo, f_hi = excess(lo_b), excess(hi_b)
-    held = jnp.all((f_lo > 0) & (f_hi <= 0))
-    return jax.lax.cond(held, lambda: _illinois(excess, lo_b**2, f_lo, hi_b**2, f_hi, iterations),
-                        lambda: _root(excess, hi, ROOT_ITERATIONS))
+def _root_from(excess, guess, slope, hi):
+    """:func:`_search` from a hazard rule's root ``guess`` and slope ``slope``."""
+    return _search(excess, hi, guess, slope)
 
 
-# Illinois iterations of the level searches (each: one evaluation of the hazard's integral, or
-# of the integral equation, whose searches start near the root: the hazard rule's).
+def _search(excess, hi, guess=None, slope=None):
+    """The root of ``excess`` (falling in the level; shape (1,) in and out, or any shape from no
+    ``guess``: the columns then step together) from a hazard rule's
+    root ``guess`` and that rule's slope d(excess)/d(level²) there, on x = level² where the
+    excess is nearly linear: a Newton step with that slope, then secant steps through the last
+    two evaluations until the last two settle it (``SECANT_SETTLED``: two evaluations where the
+    start and slope are good, four where the slope is 2× off); where ``SECANT_STEPS`` evaluations leave it more
+    than ``SECANT_TRUST`` off, or a step lands outside (0, hi²], ``ROOT_ITERATIONS`` Illinois
+    iterations over the whole range [1e-5·hi, hi] (:func:`_root`) instead, as with no ``guess``.
+    One loop that evaluates ``excess`` once per pass: the program holds one copy of it, not one
+    per step."""
+    x_lo, x_hi = (1e-5 * hi) ** 2, hi**2
+
+    def body(state):
+        stage, count, x, xa, ea, lo, f_lo, up, f_up, side, _ = state
+        e = excess(jnp.sqrt(x))
+        # what follows each stage: (next stage, next x, and the points and bracket kept)
+        newton = jnp.clip(x - e / jnp.minimum(slope, -1e-300), 0.25 * x, 4.0 * x)
+        secant = _secant(xa, ea, x, e)
+
+        def first():
+            return _NEWTON, count, newton, x, e, lo, f_lo, up, f_up, side, False
+
+        def after_step():  # a Newton or secant step's evaluation: the secant through the last two
+            steps = count + 1
+            go_on = jnp.all(jnp.isfinite(secant) & (secant > 0) & (secant < x_hi))
+            settled = jnp.all((jnp.abs(ea * e) < SECANT_SETTLED) & (jnp.abs(e) < SECANT_TRUST))
+            last = steps >= SECANT_STEPS - 1
+            done = go_on & (settled | (last & jnp.all(jnp.abs(e) < SECANT_TRUST)))
+            stage = jnp.where(done, _ILLINOIS, jnp.where(go_on & ~last, _SECANT, _LOW))
+            return stage, jnp.where(stage == _LOW, 0, steps), jnp.where(done | (stage == _SECANT), secant, x_lo), x, e, lo, f_lo, up, f_up, side, done
+
+        def low():
+            return _HIGH, count, x_hi, xa, ea, x, e, up, f_up, side, False
+
+        def high():
+            falsi = jnp.clip((lo * e - x * f_lo) / (e - f_lo), lo, x)
+            return _ILLINOIS, count, falsi, xa, ea, lo, f_lo, x, e, side, False
+
+        def illinois():  # regula falsi, halving the excess kept at an end twice running
+            below = e > 0  # the root lies above x
+            f_up2 = jnp.where(below & (side > 0), 0.5 * f_up, f_up)
+            f_lo2 = jnp.where(~below & (side < 0), 0.5 * f_lo, f_lo)
+            lo2, f_lo2 = jnp.where(below, x, lo), jnp.where(below, e, f_lo2)
+            up2, f_up2 = jnp.where(below, up, x), jnp.where(below, f_up2, e)
+            falsi = jnp.clip((lo2 * f_up2 - up2 * f_lo2) / (f_up2 - f_lo2), lo2, up2)
+            last = count + 1 >= ROOT_ITERATIONS
+            best = jnp.where(jnp.abs(f_lo2) < jnp.abs(f_up2), lo2, up2)
+            return (_ILLINOIS, count + 1, jnp.where(last, best, falsi), xa, ea, lo2, f_lo2, up2, f_up2,
+                    jnp.where(below, 1, -1), last)
+
+        out = jax.lax.switch(stage, [first, after_step, after_step, low, high, illinois])
+        return tuple(jnp.asarray(v, dtype=jnp.asarray(w).dtype) for v, w in zip(out, state))
+
+    zero = jnp.zeros_like(hi)
+    if guess is None:
+        stage, x, slope = _LOW, x_lo, zero
+    else:
+        stage, x = _FIRST, guess**2
+    start = (jnp.asarray(stage), jnp.asarray(0), x, zero, zero, x_lo, zero, x_hi, zero, jnp.zeros(hi.shape, int), jnp.asarray(False))
+    state = jax.lax.while_loop(lambda state: ~state[-1], body, start)
+    return jnp.sqrt(state[2])
+
+
+# Illinois iterations of the level searches over the whole range (each: one evaluation of the
+# hazard's integral, or of the integral equation where :func:`_root_from` gives up).
 ROOT_ITERATIONS = 12
-INTEGRAL_ROOT_ITERATIONS = 4
 
 
 def _log_excess(level, var, vvar, dv, m1, ts, rule, target):
@@ -250,25 +321,34 @@ def _log_excess(level, var, vvar, dv, m1, ts, rule, target):
     return jnp.log(jnp.maximum(_survival_log(level, var, vvar, dv, m1, ts, rule), 1e-300)) - jnp.log(target)
 
 
-@functools.partial(jax.jit, static_argnames=("t1", "rule"))
-def _separation(scene, t1, target, rule):
+def _square_slope(excess, level):
+    """d(excess)/d(level²) at ``level`` (per column: the columns are independent), by one
+    forward-mode derivative."""
+    return jax.jvp(excess, (level,), (jnp.ones_like(level),))[1] / (2.0 * level)
+
+
+@functools.partial(jax.jit, static_argnames=("t1", "rule", "quadrature_of"))
+def _separation(scene, t1, target, rule, quadrature_of=None):
     """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
-    other gaps held) and each oscillator's peak, by the Illinois method."""
+    other gaps held) and each oscillator's peak, by the Illinois method, and the slopes
+    d(excess)/d(level²) at them; on the quadrature of the rule ``quadrature_of`` (default:
+    ``rule``'s own; the integral rule's searches start from a hazard rule's roots on theirs)."""
+    quadrature = _quadrature(quadrature_of or rule)
     n = scene.n
     ts_np = _times(t1)
     ts = jnp.asarray(ts_np)
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
-    motion = relative_motion(scene, ts_np, quadrature=POUNDING_QUADRATURE)
+    motion = relative_motion(scene, ts_np, quadrature=quadrature)
     scale = jnp.sqrt(jnp.max(motion.displacement_variance, 0))
-    peak = _root(lambda b: _log_excess(b[None, :], motion.displacement_variance, motion.velocity_variance,
-                                       motion.displacement_velocity, motion.moment1, ts, rule, target),
-                 40.0 * scale, ROOT_ITERATIONS)
+    peak_excess = lambda b: _log_excess(b[None, :], motion.displacement_variance, motion.velocity_variance,
+                                        motion.displacement_velocity, motion.moment1, ts, rule, target)
+    peak = _root(peak_excess, 40.0 * scale)
     stationary = isinstance(scene.envelope, Stationary)
     if stationary:  # the delay is a phase on the node amplitudes: computed once, at zero delay
-        w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n), POUNDING_QUADRATURE)
+        w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n), quadrature)
         disp, vel = jnp.moveaxis(disp, -1, 0), jnp.moveaxis(vel, -1, 0)  # (n, T, W): a pair's columns contiguous
     else:  # the delay is a shift in time of the undelayed states (and a phase): stepped once
-        w, weights, states, system = undelayed_states(scene, ts_np, POUNDING_QUADRATURE)
+        w, weights, states, system = undelayed_states(scene, ts_np, quadrature)
 
         def split(y):
             return y[..., 0], y[..., 1] + 1j * w * y[..., 0]
@@ -307,28 +387,48 @@ def _separation(scene, t1, target, rule):
             return _log_excess(jnp.reshape(gap, (1, 1)), var, vvar, dv, m1, ts, rule, target)
 
         hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))
-        return _root(excess, jnp.reshape(hi, (1,)), ROOT_ITERATIONS)[0]
+        root = _root(excess, jnp.reshape(hi, (1,)))
+        return root[0], _square_slope(excess, root)[0]
 
-    required = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
-    return required, peak, motion.correlation[-1]
+    required, slope = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
+    return required, peak, motion.correlation[-1], slope, _square_slope(peak_excess, peak)
 
 
-def _integral_excess(level, z, zv, dt, target):
-    """The root function of the integral rule's searches, log(−log(1 − P)) − log target, at
-    ``level`` (shape (1,)) for the motion of node amplitudes z, zᵥ."""
-    p = jnp.clip(_integral_probability(level[0], z, zv, dt)[-1], 1e-300, 1.0 - 1e-16)
+def _excess_of(probability, target):
+    """The root function of the integral rule's searches, log(−log(1 − P)) − log target (shape
+    (1,)), of the probability P by t1."""
+    p = jnp.clip(probability, 1e-300, 1.0 - 1e-16)
     return jnp.reshape(jnp.log(-jnp.log1p(-p)) - jnp.log(target), (1,))
 
 
+def _integral_excess(level, z, zv, dt, target):
+    """:func:`_excess_of` at ``level`` (shape (1,)) for the motion of node amplitudes z, zᵥ."""
+    return _excess_of(_integral_probability(level[0], z, zv, dt)[-1], target)
+
+
+def _fixed_motion_excess(z, zv, dt, target):
+    """:func:`_integral_excess` of one motion at any level, its two-time covariances and their
+    level-free conditioning (:func:`conditioning`) computed once."""
+    cxx, cxv, cvv = _two_time(z, zv)
+    given = conditioning(cxx, cxv, cvv)
+    var, vvar, dv = jnp.diagonal(cxx), jnp.diagonal(cvv), jnp.diagonal(cxv)
+
+    def excess(level):
+        rate = upcrossing_rate(level[0], var, vvar, dv)
+        return _excess_of(first_passage_probability(joint_rate_at(level[0], given, var.shape[0]), rate, dt)[-1], target)
+
+    return excess
+
+
 @functools.partial(jax.jit, static_argnames=("t1",))
-def _separation_integral(scene, t1, target, start, start_peak):
+def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak):
     """Required gaps and peaks by the integral rule, each search started near the hazard rule's
     root (``start``, ``start_peak``); a trial gap moves the level and the wave's delay across the
     pair, so each builds its pair's two-time covariances again."""
     ts_np = _grid(t1, "integral")
     dt = float(ts_np[1] - ts_np[0])
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
-    w, weights, states, system = undelayed_states(scene, ts_np, POUNDING_QUADRATURE)
+    w, weights, states, system = undelayed_states(scene, ts_np, INTEGRAL_QUADRATURE)
     phase = _phase(ts_np, w, weights)
 
     def column(c, delay):  # oscillator c's weighted amplitudes (T, W) at the wave's delay
@@ -337,12 +437,12 @@ def _separation_integral(scene, t1, target, start, start_peak):
 
     sigma = jnp.sqrt(jnp.max(jnp.sum(weights[:, None] * jnp.abs(states[..., 0]) ** 2, 1), 0))  # (n,), largest over t
 
-    def search(excess, scale, guess):  # the whole range, where the bracket near the guess misses: up to 40 scales
-        return _root_near(excess, jnp.reshape(guess, (1,)), jnp.reshape(40.0 * scale, (1,)), INTEGRAL_ROOT_ITERATIONS)[0]
+    def search(excess, scale, guess, slope):  # the whole range, where the steps from the guess fail: up to 40 scales
+        return _root_from(excess, jnp.reshape(guess, (1,)), slope, jnp.reshape(40.0 * scale, (1,)))[0]
 
-    def peak(c):
+    def peak(c):  # a building's own motion: only the level moves
         z, zv = column(c, base[c])
-        return search(lambda b: _integral_excess(b, z, zv, dt, target), sigma[c], start_peak[c])
+        return search(_fixed_motion_excess(z, zv, dt, target), sigma[c], start_peak[c], slope_peak[c])
 
     def pair(r):
         z0, v0 = column(r, base[r])
@@ -351,7 +451,7 @@ def _separation_integral(scene, t1, target, start, start_peak):
             z1, v1 = column(r + 1, base[r] + gap[0] / scene.wave_speed)
             return _integral_excess(gap, z0 - z1, v0 - v1, dt, target)
 
-        return search(excess, sigma[r] + sigma[r + 1], start[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
+        return search(excess, sigma[r] + sigma[r + 1], start[r], slope[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
 
     required = jax.lax.map(pair, jnp.arange(scene.n - 1))
     peaks = jax.lax.map(peak, jnp.arange(scene.n))
@@ -364,16 +464,16 @@ def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str =
     and beside it ABS, SRSS and the double-difference rule from the peak displacements of the
     same probability (:class:`Separation`), all by the first-passage ``rule`` of
     :func:`pounding_probability`. The integral rule's searches start from the Vanmarcke rule's
-    roots (a bracket of ×/÷ ``NEAR`` around them, the whole range where it misses) and cost T²
-    joint rates per trial: seconds where Vanmarcke's take a tenth of one."""
+    roots and slopes (a Newton step, then secant steps: two or three evaluations of T² joint
+    rates each, :func:`_root_from`)."""
     _check(scene, t1, rule)
     if isinstance(probability, bool) or not isinstance(probability, (int, float, np.floating)) or not 0 < probability < 1:
         raise ValueError(f"probability: must be in (0, 1), got {probability!r}")
     target = -np.log1p(-float(probability))
     hazard_rule = rule if rule in HAZARD_RULES else "vanmarcke"
-    required, peak, rho = _separation(scene, float(t1), target, hazard_rule)
+    required, peak, rho, slope, slope_peak = _separation(scene, float(t1), target, hazard_rule, rule)
     if rule not in HAZARD_RULES:
-        required, peak = _separation_integral(scene, float(t1), target, required, peak)
+        required, peak = _separation_integral(scene, float(t1), target, required, peak, slope, slope_peak)
     required, peak, rho = (np.asarray(x) for x in (required, peak, rho))
     u1, u2 = peak[:-1], peak[1:]
     return Separation(

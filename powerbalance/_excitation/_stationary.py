@@ -28,8 +28,9 @@ __all__ = ["QUADRATURE", "spectral_nodes", "stationary_input_power", "resonant_i
 
 # GL_NODES nodes on each panel between breakpoints at ωᵣ(1 ± ζᵣ4ʲ), j < PEAK_LEVELS, of the
 # oscillators of a block, the spectrum's breakpoints, and UNIFORM_PANELS equal panels over the
-# band (for the delay factor's oscillation and a smooth spectrum's slope).
-QUADRATURE = {"GL_NODES": 16, "PEAK_LEVELS": 10, "UNIFORM_PANELS": 32}
+# band (for the delay factor's oscillation and a smooth spectrum's slope); SPECTRUM_STRIDE > 1
+# keeps every k-th of a tabulated spectrum's breakpoints (and its last) as panel edges.
+QUADRATURE = {"GL_NODES": 16, "PEAK_LEVELS": 10, "UNIFORM_PANELS": 32, "SPECTRUM_STRIDE": 1}
 
 
 @functools.lru_cache(maxsize=None)
@@ -48,6 +49,9 @@ def spectral_nodes(
     lo, hi = 2 * jnp.pi * scene.band[0], 2 * jnp.pi * scene.band[1]
     uniform = lo + (hi - lo) * jnp.linspace(0.0, 1.0, q["UNIFORM_PANELS"] + 1)
     own = 2 * jnp.pi * scene.spectrum.breakpoints()
+    stride = q["SPECTRUM_STRIDE"]
+    if stride > 1 and own.shape[0] > 2:
+        own = jnp.concatenate([own[:-1:stride], own[-1:]])
     edges = jnp.sort(jnp.clip(jnp.concatenate([peaks, own, uniform]), lo, hi))
     half = 0.5 * (edges[1:] - edges[:-1])
     mid = 0.5 * (edges[1:] + edges[:-1])

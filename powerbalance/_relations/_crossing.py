@@ -68,7 +68,8 @@ def first_passage_hazard(
     var = jnp.where(moving, jnp.asarray(variance, float), 1.0)
     l2 = jnp.where(moving, jnp.asarray(velocity_variance, float), 1.0)
     q2 = jnp.where(moving, jnp.clip(1.0 - jnp.asarray(moment1, float) ** 2 / (var * l2), 0.0, 1.0), 1.0)
-    q_e = q2**0.6  # q^1.2
+    positive = q2 > 0
+    q_e = jnp.where(positive, jnp.where(positive, q2, 1.0) ** 0.6, 0.0)  # q^1.2 (a finite derivative where q = 0)
     r = level / jnp.sqrt(var)
     numerator = -jnp.expm1(-jnp.sqrt(2 * jnp.pi) * q_e * r)
     denominator = -jnp.expm1(-0.5 * r * r)

@@ -164,7 +164,7 @@ def test_first_passage_limits():
 
 
 def test_ramp_expectation_is_phi_plus_a_Phi():
-    """E[(a + Z)⁺] = φ(a) + aΦ(a) by one erfc (docstring: within 1.4e-12 relative on [−37, 37]),
+    """E[(a + Z)⁺] = φ(a) + aΦ(a) by one erfc (docstring: within 1.4e-12 relative on [−10, 10]),
     against SciPy's own normal functions, where the direct form cancels least (|a| ≤ 8)."""
     a = np.linspace(-8.0, 8.0, 4001)
     exact = scipy.stats.norm.pdf(a) + a * scipy.stats.norm.cdf(a)
@@ -172,13 +172,20 @@ def test_ramp_expectation_is_phi_plus_a_Phi():
     assert np.max(np.abs(got / exact - 1)) < 1e-11
 
 
-def test_joint_rate_from_a_stored_conditioning_is_the_joint_rate():
-    """The level-free conditioning, computed once, gives at any level what the whole joint rate
-    gives (a building's own peak search reuses it)."""
-    cxx, cxv, cvv = _oscillator_covariances(np.arange(12) * 0.2)
-    given = jax.jit(_first_passage.conditioning)(*(jnp.asarray(c) for c in (cxx, cxv, cvv)))
-    at = jax.jit(_first_passage.joint_rate_at, static_argnums=2)
-    for level in (0.5, 1.7):
-        np.testing.assert_allclose(np.asarray(at(jnp.asarray(level), given, 12)),
-                                   np.asarray(joint_upcrossing_rate(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv)))),
-                                   rtol=1e-13, atol=0)
+def test_a_fixed_motion_search_is_the_whole_evaluation():
+    """A building's peak search computes its covariances and their conditioning once and then
+    only the level moves: at every level the same excess as the whole evaluation from the node
+    amplitudes (a motion building up from rest: a damped oscillator's amplitudes over 24 nodes)."""
+    from powerbalance._analysis import _pounding
+
+    ts = np.arange(40) * 0.125
+    w = np.linspace(1.0, 6.0, 24)
+    h = 1.0 / (9.0 - w**2 + 0.6j * w)  # an oscillator of ω = 3, ζ = 0.1
+    build = 1.0 - np.exp((-0.3 + 3j) * ts)[:, None] * np.ones((1, 24))  # from rest
+    z = jnp.asarray(build * h * np.exp(1j * ts[:, None] * w) * np.sqrt(0.05))
+    zv = jnp.asarray(1j * w * np.asarray(z))
+    fixed = jax.jit(lambda b: _pounding._fixed_motion_excess(z, zv, 0.125, 0.1)(b))
+    whole = jax.jit(lambda b: _pounding._integral_excess(b, z, zv, 0.125, 0.1))
+    for level in (0.05, 0.1, 0.2):
+        b = jnp.asarray([level])
+        np.testing.assert_allclose(np.asarray(fixed(b)), np.asarray(whole(b)), rtol=1e-12)

@@ -97,8 +97,6 @@ def test_vanmarcke_tends_to_poisson_for_broad_band_motion_at_high_levels():
     assert abs(ratio - 1.0) < 1e-6
 
 
-# The integral rule's tests use 6 s (T = 49 on its grid: its T² joint rates per level are the
-# cost); the hazard rules' 30 s.
 def test_vanmarcke_hazard_has_a_finite_derivative_where_its_bandwidth_is_clipped():
     """Early in a build-up λ₁² can exceed λ₀λ₂ by rounding, q² is clipped to 0 and q^1.2's
     derivative there was 0·∞ (a NaN slope for the integral rule's searches): now finite, and
@@ -143,6 +141,8 @@ def test_secant_search_falls_back_to_the_whole_range_from_a_poor_start():
         assert len(calls) <= most, (guess, s, len(calls))
 
 
+# The integral rule's tests use 6 s (T = 49 on its grid: its T² joint rates per level are the
+# cost); the hazard rules' 30 s.
 T1 = {"integral": 6.0, "vanmarcke": 30.0}
 
 
@@ -162,7 +162,7 @@ def test_probability_falls_as_the_gap_grows(rule):
     assert np.all(np.diff(p, axis=0) <= 1e-12) and p[0].min() > 0.9 and p[-1].max() < 0.05
 
 
-@pytest.mark.parametrize("rule, tolerance", [("integral", 1e-6), ("vanmarcke", 1e-6)])
+@pytest.mark.parametrize("rule, tolerance", [("integral", 2e-6), ("vanmarcke", 1e-6)])
 def test_separation_puts_the_target_probability_at_the_required_gap(rule, tolerance):
     """The root: 12 Illinois iterations over the whole range (hazard rules); a Newton step from
     the Vanmarcke root with its slope and one or two secant steps (integral; measured within

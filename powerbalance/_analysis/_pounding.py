@@ -30,8 +30,8 @@ __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "pr
 # nodes agree to 5 digits; a probability moves by at most 1.2e-4 from 0.1 s to 0.25 s (reference,
 # 30 s, p = 0.2), and by at most 2.4e-4 from the full quadrature's (Kanai-Tajimi, gaps 0.2 and
 # 0.3 m), against a 95 % interval of ±0.02 on 2000 direct realisations. Resonance breakpoints
-# at 4 levels, not 10 (the levels beyond 4ʲζ ≈ 1 fall outside the band and their panels carry no
-# weight, only cost): against 10 levels the probabilities of 32 isolated pairs at 2.5 of their
+# at 4 levels, not 10 (on the presets the levels beyond 4ʲζ ≈ 1 fall outside the band and their
+# panels carry no weight, only cost): against 10 levels the probabilities of 32 isolated pairs at 2.5 of their
 # largest relative standard deviations (reference, Kanai-Tajimi rise-hold-decay, El Centro, rows
 # 1001 and 1005; integral and Vanmarcke rules) move by at most 3e-6 (3 levels: 1e-6 and 7e-5
 # with 6 nodes a panel; 6 nodes at 4 levels: 8e-4).
@@ -44,7 +44,8 @@ TIME_STEP = 0.25
 # coarser grid misses).
 INTEGRAL_STEP = 0.125
 POUNDING_QUADRATURE = {"GL_NODES": 8, "PEAK_LEVELS": 4, "UNIFORM_PANELS": 16}
-# The integral rule's: a tabulated spectrum's panels merged eight into one (a record's fitted
+# The integral rule's: a tabulated spectrum's panels merged eight into one (other spectra keep
+# their few breakpoints) (a record's fitted
 # spectrum has 250 breakpoints, 8 nodes each: most of the nodes, and of the T × T covariances'
 # cost). Measured on El Centro at 40 s: the integral rule's probabilities at 1.5-3.5 relative
 # standard deviations move by at most 1e-5 and its required gaps by 1e-5 (relative), while its
@@ -222,13 +223,17 @@ def _root(excess, hi):
 
 
 def _secant(x0, e0, x1, e1):
-    return x1 - e1 * (x1 - x0) / jnp.where(e1 == e0, 1.0, e1 - e0)
+    """The secant step's root; NaN where the two excesses are equal and not zero (no slope)."""
+    flat = (e1 == e0) & (e1 != 0)
+    return jnp.where(flat, jnp.nan, x1 - e1 * (x1 - x0) / jnp.where(e1 == e0, 1.0, e1 - e0))
 
 
 # The integral rule's searches: the largest |excess| (the log of −log P(no contact), see
-# :func:`_integral_excess`) left after the first secant step at which the second is taken;
-# beyond it, or where a step leaves the plausible range, the whole range.
+# :func:`_integral_excess`) at the last of SECANT_STEPS evaluations with which its secant root
+# is still taken (where the last two also agree to SECANT_LAST·SECANT_SETTLED); beyond, or where
+# a step leaves the plausible range or has no slope, the whole range.
 SECANT_TRUST = 0.05
+SECANT_LAST = 100.0
 # The secant root's own error: about c|e₀e₁| with c ≈ 0.015 (the excess nearly linear in
 # level²; measured on the reference's 4 pairs and 5 peaks at 60 s: e₀ = 5e-3-0.14, e₁ = 1e-4-6e-3,
 # then |e₂| = 4e-9-9e-6). Below SECANT_SETTLED the search ends there (P at the root measured
@@ -238,7 +243,7 @@ SECANT_SETTLED = 1e-5
 # the most evaluations of the Newton-and-secant chain before the whole range
 SECANT_STEPS = 4
 
-# the states of :func:`_root_from`'s loop: what the evaluation it has just made was for
+# the states of :func:`_search`'s loop: what the evaluation it has just made was for
 _FIRST, _NEWTON, _SECANT, _LOW, _HIGH, _ILLINOIS = range(6)
 
 
@@ -253,8 +258,9 @@ def _search(excess, hi, guess=None, slope=None):
     root ``guess`` and that rule's slope d(excess)/d(level²) there, on x = level² where the
     excess is nearly linear: a Newton step with that slope, then secant steps through the last
     two evaluations until the last two settle it (``SECANT_SETTLED``: two evaluations where the
-    start and slope are good, four where the slope is 2× off); where ``SECANT_STEPS`` evaluations leave it more
-    than ``SECANT_TRUST`` off, or a step lands outside (0, hi²], ``ROOT_ITERATIONS`` Illinois
+    start and slope are good, four where the slope is 2× off); where ``SECANT_STEPS`` evaluations
+    leave it more than ``SECANT_TRUST`` off or unsettled (``SECANT_LAST``), or a step lands
+    outside (0, hi²] or has no slope, ``ROOT_ITERATIONS`` Illinois
     iterations over the whole range [1e-5·hi, hi] (:func:`_root`) instead, as with no ``guess``.
     One loop that evaluates ``excess`` once per pass: the program holds one copy of it, not one
     per step."""
@@ -265,6 +271,7 @@ def _search(excess, hi, guess=None, slope=None):
         e = excess(jnp.sqrt(x))
         # what follows each stage: (next stage, next x, and the points and bracket kept)
         newton = jnp.clip(x - e / jnp.minimum(slope, -1e-300), 0.25 * x, 4.0 * x)
+        newton = jnp.where(jnp.isfinite(newton), newton, 1.1 * x)  # a hazard slope of no use: a step of 10 %
         secant = _secant(xa, ea, x, e)
 
         def first():
@@ -275,7 +282,8 @@ def _search(excess, hi, guess=None, slope=None):
             go_on = jnp.all(jnp.isfinite(secant) & (secant > 0) & (secant < x_hi))
             settled = jnp.all((jnp.abs(ea * e) < SECANT_SETTLED) & (jnp.abs(e) < SECANT_TRUST))
             last = steps >= SECANT_STEPS - 1
-            done = go_on & (settled | (last & jnp.all(jnp.abs(e) < SECANT_TRUST)))
+            close = jnp.all((jnp.abs(e) < SECANT_TRUST) & (jnp.abs(ea * e) < SECANT_LAST * SECANT_SETTLED))
+            done = go_on & (settled | (last & close))
             stage = jnp.where(done, _ILLINOIS, jnp.where(go_on & ~last, _SECANT, _LOW))
             return stage, jnp.where(stage == _LOW, 0, steps), jnp.where(done | (stage == _SECANT), secant, x_lo), x, e, lo, f_lo, up, f_up, side, done
 

@@ -23,13 +23,15 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._relations import _oscillator as osc
+from ._spectra import TableSpectrum
 
 __all__ = ["QUADRATURE", "spectral_nodes", "stationary_input_power", "resonant_input_power"]
 
 # GL_NODES nodes on each panel between breakpoints at ωᵣ(1 ± ζᵣ4ʲ), j < PEAK_LEVELS, of the
 # oscillators of a block, the spectrum's breakpoints, and UNIFORM_PANELS equal panels over the
 # band (for the delay factor's oscillation and a smooth spectrum's slope); SPECTRUM_STRIDE > 1
-# keeps every k-th of a tabulated spectrum's breakpoints (and its last) as panel edges.
+# keeps every k-th of a tabulated spectrum's breakpoints (and its last) as panel edges (a
+# filter's few breakpoints are always kept).
 QUADRATURE = {"GL_NODES": 16, "PEAK_LEVELS": 10, "UNIFORM_PANELS": 32, "SPECTRUM_STRIDE": 1}
 
 
@@ -50,7 +52,7 @@ def spectral_nodes(
     uniform = lo + (hi - lo) * jnp.linspace(0.0, 1.0, q["UNIFORM_PANELS"] + 1)
     own = 2 * jnp.pi * scene.spectrum.breakpoints()
     stride = q["SPECTRUM_STRIDE"]
-    if stride > 1 and own.shape[0] > 2:
+    if stride > 1 and isinstance(scene.spectrum, TableSpectrum) and own.shape[0] > 2:  # its breakpoints are sorted
         own = jnp.concatenate([own[:-1:stride], own[-1:]])
     edges = jnp.sort(jnp.clip(jnp.concatenate([peaks, own, uniform]), lo, hi))
     half = 0.5 * (edges[1:] - edges[:-1])

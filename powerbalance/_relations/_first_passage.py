@@ -53,8 +53,9 @@ def _panel(lo, hi, f):
 def _ramp_expectation(a: Float[Array, "..."]) -> Float[Array, "..."]:
     """E[(a + Z)⁺] = φ(a) + aΦ(a) of a standard Gaussian Z, as (a)⁺ + φ(|a|) − |a| Q(|a|), with
     Q(x) = erfc(x/√2)/2 the upper tail: one erfc (``ndtr`` evaluates erf and erfc both, six
-    times the cost here). Relative error against the exact value: 1.4e-12 on [−37, 37] (the
-    cancellation of φ − xQ ≈ φ/x² costs x² ulps), 5e-11 at a = −30."""
+    times the cost here). Relative error against the exact value: 1.4e-12 on [−10, 10], 5e-11
+    at a = −30, 3e-10 at −36.5 (the cancellation of φ − xQ ≈ φ/x² costs x² ulps); 0 for a > 0
+    beyond 20."""
     x = jnp.abs(a)
     return jnp.maximum(a, 0.0) + _INV_SQRT_2PI * jnp.exp(-0.5 * x * x) - 0.5 * x * erfc(x * _INV_SQRT_2)
 

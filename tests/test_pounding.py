@@ -120,7 +120,7 @@ def test_secant_search_falls_back_to_the_whole_range_from_a_poor_start():
     most four (14 more); every way the root of e = −log(x/x*) − (x/x* − 1)/2, x = level²
     (monotone, nearly linear near the root, as the integral rule's excess)."""
     import jax
-    from powerbalance._analysis._pounding import _root_from
+    from powerbalance._analysis._pounding import _search
 
     calls = []
     root = 0.3
@@ -132,7 +132,7 @@ def test_secant_search_falls_back_to_the_whole_range_from_a_poor_start():
 
     hi = jnp.asarray([10.0])
     slope = -1.5 / root**2
-    search = jax.jit(lambda guess, s: _root_from(excess, guess, s, hi))
+    search = jax.jit(lambda guess, s: _search(excess, hi, guess, s))
     for guess, s, most in [(0.301, slope, 2), (0.31, slope, 3), (0.29, 0.5 * slope, 4), (0.29, 2 * slope, 4),
                            (0.31, -1e6, 4), (3.0, slope, 4 + 14), (0.01, slope, 4 + 14)]:
         calls.clear()

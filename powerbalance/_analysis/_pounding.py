@@ -16,7 +16,7 @@ import numpy as np
 from .._excitation._envelopes import Stationary
 from .._excitation._response import RelativeMotion, amplitudes, delayed_state, relative_motion, undelayed_states
 from .._relations._crossing import FIRST_PASSAGE_RULES, HAZARD_RULES, first_passage_hazard, upcrossing_rate
-from .._relations._first_passage import conditioning, first_passage_integral, first_passage_probability, joint_rate_at
+from .._relations._first_passage import conditioning, first_passage_probability, joint_rate_at
 from .._scene import Scene, check_horizon
 from .._damage._damage import refuse_damage
 
@@ -30,9 +30,9 @@ __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "pr
 # nodes agree to 5 digits; a probability moves by at most 1.2e-4 from 0.1 s to 0.25 s (reference,
 # 30 s, p = 0.2), and by at most 2.4e-4 from the full quadrature's (Kanai-Tajimi, gaps 0.2 and
 # 0.3 m), against a 95 % interval of ±0.02 on 2000 direct realisations. Resonance breakpoints
-# at 4 levels, not 10 (on the presets the levels beyond 4ʲζ ≈ 1 fall outside the band and their
-# panels carry no weight, only cost): against 10 levels the probabilities of 32 isolated pairs at 2.5 of their
-# largest relative standard deviations (reference, Kanai-Tajimi rise-hold-decay, El Centro, rows
+# at 4 levels, not 10 (on the presets the levels beyond 4ʲζ ≈ 1 fall outside the band and
+# their panels carry no weight, only cost): against 10 levels the probabilities of 32 isolated
+# pairs at 2.5 of their largest relative standard deviations (reference, Kanai-Tajimi rise-hold-decay, El Centro, rows
 # 1001 and 1005; integral and Vanmarcke rules) move by at most 3e-6 (3 levels: 1e-6 and 7e-5
 # with 6 nodes a panel; 6 nodes at 4 levels: 8e-4).
 TIME_STEP = 0.25
@@ -44,10 +44,9 @@ TIME_STEP = 0.25
 # coarser grid misses).
 INTEGRAL_STEP = 0.125
 POUNDING_QUADRATURE = {"GL_NODES": 8, "PEAK_LEVELS": 4, "UNIFORM_PANELS": 16}
-# The integral rule's: a tabulated spectrum's panels merged eight into one (other spectra keep
-# their few breakpoints) (a record's fitted
+# The integral rule's: a tabulated spectrum's panels merged eight into one (a record's fitted
 # spectrum has 250 breakpoints, 8 nodes each: most of the nodes, and of the T × T covariances'
-# cost). Measured on El Centro at 40 s: the integral rule's probabilities at 1.5-3.5 relative
+# cost; other spectra keep their few breakpoints). Measured on El Centro at 40 s: the integral rule's probabilities at 1.5-3.5 relative
 # standard deviations move by at most 1e-5 and its required gaps by 1e-5 (relative), while its
 # separation runs 4 times faster; Vanmarcke's probabilities move by up to 1.5e-3 (its λ₁ is the
 # sensitive part), so the hazard rules keep every breakpoint.
@@ -110,12 +109,24 @@ def _two_time(z, zv):
     return zr @ zr.T + zi @ zi.T, zr @ vr.T + zi @ vi.T, vr @ vr.T + vi @ vi.T
 
 
-def _integral_probability(level, z, zv, dt):
-    """P(first up-crossing of ``level`` by each time) of the motion of node amplitudes z, zᵥ
-    (:func:`_two_time`) by the integral equation."""
+def _probability_of(z, zv, dt):
+    """level ↦ P(first up-crossing of level by each time) of the motion of node amplitudes z, zᵥ
+    (:func:`_two_time`) by the integral equation: its two-time covariances and their level-free
+    conditioning (:func:`conditioning`) computed once, for every level asked."""
     cxx, cxv, cvv = _two_time(z, zv)
-    rate = upcrossing_rate(level, jnp.diagonal(cxx), jnp.diagonal(cvv), jnp.diagonal(cxv))
-    return first_passage_integral(level, cxx, cxv, cvv, dt, rate)
+    given = conditioning(cxx, cxv, cvv)
+    var, vvar, dv = jnp.diagonal(cxx), jnp.diagonal(cvv), jnp.diagonal(cxv)
+
+    def probability(level):
+        rate = upcrossing_rate(level, var, vvar, dv)
+        return first_passage_probability(joint_rate_at(level, given, var.shape[0]), rate, dt)
+
+    return probability
+
+
+def _integral_probability(level, z, zv, dt):
+    """:func:`_probability_of` at one level."""
+    return _probability_of(z, zv, dt)(level)
 
 
 def _phase(ts_np, w, weights):
@@ -247,11 +258,6 @@ SECANT_STEPS = 4
 _FIRST, _NEWTON, _SECANT, _LOW, _HIGH, _ILLINOIS = range(6)
 
 
-def _root_from(excess, guess, slope, hi):
-    """:func:`_search` from a hazard rule's root ``guess`` and slope ``slope``."""
-    return _search(excess, hi, guess, slope)
-
-
 def _search(excess, hi, guess=None, slope=None):
     """The root of ``excess`` (falling in the level; shape (1,) in and out, or any shape from no
     ``guess``: the columns then step together) from a hazard rule's
@@ -320,7 +326,7 @@ def _search(excess, hi, guess=None, slope=None):
 
 
 # Illinois iterations of the level searches over the whole range (each: one evaluation of the
-# hazard's integral, or of the integral equation where :func:`_root_from` gives up).
+# hazard's integral, or of the integral equation where :func:`_search`'s steps give up).
 ROOT_ITERATIONS = 12
 
 
@@ -335,13 +341,13 @@ def _square_slope(excess, level):
     return jax.jvp(excess, (level,), (jnp.ones_like(level),))[1] / (2.0 * level)
 
 
-@functools.partial(jax.jit, static_argnames=("t1", "rule", "quadrature_of"))
-def _separation(scene, t1, target, rule, quadrature_of=None):
+@functools.partial(jax.jit, static_argnames=("t1", "rule", "start_of"))
+def _separation(scene, t1, target, rule, start_of=None):
     """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
-    other gaps held) and each oscillator's peak, by the Illinois method, and the slopes
-    d(excess)/d(level²) at them; on the quadrature of the rule ``quadrature_of`` (default:
-    ``rule``'s own; the integral rule's searches start from a hazard rule's roots on theirs)."""
-    quadrature = _quadrature(quadrature_of or rule)
+    other gaps held) and each oscillator's peak, by the Illinois method. With ``start_of`` (the
+    rule whose searches start from these roots: "integral") on that rule's quadrature, and with
+    the slopes d(excess)/d(level²) at the roots (else None)."""
+    quadrature = _quadrature(start_of or rule)
     n = scene.n
     ts_np = _times(t1)
     ts = jnp.asarray(ts_np)
@@ -396,10 +402,10 @@ def _separation(scene, t1, target, rule, quadrature_of=None):
 
         hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))
         root = _root(excess, jnp.reshape(hi, (1,)))
-        return root[0], _square_slope(excess, root)[0]
+        return root[0], (_square_slope(excess, root)[0] if start_of else None)
 
     required, slope = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
-    return required, peak, motion.correlation[-1], slope, _square_slope(peak_excess, peak)
+    return required, peak, motion.correlation[-1], slope, (_square_slope(peak_excess, peak) if start_of else None)
 
 
 def _excess_of(probability, target):
@@ -409,23 +415,16 @@ def _excess_of(probability, target):
     return jnp.reshape(jnp.log(-jnp.log1p(-p)) - jnp.log(target), (1,))
 
 
-def _integral_excess(level, z, zv, dt, target):
-    """:func:`_excess_of` at ``level`` (shape (1,)) for the motion of node amplitudes z, zᵥ."""
-    return _excess_of(_integral_probability(level[0], z, zv, dt)[-1], target)
-
-
 def _fixed_motion_excess(z, zv, dt, target):
-    """:func:`_integral_excess` of one motion at any level, its two-time covariances and their
-    level-free conditioning (:func:`conditioning`) computed once."""
-    cxx, cxv, cvv = _two_time(z, zv)
-    given = conditioning(cxx, cxv, cvv)
-    var, vvar, dv = jnp.diagonal(cxx), jnp.diagonal(cvv), jnp.diagonal(cxv)
+    """level (shape (1,)) ↦ :func:`_excess_of` for one motion (:func:`_probability_of`: a
+    building's own peak search, where only the level moves)."""
+    probability = _probability_of(z, zv, dt)
+    return lambda level: _excess_of(probability(level[0])[-1], target)
 
-    def excess(level):
-        rate = upcrossing_rate(level[0], var, vvar, dv)
-        return _excess_of(first_passage_probability(joint_rate_at(level[0], given, var.shape[0]), rate, dt)[-1], target)
 
-    return excess
+def _integral_excess(level, z, zv, dt, target):
+    """:func:`_fixed_motion_excess` at one level (a pair's trial gap, which moves the motion)."""
+    return _fixed_motion_excess(z, zv, dt, target)(level)
 
 
 @functools.partial(jax.jit, static_argnames=("t1",))
@@ -446,7 +445,7 @@ def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak
     sigma = jnp.sqrt(jnp.max(jnp.sum(weights[:, None] * jnp.abs(states[..., 0]) ** 2, 1), 0))  # (n,), largest over t
 
     def search(excess, scale, guess, slope):  # the whole range, where the steps from the guess fail: up to 40 scales
-        return _root_from(excess, jnp.reshape(guess, (1,)), slope, jnp.reshape(40.0 * scale, (1,)))[0]
+        return _search(excess, jnp.reshape(40.0 * scale, (1,)), jnp.reshape(guess, (1,)), slope)[0]
 
     def peak(c):  # a building's own motion: only the level moves
         z, zv = column(c, base[c])
@@ -473,13 +472,14 @@ def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str =
     same probability (:class:`Separation`), all by the first-passage ``rule`` of
     :func:`pounding_probability`. The integral rule's searches start from the Vanmarcke rule's
     roots and slopes (a Newton step, then secant steps: two or three evaluations of T² joint
-    rates each, :func:`_root_from`)."""
+    rates each, :func:`_search`)."""
     _check(scene, t1, rule)
     if isinstance(probability, bool) or not isinstance(probability, (int, float, np.floating)) or not 0 < probability < 1:
         raise ValueError(f"probability: must be in (0, 1), got {probability!r}")
     target = -np.log1p(-float(probability))
     hazard_rule = rule if rule in HAZARD_RULES else "vanmarcke"
-    required, peak, rho, slope, slope_peak = _separation(scene, float(t1), target, hazard_rule, rule)
+    start_of = None if rule in HAZARD_RULES else rule
+    required, peak, rho, slope, slope_peak = _separation(scene, float(t1), target, hazard_rule, start_of)
     if rule not in HAZARD_RULES:
         required, peak = _separation_integral(scene, float(t1), target, required, peak, slope, slope_peak)
     required, peak, rho = (np.asarray(x) for x in (required, peak, rho))

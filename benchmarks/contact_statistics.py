@@ -61,7 +61,7 @@ def scene_named(name: str) -> pb.Scene:
 
 
 def direct_statistics(scene: pb.Scene, realizations: int) -> dict:
-    d = pb.simulate_direct(scene, T1, realizations=realizations, save_every=1, progress=False)
+    d = pb.simulate_direct(scene, T1, realizations=realizations, save_every=1, progress=False, amplitudes="fixed")
     ts = np.asarray(d.ts)
     late = ts >= T1 / 2
     u, v = np.asarray(d.displacement)[:, late], np.asarray(d.velocity)[:, late]

@@ -100,8 +100,8 @@ def validation(realizations: int) -> list[dict]:
         plain = scene.replace(damage=None)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            direct = pb.simulate_direct(scene, t1, realizations, history=True, progress=False)
-            direct0 = pb.simulate_direct(plain, t1, realizations, progress=False)
+            direct = pb.simulate_direct(scene, t1, realizations, history=True, progress=False, amplitudes="fixed")
+            direct0 = pb.simulate_direct(plain, t1, realizations, progress=False, amplitudes="fixed")
             models = {name: (pb.simulate(scene, t1, model=name, n_save=int(t1 * 10) + 1), pb.simulate(plain, t1, model=name, n_save=2))
                       for name in ("moments", "paper")}
         d = scene.damage

@@ -164,9 +164,9 @@ def cost(repeats: int) -> list[dict]:
     floor = floor_per_realisation(scene, T1, rate)
     rows = []
     for count in (1, 8, 128, 1000):
-        project = _timed(lambda: pb.simulate_direct(scene, T1, realizations=count, progress=False), repeats)
+        project = _timed(lambda: pb.simulate_direct(scene, T1, realizations=count, progress=False, amplitudes="fixed"), repeats)
         lean = _timed(lambda: lean_ensemble(scene, T1, count), repeats)
-        newmark = (_timed(lambda: pb.simulate_direct(scene, T1, realizations=count, progress=False, integrator="newmark"), 1)
+        newmark = (_timed(lambda: pb.simulate_direct(scene, T1, realizations=count, progress=False, amplitudes="fixed", integrator="newmark"), 1)
                    if count <= 128 else (math.nan, math.nan))
         row = {"realizations": count, "wall_ms": 1e3 * project[0] / count, "cpu_ms": 1e3 * project[1] / count,
                "lean_wall_ms": 1e3 * lean[0] / count, "lean_cpu_ms": 1e3 * lean[1] / count,
@@ -183,7 +183,7 @@ def size(repeats: int) -> list[dict]:
     rows = []
     for n in (5, 50, 500):
         scene = reference_row(n)
-        wall, cpu = _timed(lambda: pb.simulate_direct(scene, T1, realizations=64, progress=False), repeats)
+        wall, cpu = _timed(lambda: pb.simulate_direct(scene, T1, realizations=64, progress=False, amplitudes="fixed"), repeats)
         row = {"n": n, "realizations": 64, "wall_ms_per_realization": 1e3 * wall / 64, "cpu_ms_per_realization": 1e3 * cpu / 64,
                "cpu_us_per_oscillator_step": 1e6 * cpu / 64 / n / time_grid(T1, default_time_step(scene), 1)[1]}
         print(row, flush=True)
@@ -195,13 +195,13 @@ def size(repeats: int) -> list[dict]:
 def convergence() -> list[dict]:
     scene, t1, count = pb.preset("reference"), 30.0, 200
     dt0 = default_time_step(scene)
-    ref = pb.simulate_direct(scene, t1, realizations=count, dt=dt0 / 8, progress=False)
+    ref = pb.simulate_direct(scene, t1, realizations=count, dt=dt0 / 8, progress=False, amplitudes="fixed")
     c_ref, total_ref = np.asarray(ref.collision_work).mean(0), np.asarray(ref.collision_work).sum(-1)
     internal_ref = np.asarray(ref.internal_work).sum(-1).mean()
     rows = []
     for integrator, refine in (("split", 1), ("split", 2), ("split", 4), ("newmark", 1), ("newmark", 2)):
         tic = time.perf_counter()
-        d = pb.simulate_direct(scene, t1, realizations=count, dt=dt0 / refine, progress=False, integrator=integrator)
+        d = pb.simulate_direct(scene, t1, realizations=count, dt=dt0 / refine, progress=False, amplitudes="fixed", integrator=integrator)
         c = np.asarray(d.collision_work)
         paired = c.sum(-1) - total_ref
         row = {"integrator": integrator, "dt": d.dt, "refine": refine,
@@ -221,7 +221,7 @@ import time
 tic = time.perf_counter()
 import powerbalance as pb
 imported = time.perf_counter()
-d = pb.simulate_direct(pb.preset("reference"), 60.0, realizations=1000, progress=False)
+d = pb.simulate_direct(pb.preset("reference"), 60.0, realizations=1000, progress=False, amplitudes="fixed")
 done = time.perf_counter()
 print(imported - tic, done - imported, d.compile_time)
 """

@@ -116,7 +116,7 @@ def spectra() -> dict[str, pb.Scene]:
 def direct_input(realizations: int) -> list[dict]:
     rows, t1 = [], 30.0
     for name, scene in spectra().items():
-        d = pb.simulate_direct(scene, t1, realizations=realizations, progress=False)
+        d = pb.simulate_direct(scene, t1, realizations=realizations, progress=False, amplitudes="fixed")
         mean, ci = pb.mean_and_ci(np.asarray(d.input_work) / t1)
         exact = np.asarray(pb.stationary_input_power(scene))
         ratio = np.asarray(mean) / exact
@@ -147,9 +147,9 @@ def cost(realizations: int, baseline: str | None) -> dict:
     white = _quiet(pb.preset("reference"), band=[0.0, 10.0])
     dt = pb._direct.default_time_step(el)
     out: dict = {"machine": MACHINE, "t1_s": t1, "dt_s": dt, "realizations": realizations}
-    runs = {"white": lambda: pb.simulate_direct(white, t1, realizations=realizations, dt=dt, progress=False),
-            "record random phases": lambda: pb.simulate_direct(el, t1, realizations=realizations, dt=dt, progress=False, motion="random"),
-            "record itself (1 run)": lambda: pb.simulate_direct(el, t1, dt=dt, progress=False)}
+    runs = {"white": lambda: pb.simulate_direct(white, t1, realizations=realizations, dt=dt, progress=False, amplitudes="fixed"),
+            "record random phases": lambda: pb.simulate_direct(el, t1, realizations=realizations, dt=dt, progress=False, amplitudes="fixed", motion="random"),
+            "record itself (1 run)": lambda: pb.simulate_direct(el, t1, dt=dt, progress=False, amplitudes="fixed")}
     for _ in range(2):  # second round: compile cached, wall times comparable
         for name, run in runs.items():
             d = run()
@@ -183,7 +183,7 @@ def validation(realizations: int) -> dict:
                                "el_centro": "random phases of the record's Welch spectrum, times the envelope fitted to its Arias intensity; the record itself run once beside"},
                  "cases": {}}
     for name, (scene, t1) in cases.items():
-        first = pb.validate(scene, t1, realizations=realizations, progress=False, model="paper")
+        first = pb.validate(scene, t1, realizations=realizations, progress=False, model="paper", amplitudes="fixed")
         second = pb.validate(scene, t1, model="moments", progress=False, direct=first.direct, record_run=first.record_run)
         case = {"t1_s": t1, "direct_wall_s": first.direct_wall_s}
         for v in (first, second):

@@ -1,7 +1,7 @@
 """Pounding probability and required gaps against the direct simulation.
 
     python -m benchmarks.pounding [--realizations 2000] [--rows 8] [--cost-only]
-                                  [--amplitudes fixed|gaussian] [--fractions-only]
+                                  [--amplitudes gaussian|fixed] [--fractions-only]
 
 For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Tajimi row, El Centro's
 random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds
@@ -18,12 +18,14 @@ random-phase ensemble, and rows with unequal neighbours from ``pb.validation_sce
   ``pb.separation`` and the ABS, SRSS and double-difference rules;
 - **cost**: ``pb.separation`` of the row against the direct bisection, same process.
 
-``--amplitudes gaussian`` draws the direct ensembles with a complex Gaussian coefficient per
-frequency bin (a Gaussian process; the default draw, fixed amplitudes with random phases, spreads
-too little between realisations: ``docs/model.md`` § 14.3) and writes ``pounding_gaussian.*``;
-``--fractions-only`` leaves out the required gaps' bisections.
+The direct ensembles draw a complex Gaussian coefficient per frequency bin (``--amplitudes
+gaussian``, the simulator's default: a Gaussian process); ``--amplitudes fixed`` draws fixed
+amplitudes with random phases (Shinozuka's form, which spreads too little between realisations:
+``docs/model.md`` § 14.3). ``--fractions-only`` leaves out the required gaps' bisections.
 
-Results: ``benchmarks/results/pounding.json`` and ``pounding.md``.
+Results: ``benchmarks/results/pounding_<amplitudes>.json`` and ``.md`` (``pounding_fixed.*``: the
+fixed-amplitude draw, with the required gaps' bisections; ``pounding_gaussian.*``: the Gaussian
+draw).
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ def scenes(rows: int) -> list[tuple[str, pb.Scene, float]]:
 
 
 # the direct ensembles' draw of random motion (main's --amplitudes)
-AMPLITUDES = {"amplitudes": "fixed"}
+AMPLITUDES = {"amplitudes": "gaussian"}
 
 
 def _ensemble(scene, t1, n, seed=0):
@@ -122,7 +124,7 @@ def validation_scenes(count: int) -> list[tuple[str, pb.Scene, float]]:
 
 
 def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, levels=(0.1, 0.5),
-            file: str = "pounding.json") -> dict:
+            file: str = "pounding_gaussian.json") -> dict:
     """Isolated pairs, whole rows (``whole_rows``) and the required gaps at ``levels`` (none: ())."""
     out = {"scenes": []}
     for name, scene, t1 in (scenes(rows) if chosen is None else chosen):
@@ -173,7 +175,7 @@ def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, 
     return out
 
 
-def _write(out: dict, name: str = "pounding.json") -> None:
+def _write(out: dict, name: str = "pounding_gaussian.json") -> None:
     os.makedirs(RESULTS, exist_ok=True)
     with open(os.path.join(RESULTS, name), "w") as f:
         json.dump(out, f, indent=1)
@@ -293,9 +295,9 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=8)
     parser.add_argument("--validation", type=int, default=0, metavar="K",
                         help="instead, the validation set's rows 0 … K-1: isolated pairs and the required gap at p = 0.1 "
-                             "(results/pounding_validation.{json,md})")
-    parser.add_argument("--amplitudes", choices=["fixed", "gaussian"], default="fixed",
-                        help="the direct ensembles' draw (gaussian: results/pounding_gaussian.*)")
+                             "(results/pounding_validation_<amplitudes>.{json,md})")
+    parser.add_argument("--amplitudes", choices=["gaussian", "fixed"], default="gaussian",
+                        help="the direct ensembles' draw (results/pounding_<amplitudes>.*)")
     parser.add_argument("--fractions-only", action="store_true", help="leave out the required gaps' bisections")
     parser.add_argument("--rules-only", action="store_true",
                         help="recompute the model columns of the stored results (every rule) without new direct ensembles")
@@ -304,7 +306,7 @@ def main() -> None:
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
     AMPLITUDES["amplitudes"] = args.amplitudes
-    suffix = "_gaussian" if args.amplitudes == "gaussian" else ""
+    suffix = f"_{args.amplitudes}"
     levels = () if args.fractions_only else (0.1, 0.5)
     warnings.simplefilter("ignore", pb.ValidityWarning)
     start = time.perf_counter()

@@ -153,10 +153,24 @@ def test_velocity_correlation_square_integral_equals_quadrature():
 
 
 def test_direct_amplitudes_are_refused_by_name():
-    with pytest.raises(ValueError, match="amplitudes: expected one of 'fixed', 'gaussian', got 'rayleigh'"):
+    with pytest.raises(ValueError, match="amplitudes: expected one of 'auto', 'gaussian', 'fixed', got 'rayleigh'"):
         pb.simulate_direct(pb.preset("reference"), 1.0, 2, amplitudes="rayleigh", progress=False)
     with pytest.raises(ValueError, match="amplitudes: the recorded motion is the record's own"):
         pb.simulate_direct(pb.preset("el_centro"), 1.0, amplitudes="gaussian", progress=False)
+
+
+def test_direct_default_draw_is_gaussian():
+    """The default draw of random motion is the Gaussian one (bitwise the explicit
+    ``amplitudes="gaussian"``; not the fixed amplitudes'); a record's own motion has no draw and
+    says "fixed"."""
+    scene = pb.preset("reference")
+    default = pb.simulate_direct(scene, 2.0, 3, progress=False)
+    gaussian = pb.simulate_direct(scene, 2.0, 3, progress=False, amplitudes="gaussian")
+    fixed = pb.simulate_direct(scene, 2.0, 3, progress=False, amplitudes="fixed")
+    assert default.amplitudes == "gaussian" and fixed.amplitudes == "fixed"
+    np.testing.assert_array_equal(np.asarray(default.internal_work), np.asarray(gaussian.internal_work))
+    assert not np.allclose(np.asarray(default.internal_work), np.asarray(fixed.internal_work), rtol=1e-3)
+    assert pb.simulate_direct(pb.preset("el_centro"), 1.0, progress=False).amplitudes == "fixed"
 
 
 @pytest.mark.slow
@@ -173,8 +187,8 @@ def test_work_variance_follows_a_gaussian_ensemble(reference):
     free = reference.replace(gap=np.full(4, 10.0), damage=Damage(capacity=capacity, contact_capacity=1.0))
     r = pb.simulate(free, 120.0, model="moments", n_save=121)
     variance = r.work_variance["oscillator"][-1]
-    gaussian = np.asarray(pb.simulate_direct(free, 120.0, 2000, progress=False, amplitudes="gaussian").internal_work)
-    fixed = np.asarray(pb.simulate_direct(free, 120.0, 2000, progress=False).internal_work)
+    gaussian = np.asarray(pb.simulate_direct(free, 120.0, 2000, progress=False).internal_work)
+    fixed = np.asarray(pb.simulate_direct(free, 120.0, 2000, progress=False, amplitudes="fixed").internal_work)
     np.testing.assert_allclose(variance, gaussian.var(0), rtol=0.12)
     assert np.all(fixed.var(0) < 0.8 * gaussian.var(0))
     mean = np.asarray(r.internal_work[-1])

@@ -39,11 +39,15 @@ def test_direct_column_is_the_ensemble_mean_with_its_interval():
 
 
 def test_steady_collision_power_is_the_second_half():
-    """Direct: the late part of W_c over t1/2; it cannot exceed the whole run's W_c."""
+    """Direct: the late part of W_c over t1/2; it cannot exceed the whole run's W_c (the work
+    into a contact before t1/2 is its dashpot's loss plus what its spring holds at t1/2, ≥ 0).
+    It can be below zero where a contact open at t1/2 gives its spring's energy back after it
+    (one realisation of these 40 × 4 pairs: −5e-5 J against 3.7e-3 J in the whole run)."""
     v = validated()
     late = np.asarray(v.direct.contacts.late_collision_work)
     total = np.asarray(v.direct.collision_work)
-    assert np.all(late <= total + 1e-15) and np.all(late >= -1e-15)
+    assert np.all(late <= total + 1e-15)
+    assert np.mean(late < -1e-15) <= 0.05 and np.all(late >= -0.05 * total - 1e-15)
     np.testing.assert_allclose(v.steady["collision_power"].mean, (late / (0.5 * v.t1)).mean(axis=0), rtol=1e-12)
 
 

@@ -195,6 +195,7 @@ def validate(
     contact_law: str = "no_tension",
     displacements: str = "relative",
     dt: float | None = None,
+    amplitudes: str = "auto",
     model: str | AbstractModel = "paper",
     solver: str | None = None,
     progress: bool = True,
@@ -204,7 +205,8 @@ def validate(
     """Compare the power balance of ``scene`` with ``realizations`` direct time histories (seed
     ``seed``), both from rest over [0, ``t1``] (s).
 
-    ``contact_law``, ``displacements``, ``dt``: options of :func:`simulate_direct`; ``model``
+    ``contact_law``, ``displacements``, ``dt``, ``amplitudes`` (the draw: Gaussian by default):
+    options of :func:`simulate_direct`; ``model``
     and ``solver``: the power balance's (as in :func:`powerbalance.simulate`). The second half of the run, [t1/2, t1], is taken as the steady
     state; choose t1 several times the build-up time 1/(ηω) (3 s on the presets) and long enough
     for contacts to be many (60 s by default).
@@ -245,7 +247,7 @@ def validate(
     else:
         direct = simulate_direct(
             scene, t1, realizations=realizations, seed=seed, dt=dt, contact_law=contact_law,
-            displacements=displacements, progress=progress, motion="random", history=nonstationary,
+            displacements=displacements, progress=progress, motion="random", history=nonstationary, amplitudes=amplitudes,
         )
     if scene.record is not None and record_run is None:
         record_run = simulate_direct(scene, t1, dt=dt, contact_law=contact_law, displacements=displacements,

@@ -1,16 +1,20 @@
 """A realisation of the base motion: stationary Gaussian acceleration with the scene's one-sided
 spectrum G over its band, travelling along the row at the wave speed (paper eqs. 2 and 66).
 
-Spectral representation with random phases (Shinozuka): on the frequencies fⱼ = jΔf of a real
-FFT of length L, Δf = 1/(L dt),
+Spectral representation: on the frequencies fⱼ = jΔf of a real FFT of length L, Δf = 1/(L dt),
 
-    a(t) = Σⱼ Aⱼ cos(2π fⱼ t + φⱼ),    Aⱼ = √(2 G wⱼ Δf),    φⱼ ~ U(0, 2π) independent,
+    a(t) = Re Σⱼ cⱼ e^{2πi fⱼ t},    E|cⱼ|² = Aⱼ²,    Aⱼ = √(2 G wⱼ Δf),
 
 wⱼ the part of the bin [(j − ½)Δf, (j + ½)Δf] inside [f_lo, f_hi] (bin 1 also takes [0, ½Δf]:
 there is no component at f = 0, so the base velocity and displacement below are finite, and
-bin L/2, at the Nyquist frequency, is far above any band). Each component carries the variance
-Aⱼ²/2 = G wⱼ Δf of its bin, so Var a = G (f_hi − f_lo) exactly, for every realisation, and a is
-Gaussian in the limit of many components (hundreds here).
+bin L/2, at the Nyquist frequency, is far above any band). Each component carries the mean
+variance Aⱼ²/2 = G wⱼ Δf of its bin, so E[Var a] = G (f_hi − f_lo). The default draw
+(``amplitudes="gaussian"``) takes each cⱼ complex Gaussian, independent (a Rayleigh amplitude
+and a uniform phase): a Gaussian process at any number of components, the motion the
+power-balance models assume. ``amplitudes="fixed"`` is Shinozuka's random-phase form,
+cⱼ = Aⱼe^{iφⱼ}, φⱼ ~ U(0, 2π): Gaussian only in the limit of many components, and every
+realisation carries exactly the same power over the FFT period, so time integrals (works,
+failures) spread too little across realisations (``docs/model.md`` § 14.3).
 
 Travelling wave. Eq. (66), θ̂₀ᵣ = ωᵣΔᵣ/c, is the wave crossing the gap Δᵣ between neighbours:
 the buildings have zero width and stand at x₀ = 0, xᵣ₊₁ = xᵣ + Δᵣ. Base r moves as
@@ -167,15 +171,16 @@ class BaseMotion:
     ``record``: the coefficients of :func:`record_coefficients`, which replace the random ones
     (one realisation). ``absolute``: also the offsets of neighbouring bases (stationary random
     motion only). ``delays``: the τᵣ of :func:`arrival_delays`, if known. ``amplitudes``:
-    ``"fixed"`` (each bin's amplitude Aⱼ, a uniform random phase) or ``"gaussian"`` (a complex
-    Gaussian coefficient of mean square Aⱼ², so a Rayleigh amplitude and a uniform phase): the same
+    ``"gaussian"`` (default: a complex Gaussian coefficient of mean square Aⱼ², so a Rayleigh
+    amplitude and a uniform phase) or ``"fixed"`` (each bin's amplitude Aⱼ, a uniform random
+    phase): the same
     mean square, but only the Gaussian one is a Gaussian process at any number of bins; with fixed
     amplitudes the motion's power over the FFT period is the same in every realisation, so the
     spread of time integrals (work, failures) across realisations is too small (``docs/model.md``
     § 14.3)."""
 
     def __init__(self, scene: Scene, dt: float, steps: int, length: int, seed: int = 0, record=None,
-                 absolute: bool = False, delays=None, amplitudes: str = "fixed"):
+                 absolute: bool = False, delays=None, amplitudes: str = "gaussian"):
         self.amplitudes = amplitudes
         if absolute and (record is not None or not isinstance(scene.envelope, Stationary)):
             raise ValueError("displacements: 'absolute' takes stationary random motion only")
@@ -251,21 +256,23 @@ def _envelope(scene: Scene, dt: float, steps: int, delays=None) -> np.ndarray | 
 
 def sample_base_motion(
     scene: Scene, dt: float, steps: int, seed: int, indices, length: int, record=None, absolute: bool = False,
-    workers: int = 1,
+    workers: int = 1, amplitudes: str = "gaussian",
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """:meth:`BaseMotion.draw` of the realisations ``indices`` of ensemble ``seed``: the base
     accelerations (B, n, L), the first steps + 1 samples on tₙ = n dt, and with ``absolute`` the
     offsets of neighbouring bases (B, 3, n − 1, L), else None."""
-    return BaseMotion(scene, dt, steps, length, seed, record, absolute).draw(indices, workers)
+    return BaseMotion(scene, dt, steps, length, seed, record, absolute, amplitudes=amplitudes).draw(indices, workers)
 
 
-def sample_ground_motion(scene: Scene, dt: float, steps: int, seed: int, index: int, length: int) -> GroundMotion:
+def sample_ground_motion(scene: Scene, dt: float, steps: int, seed: int, index: int, length: int,
+                         amplitudes: str = "gaussian") -> GroundMotion:
     """Realisation ``index`` of ensemble ``seed``: the delayed base acceleration, velocity and
     displacement of every oscillator on tₙ = n dt, each (steps + 1, n) (stationary random motion;
-    the one :func:`powerbalance._direct.simulate_direct` draws as that index)."""
+    the one :func:`powerbalance._direct.simulate_direct` draws as that index with the same
+    ``amplitudes``)."""
     if not isinstance(scene.envelope, Stationary):
         raise ValueError("displacements: 'absolute' takes stationary motion only (the base displacement of a modulated record is not the modulated displacement)")
-    motion = BaseMotion(scene, dt, steps, length, seed)
+    motion = BaseMotion(scene, dt, steps, length, seed, amplitudes=amplitudes)
     c = motion.coefficients([index])[0]
     x, v = motion.antiderivatives(c)
     series = _series(np.stack([c, v, x]), length)[..., : steps + 1]

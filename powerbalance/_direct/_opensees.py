@@ -182,12 +182,14 @@ def simulate_opensees(
     tolerance: float = 1e-12,
     max_iterations: int = 100,
     max_halvings: int = 10,
+    amplitudes: str = "gaussian",
 ) -> OpenSeesResult:
     """Realisation ``realization`` of ensemble ``seed`` (the one ``simulate_direct(scene, t1,
     seed=seed)`` draws as that index), integrated by OpenSees on the grid
     ``time_grid(t1, dt, 1)`` (dt default :func:`powerbalance._direct.default_time_step`). Pass
     the same ``dt``, ``save_every=1`` and ``contact_law="viscoelastic_gap"`` to the direct
-    simulator to compare step by step."""
+    simulator to compare step by step; ``amplitudes``: its draw (``"gaussian"`` or ``"fixed"``, as
+    ``simulate_direct``'s)."""
     if scene.record is not None or not isinstance(scene.envelope, Stationary):
         raise ValueError(f"scene: the OpenSees cross-check takes stationary random motion; {scene.name!r} has a "
                          f"{'record' if scene.record is not None else scene.envelope.name + ' envelope'}")
@@ -200,12 +202,13 @@ def simulate_opensees(
     realization = _check_int("realization", realization, 0)
     dt_max = default_time_step(scene) if dt is None else _check_positive("dt", dt)
     displacements = _check_choice("displacements", displacements, DISPLACEMENTS)
+    amplitudes = _check_choice("amplitudes", amplitudes, ("gaussian", "fixed"))
     step, steps = time_grid(t1, dt_max, 1)
     plain = anonymous(scene)
     length = record_length(steps, step, float(np.max(arrival_delays(plain))))
     # one sample past t1: OpenSees' accumulated time may step just beyond the last one, where a
     # Path series returns 0
-    motion = sample_ground_motion(plain, step, steps + 1, seed, realization, length)
+    motion = sample_ground_motion(plain, step, steps + 1, seed, realization, length, amplitudes)
     n = scene.n
     ops.logFile(os.devnull, "-noEcho")  # ViscoelasticGap reports every impact (silenced for the session)
     try:

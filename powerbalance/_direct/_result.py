@@ -44,7 +44,7 @@ class DirectResult(eqx.Module):
     work_history: dict | None = None  # "input", "internal" (R, T, n), "collision" (R, T, n−1) (J), with history=True
     motion: str = eqx.field(static=True, default="random")  # "random" or "record"
     integrator: str = eqx.field(static=True, default="split")  # "split" or "newmark"
-    amplitudes: str = eqx.field(static=True, default="fixed")  # random motion's: "fixed" or "gaussian"
+    amplitudes: str = eqx.field(static=True, default="gaussian")  # random motion's draw: "gaussian" or "fixed"
     # a scene with damage (docs/model.md § 14): the stored energy released by softening (R, n) and
     # the stiffness of each oscillator at the saved times (R, T, n)
     released_work: Float[Array, "R n"] | None = None

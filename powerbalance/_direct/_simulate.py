@@ -192,7 +192,7 @@ def default_batch(scene: Scene, length: int, displacements: str, realizations: i
 
 
 MOTIONS = ("auto", "record", "random")
-AMPLITUDES = ("fixed", "gaussian")
+AMPLITUDES = ("auto", "gaussian", "fixed")
 INTEGRATORS = ("split", "newmark")
 
 
@@ -213,7 +213,7 @@ def simulate_direct(
     motion: str = "auto",
     history: bool = False,
     integrator: str = "split",
-    amplitudes: str = "fixed",
+    amplitudes: str = "auto",
 ) -> DirectResult:
     """Integrate ``realizations`` independent realisations of the ground motion of ``scene``
     from rest over [0, t1] (s).
@@ -248,14 +248,16 @@ def simulate_direct(
     1 (``"record"``). ``history``: also keep the input, internal and collision work at every
     saved time (``DirectResult.work_history``).
 
-    ``amplitudes`` (random motion): ``"fixed"`` (default: each frequency bin at its spectral
-    amplitude, the phase random) or ``"gaussian"`` (a complex Gaussian coefficient per bin: a
-    Rayleigh amplitude and a random phase, the same mean square). Means are the same; only
-    ``"gaussian"`` is a Gaussian process, and the spread across realisations of the work and of
-    failures under fixed amplitudes is too small (reference without contacts: the variance of an
+    ``amplitudes`` (random motion): ``"gaussian"`` (``"auto"``, the default, for random motion: a
+    complex Gaussian coefficient per frequency bin, a Rayleigh amplitude and a random phase, so a
+    Gaussian process of the scene's spectrum) or ``"fixed"`` (each bin at its spectral amplitude,
+    the phase random: Shinozuka's form). Means are the same; under fixed amplitudes every
+    realisation carries the same power over the FFT period, so the spread across realisations of
+    the work and of failures is too small (reference without contacts: the variance of an
     oscillator's internal work at 120 s is 0.61–0.65 of the Gaussian one, whose growth the
-    second-moment model's ``work_variance`` follows; ``docs/model.md`` § 14.3). Use ``"gaussian"``
-    for failure fractions and for how many realisations an accuracy needs.
+    second-moment model's ``work_variance`` follows; ``docs/model.md`` § 14.3), and with it the
+    number of realisations an accuracy needs. A record's own motion (``motion="record"``) has no
+    draw: ``"auto"`` there, ``"fixed"`` in ``DirectResult.amplitudes``.
     """
     amplitudes = _check_choice("amplitudes", amplitudes, AMPLITUDES)
     motion = _check_choice("motion", motion, MOTIONS)
@@ -264,8 +266,10 @@ def simulate_direct(
         motion = "record" if scene.record is not None else "random"
     if motion == "record" and scene.record is None:
         raise ValueError(f"motion: 'record' needs a scene with a record; {scene.name!r} has none")
-    if motion == "record" and amplitudes != "fixed":
+    if motion == "record" and amplitudes == "gaussian":
         raise ValueError(f"amplitudes: the recorded motion is the record's own (motion='record'); {amplitudes!r} is for random motion")
+    if amplitudes == "auto":
+        amplitudes = "fixed" if motion == "record" else "gaussian"
     if realizations is None:
         realizations = 1 if motion == "record" else 1000
     realizations = _check_int("realizations", realizations, 1)

@@ -80,6 +80,8 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--model", default="paper", choices=["paper", "moments"], help="paper (default) or moments")
     val.add_argument("--contact-law", default="no_tension", choices=["no_tension", "viscoelastic_gap"])
     val.add_argument("--displacements", default="relative", choices=["relative", "absolute"])
+    val.add_argument("--amplitudes", default="auto", choices=["auto", "gaussian", "fixed"],
+                     help="the ground motion's draw: gaussian (auto, default: a Gaussian process) or fixed (spectral amplitudes, random phases)")
     val.add_argument("--json", action="store_true", help="print one JSON object")
     val.add_argument("--plot", metavar="FILE.png", help="collision work per pair, direct against the model")
     val.add_argument("--plot-history", metavar="FILE.png",
@@ -517,12 +519,12 @@ def _validate(args) -> int:
         if path:
             check_output_path(path, option)
     v = validate(scene, args.t1, args.realizations, args.seed, model=args.model, contact_law=args.contact_law,
-                 displacements=args.displacements, progress=not args.json and sys.stderr.isatty())
+                 displacements=args.displacements, amplitudes=args.amplitudes, progress=not args.json and sys.stderr.isatty())
     if args.json:
         print(json.dumps(v.summary()))
     else:
         print(f"scene {scene.name}  t1 = {v.t1:g} s  {v.realizations} direct realisations (seed {v.seed}, "
-              f"dt = {v.direct.dt:.4g} s, {v.contact_law}, {v.displacements} displacements)\n")
+              f"dt = {v.direct.dt:.4g} s, {v.contact_law}, {v.displacements} displacements, {v.direct.amplitudes} amplitudes)\n")
         print(v.table())
         compiled = "including compile" if math.isnan(v.direct_compile_s) else "compile apart"
         print(f"\ndirect ensemble {v.direct_wall_s:.3g} s ({compiled}); power balance {v.model_wall_s * 1e3:.3g} ms; "

@@ -118,10 +118,12 @@ def test_sensitivity_table_and_errors(capsys):
 @pytest.mark.slow  # its own t1 = 20 s programs and a plot (12 s); the refusals below stay in the default run
 def test_validate_json_and_plot(tmp_path, capsys):
     png = tmp_path / "validation.png"
-    argv = ["validate", "--preset", "reference", "--realizations", "40", "--t1", "20", "--seed", "3", "--json", "--plot", str(png)]
+    argv = ["validate", "--preset", "reference", "--realizations", "40", "--t1", "20", "--seed", "3", "--json", "--plot", str(png),
+            "--amplitudes", "fixed"]
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["scene"] == "reference" and out["realizations"] == 40 and out["t1"] == pytest.approx(20.0)
+    assert out["amplitudes"] == "fixed"
     work = out["work"]["collision_work"]
     assert len(work["direct_mean"]) == 4 and len(work["model"]) == 4
     assert work["model_over_direct"][0] == pytest.approx(work["model"][0] / work["direct_mean"][0], rel=1e-12)

@@ -38,6 +38,12 @@ def test_direct_column_is_the_ensemble_mean_with_its_interval():
     assert v.books_defect < 1e-12
 
 
+def test_the_ensemble_is_a_gaussian_process_by_default():
+    """validate's ensemble takes the direct simulator's default draw, and says which."""
+    v = validated()
+    assert v.direct.amplitudes == "gaussian" and v.summary()["amplitudes"] == "gaussian"
+
+
 def test_steady_collision_power_is_the_second_half():
     """Direct: the late part of W_c over t1/2; it cannot exceed the whole run's W_c (the work
     into a contact before t1/2 is its dashpot's loss plus what its spring holds at t1/2, ≥ 0).

@@ -104,6 +104,7 @@ class Validation:
             "seed": self.seed,
             "contact_law": self.contact_law,
             "displacements": self.displacements,
+            "amplitudes": self.direct.amplitudes,
             "dt": self.direct.dt,
             "work": {k: v.as_dict() for k, v in self.work.items()},
             "steady": {k: v.as_dict() for k, v in self.steady.items()},

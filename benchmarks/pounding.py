@@ -299,6 +299,7 @@ def main() -> None:
     parser.add_argument("--amplitudes", choices=["gaussian", "fixed"], default="gaussian",
                         help="the direct ensembles' draw (results/pounding_<amplitudes>.*)")
     parser.add_argument("--fractions-only", action="store_true", help="leave out the required gaps' bisections")
+    parser.add_argument("--name", default=None, help="the results' file stem (default pounding_<amplitudes>)")
     parser.add_argument("--rules-only", action="store_true",
                         help="recompute the model columns of the stored results (every rule) without new direct ensembles")
     parser.add_argument("--required-only", action="store_true", help="with --rules-only: the required gaps alone, default rule")
@@ -337,7 +338,7 @@ def main() -> None:
                   f"{e['direct_bisection_s']:.3g} | {e['ratio']:.3g} | {e['vanmarcke_ratio']:.3g} |" for e in out["scenes"]]
         text = "\n".join(lines)
     else:
-        stem = "pounding" + suffix
+        stem = args.name or "pounding" + suffix
         out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json")
         text = summary(out)
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}

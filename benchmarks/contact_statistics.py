@@ -3,6 +3,10 @@ histories' stationary statistics against the model's stationary state, factor by
 
     python -m benchmarks.contact_statistics [--realizations 200] [--scenes reference narrow_gap ...]
 
+The direct runs draw fixed spectral amplitudes (``amplitudes="fixed"``): the draw the stored
+results were measured with (the simulator's default is now a Gaussian process, ``docs/model.md``
+§ 14.3; the means, which these statistics are, are the same).
+
 For each stationary scene: ``--realizations`` direct realisations of 60 s saved at every step
 (the default ``relative`` displacements, so a contact is δ = u_r − u_{r+1} − Δ > 0 in the saved
 states, the same onsets the simulator counts), statistics over the second half (stationary); the

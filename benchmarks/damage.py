@@ -11,9 +11,11 @@ ensembles on degrading scenes, the cost of degradation, and the books on a fuzz 
   without (the same model, the same ensemble size), the released work, and failure: the fraction
   of realisations in which each element fails by t1, the ensemble's median failure time, and the
   model's (the time its mean damage index reaches 1).
+  Its direct runs draw fixed spectral amplitudes (``amplitudes="fixed"``), the draw of the
+  stored results.
 - ``failure``: the same nine scenes, ``--realizations`` direct realisations with Gaussian
-  amplitudes (``simulate_direct(..., amplitudes="gaussian")``: a Gaussian process; the fixed
-  amplitudes of the default draw make the spread of the work too small) against the moments
+  amplitudes (``simulate_direct(..., amplitudes="gaussian")``, the default draw: a Gaussian
+  process; fixed amplitudes make the spread of the work too small) against the moments
   model's failure probability by t1 (``Result.failure_probability``, from its mean and
   ``work_variance``) and its coefficient of variation of the work, per oscillator and contact;
   beside them the fixed-amplitude fractions of ``validation``.

@@ -36,6 +36,8 @@ import powerbalance as pb
 DIRECT = Path(__file__).parent / "results" / "direct"
 PRESETS = ("reference", "narrow_gap", "soft_contact", "low_contact_damping")
 HELDOUT_SEEDS = 1000  # the held-out rows' first seed: none of them was looked at while choosing a model
+# the ensembles' draw: a Gaussian process (docs/model.md § 14.3); stored in each file and checked on load
+AMPLITUDES = "gaussian"
 
 
 def scene_values(scene: pb.Scene) -> np.ndarray:
@@ -56,7 +58,7 @@ def heldout(count: int) -> dict[str, pb.Scene]:
 
 def store(key: str, scene: pb.Scene, t1: float, realizations: int, seed: int) -> Path:
     tic = time.perf_counter()
-    d = pb.simulate_direct(scene, t1, realizations=realizations, seed=seed, progress=False)
+    d = pb.simulate_direct(scene, t1, realizations=realizations, seed=seed, progress=False, amplitudes=AMPLITUDES)
     ts = np.asarray(d.ts)
     late = ts >= 0.5 * t1
     u, v = np.asarray(d.displacement)[:, late], np.asarray(d.velocity)[:, late]
@@ -71,7 +73,7 @@ def store(key: str, scene: pb.Scene, t1: float, realizations: int, seed: int) ->
         late_collision_work=np.asarray(d.contacts.late_collision_work), late_onsets=np.asarray(d.contacts.late_onsets),
         steady_energy=np.mean(energy[:, late], axis=1), mean_energy=energy.mean(axis=0),
         second_moment=second_moment, books_defect=np.asarray(d.relative_books_defect),
-        wall_time=d.wall_time, compile_time=d.compile_time,
+        wall_time=d.wall_time, compile_time=d.compile_time, amplitudes=d.amplitudes,
     )
     print(f"{key}: n = {scene.n}, dt = {d.dt:.3g} s, {realizations} x {t1:g} s in {time.perf_counter() - tic:.1f} s", flush=True)
     return path
@@ -85,6 +87,9 @@ def load(key: str, scene: pb.Scene) -> dict[str, np.ndarray]:
     data = dict(np.load(path))
     if not np.allclose(data["scene"], scene_values(scene), rtol=1e-12, atol=0):
         raise ValueError(f"{path}: stored for other scene values; rerun python -m benchmarks.direct_ensembles")
+    if str(data.get("amplitudes", "fixed")) != AMPLITUDES:
+        raise ValueError(f"{path}: drawn with amplitudes={str(data.get('amplitudes', 'fixed'))!r}, not {AMPLITUDES!r}; "
+                         "rerun python -m benchmarks.direct_ensembles")
     return data
 
 

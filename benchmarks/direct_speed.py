@@ -3,6 +3,9 @@ JAX Newmark path it replaced, a convergence table, and 1000 × 60 s from a new p
 
     python -m benchmarks.direct_speed [--only cost size convergence cold] [--repeats 3]
 
+Every run draws fixed spectral amplitudes (``amplitudes="fixed"``), the draw of the stored
+results (the simulator's default is now a Gaussian process; its draw costs the same FFTs).
+
 - ``cost``: the reference row over 60 s, N = 1, 8, 128, 1000 realisations: wall and CPU time per
   realisation (median of ``--repeats`` after a warm-up; Numba's compile or cache load apart), for
   ``pb.simulate_direct`` (split Newmark, Numba), the lean reference below, and the JAX Newmark

@@ -75,6 +75,8 @@ def _stored(key: str, scene: pb.Scene) -> tuple[np.ndarray, float]:
     data = np.load(direct_ensembles.DIRECT / f"{key}.npz")
     if not np.allclose(data["scene"], direct_ensembles.scene_values(scene)):
         raise RuntimeError(f"{key}: the stored ensemble is of another scene; rerun benchmarks/direct_ensembles.py")
+    if str(data.get("amplitudes", "fixed")) != direct_ensembles.AMPLITUDES:
+        raise RuntimeError(f"{key}: the stored ensemble is of another draw; rerun benchmarks/direct_ensembles.py")
     return np.asarray(data["collision_work"], float), float(data["t1"])
 
 
@@ -98,7 +100,8 @@ def groups(which: list[str], realizations: int) -> dict[str, list[dict]]:
                  ("el_centro random phases", pb.preset("el_centro"), 40.0, "random")]
         out["earthquake-like"] = []
         for name, scene, t1, motion in cases:
-            d = pb.simulate_direct(scene, t1, realizations=realizations, seed=7, progress=False, motion=motion)
+            d = pb.simulate_direct(scene, t1, realizations=realizations, seed=7, progress=False, motion=motion,
+                                   amplitudes=direct_ensembles.AMPLITUDES)
             out["earthquake-like"].append({"name": name, "scene": scene, "works": np.asarray(d.collision_work, float), "t1": t1, "motion": motion})
     return out
 
@@ -162,7 +165,8 @@ def model_runs(case: dict, repeats: int) -> dict[str, dict]:
 def direct_cost(case: dict, repeats: int, size: int = 64) -> tuple[float, float]:
     """(wall s, CPU s) per realisation, warm, in an ensemble of ``size``."""
     scene, t1 = case["scene"], case["t1"]
-    wall, cpu, _ = _timed(lambda: pb.simulate_direct(scene, t1, realizations=size, seed=1, progress=False, motion=case["motion"]), repeats)
+    wall, cpu, _ = _timed(lambda: pb.simulate_direct(scene, t1, realizations=size, seed=1, progress=False, motion=case["motion"],
+                                                    amplitudes=direct_ensembles.AMPLITUDES), repeats)
     return wall / size, cpu / size
 
 

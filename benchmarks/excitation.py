@@ -4,6 +4,10 @@ both models against the direct ensembles under filtered, modulated and recorded 
     python -m benchmarks.excitation [--only input|direct|cost|validation] [--realizations 1000]
                                     [--baseline-tree DIR]
 
+Every direct run draws fixed spectral amplitudes (``amplitudes="fixed"``), the draw the stored
+results were measured with (the simulator's default is now a Gaussian process, ``docs/model.md``
+§ 14.3; ``benchmarks/inputs.py`` has the earthquake-like validation on Gaussian draws).
+
 1. ``input``: the power balance's stationary input power (the Gauss–Legendre quadrature of
    ``pb.stationary_input_power``) and eq. (2) read at the oscillator's frequency, m G(fᵣ)/4,
    against SciPy's adaptive ``quad`` of cᵣ∫G ω²|Hᵣ|² df, on Kanai–Tajimi spectra over a grid of

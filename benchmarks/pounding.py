@@ -1,7 +1,8 @@
 """Pounding probability and required gaps against the direct simulation.
 
-    python -m benchmarks.pounding [--realizations 2000] [--rows 8] [--cost-only]
-                                  [--amplitudes gaussian|fixed] [--fractions-only]
+    python -m benchmarks.pounding [--realizations 2000] [--rows 8] [--cost-only] [--validation K]
+                                  [--amplitudes gaussian|fixed] [--fractions-only] [--rules-only [--required-only]]
+                                  [--name STEM]
 
 For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Tajimi row, El Centro's
 random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds
@@ -23,9 +24,12 @@ gaussian``, the simulator's default: a Gaussian process); ``--amplitudes fixed``
 amplitudes with random phases (Shinozuka's form, which spreads too little between realisations:
 ``docs/model.md`` § 14.3). ``--fractions-only`` leaves out the required gaps' bisections.
 
-Results: ``benchmarks/results/pounding_<amplitudes>.json`` and ``.md`` (``pounding_fixed.*``: the
-fixed-amplitude draw, with the required gaps' bisections; ``pounding_gaussian.*``: the Gaussian
-draw).
+Results: ``benchmarks/results/<STEM>.json`` and ``.md``, STEM ``pounding_<amplitudes>`` (or
+``pounding_validation_<amplitudes>``) unless ``--name`` gives another: ``pounding_fixed.*``, the
+fixed-amplitude draw with the required gaps' bisections (1000 realisations); ``pounding_gaussian.*``,
+the Gaussian draw's fractions (2000 realisations, ``--fractions-only --rows 4``);
+``pounding_gaussian_required.*``, the Gaussian draw with the bisections (1000 realisations,
+``--realizations 1000 --name pounding_gaussian_required``).
 """
 
 from __future__ import annotations
@@ -312,7 +316,7 @@ def main() -> None:
     warnings.simplefilter("ignore", pb.ValidityWarning)
     start = time.perf_counter()
     if args.rules_only:
-        stem = ("pounding_validation" if args.validation else "pounding") + suffix
+        stem = args.name or ("pounding_validation" if args.validation else "pounding") + suffix
         with open(os.path.join(RESULTS, f"{stem}.json")) as f:
             stored = json.load(f)
         out = reevaluate(stored, args.rows, args.validation, args.required_only)
@@ -325,7 +329,7 @@ def main() -> None:
         print(text)
         return
     if args.validation:
-        stem = "pounding_validation" + suffix
+        stem = args.name or "pounding_validation" + suffix
         out = measure(args.realizations, 0, validation_scenes(args.validation), whole_rows=False, levels=levels[:1],
                       file=f"{stem}.json")
         text = summary(out)
@@ -343,6 +347,7 @@ def main() -> None:
         text = summary(out)
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
     out["realizations"] = args.realizations
+    out["amplitudes"] = args.amplitudes
     out["wall_s"] = time.perf_counter() - start
     _write(out, f"{stem}.json")
     with open(os.path.join(RESULTS, f"{stem}.md"), "w") as f:

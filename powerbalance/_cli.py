@@ -80,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--model", default="paper", choices=["paper", "moments"], help="paper (default) or moments")
     val.add_argument("--contact-law", default="no_tension", choices=["no_tension", "viscoelastic_gap"])
     val.add_argument("--displacements", default="relative", choices=["relative", "absolute"])
-    val.add_argument("--amplitudes", default="auto", choices=["auto", "gaussian", "fixed"],
+    val.add_argument("--amplitudes", default="auto", choices=["auto", "gaussian", "fixed"],  # _ground_motion.AMPLITUDES
                      help="the ground motion's draw: gaussian (auto, default: a Gaussian process) or fixed (spectral amplitudes, random phases)")
     val.add_argument("--json", action="store_true", help="print one JSON object")
     val.add_argument("--plot", metavar="FILE.png", help="collision work per pair, direct against the model")

@@ -171,6 +171,23 @@ def test_direct_default_draw_is_gaussian():
     np.testing.assert_array_equal(np.asarray(default.internal_work), np.asarray(gaussian.internal_work))
     assert not np.allclose(np.asarray(default.internal_work), np.asarray(fixed.internal_work), rtol=1e-3)
     assert pb.simulate_direct(pb.preset("el_centro"), 1.0, progress=False).amplitudes == "fixed"
+    assert pb.simulate_direct(pb.preset("el_centro"), 1.0, progress=False, amplitudes="fixed").amplitudes == "fixed"
+    assert pb.simulate_direct(pb.preset("el_centro"), 1.0, 2, progress=False, motion="random").amplitudes == "gaussian"
+
+
+def test_every_draw_of_random_motion_defaults_to_the_same():
+    """The sample functions (and so the OpenSees cross-check) draw what simulate_direct draws
+    by default, realisation for realisation; an unknown draw is refused by name there too."""
+    from powerbalance._direct._ground_motion import BaseMotion, sample_base_motion
+
+    scene = pb.preset("reference")
+    default = sample_base_motion(scene, 0.01, 100, 0, [2], 256)[0]
+    gaussian = sample_base_motion(scene, 0.01, 100, 0, [2], 256, amplitudes="gaussian")[0]
+    fixed = sample_base_motion(scene, 0.01, 100, 0, [2], 256, amplitudes="fixed")[0]
+    np.testing.assert_array_equal(default, gaussian)
+    assert not np.allclose(default, fixed)
+    with pytest.raises(ValueError, match="amplitudes: expected one of 'auto', 'gaussian', 'fixed', got 'Gaussian'"):
+        BaseMotion(scene, 0.01, 100, 256, amplitudes="Gaussian")
 
 
 @pytest.mark.slow

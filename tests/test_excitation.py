@@ -229,7 +229,8 @@ def test_kanai_tajimi_preset_matches_the_references_input_power():
 
 # -- the direct simulator's ground motion ------------------------------------------------------
 def test_direct_amplitudes_carry_the_spectrums_variance():
-    """Σⱼ Aⱼ²/2 = ∫_band G df (every realisation has it, to the midpoint rule's O(Δf²))."""
+    """Σⱼ Aⱼ²/2 = ∫_band G df, to the midpoint rule's O(Δf²) (every realisation's variance with
+    fixed amplitudes, the mean variance with Gaussian ones)."""
     scene = _quiet(REF, spectrum=KT, band=[0.0, 10.0])
     length, dt = 1 << 14, 0.005
     a = np.asarray(band_amplitudes(scene.psd, scene.band, length, dt, scene.spectrum))

@@ -4,9 +4,10 @@ Both integrate the same equations by Newmark average acceleration on the same gr
 ground-motion samples, the direct simulator with ``contact_law="viscoelastic_gap"`` (OpenSees'
 ViscoelasticGap does not cut the force at zero). The direct simulator's default integrator
 (``"split"``) takes the contact force at the predicted state; at a quarter of the default step
-it follows OpenSees to 1.2e-4–1.2e-3 of the largest displacement over 10 s of pounding and the
-collision work per pair to 1.6e-4–3.2e-3 (the four cases below; ``integrator="newmark"`` on the
-same draws: 1.5e-10–1.5e-3 and 8e-10–1e-3). Its ``integrator="newmark"`` solves the same
+it follows OpenSees to 3.4e-5–3.2e-3 of the largest displacement over 10 s of pounding and the
+collision work per pair to 4.4e-5–7.8e-3 (the four cases below, on the default Gaussian draw;
+``integrator="newmark"`` on the same draws: 2.8e-10–3.3e-3 and 1.2e-9–7.6e-3, the largest on
+absolute displacements). Its ``integrator="newmark"`` solves the same
 discrete equations as OpenSees except in the first step of a contact: the Kelvin–Voigt force
 jumps there, and where the implicit step has no solution OpenSees halves the step while the
 direct simulator caps the dashpot (``powerbalance._direct``, "Onset of contact"); the cap also
@@ -97,8 +98,8 @@ def test_direct_simulator_matches_opensees(name, displacements):
 
 def test_implicit_newmark_is_opensees_discrete_equations():
     """integrator="newmark" at a quarter of the default step, relative displacements: the same
-    discrete equations as OpenSees up to the onset cap (measured 1.5e-10 of the largest
-    displacement and 8e-10 in the collision work on this draw, where it does not act; 4e-6 on
+    discrete equations as OpenSees up to the onset cap (measured 2.8e-10 of the largest
+    displacement and 1.2e-9 in the collision work on this draw, where it does not act; 1.5e-4 on
     narrow_gap, where it does), on a realisation with contacts in three pairs."""
     seed = _first_seed("reference", "relative")
     jax_run, os_run = both("reference", "relative", seed, integrator="newmark")
@@ -110,5 +111,7 @@ def test_implicit_newmark_is_opensees_discrete_equations():
 def test_opensees_rejects_bad_input():
     with pytest.raises(ValueError, match="^displacements: "):
         simulate_opensees(pb.preset("reference"), 1.0, displacements="total")
+    with pytest.raises(ValueError, match="^amplitudes: expected one of"):
+        simulate_opensees(pb.preset("reference"), 1.0, amplitudes="rayleigh")
     with pytest.raises(ValueError, match="^t1: "):
         simulate_opensees(pb.preset("reference"), -1.0)

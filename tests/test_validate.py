@@ -44,16 +44,30 @@ def test_the_ensemble_is_a_gaussian_process_by_default():
     assert v.direct.amplitudes == "gaussian" and v.summary()["amplitudes"] == "gaussian"
 
 
+def test_a_draw_that_contradicts_the_given_ensemble_is_refused():
+    v = validated()
+    with pytest.raises(ValueError, match="amplitudes: 'fixed', but the ensemble given as direct was drawn with 'gaussian'"):
+        pb.validate(REF, v.t1, direct=v.direct, amplitudes="fixed", progress=False)
+    with pytest.raises(ValueError, match="amplitudes: expected one of"):
+        pb.validate(REF, v.t1, direct=v.direct, amplitudes="rayleigh", progress=False)
+
+
 def test_steady_collision_power_is_the_second_half():
-    """Direct: the late part of W_c over t1/2; it cannot exceed the whole run's W_c (the work
-    into a contact before t1/2 is its dashpot's loss plus what its spring holds at t1/2, ≥ 0).
-    It can be below zero where a contact open at t1/2 gives its spring's energy back after it
-    (one realisation of these 40 × 4 pairs: −5e-5 J against 3.7e-3 J in the whole run)."""
+    """Direct: the late part of W_c over t1/2. The work into a contact up to any time is its
+    dashpot's loss (the no-tension cut only adds to it) plus ½k_cδ₊² held in its spring, so the
+    late part cannot exceed the whole run's W_c, and it is at least −½k_cδ₊(t1/2)²: a contact in
+    progress (δ > 0) at t1/2 may give its spring's energy back after it (one realisation of these
+    40 × 4 pairs: −5.3e-5 J, where its spring held 8.9e-4 J). δ₊² taken at its largest over the
+    saved times within 0.05 s of t1/2 (the split is at a step, the saves every few)."""
     v = validated()
     late = np.asarray(v.direct.contacts.late_collision_work)
     total = np.asarray(v.direct.collision_work)
     assert np.all(late <= total + 1e-15)
-    assert np.mean(late < -1e-15) <= 0.05 and np.all(late >= -0.05 * total - 1e-15)
+    ts, u = np.asarray(v.direct.ts), np.asarray(v.direct.displacement)  # relative displacements (R, T, n)
+    near = np.abs(ts - 0.5 * v.t1) <= 0.05 + 1e-9
+    delta = u[:, near, :-1] - u[:, near, 1:] - np.asarray(v.scene.gap)
+    held = 0.5 * np.asarray(v.scene.contact_stiffness) * np.max(np.maximum(delta, 0.0), axis=1) ** 2
+    assert np.all(late >= -held - 1e-15)
     np.testing.assert_allclose(v.steady["collision_power"].mean, (late / (0.5 * v.t1)).mean(axis=0), rtol=1e-12)
 
 

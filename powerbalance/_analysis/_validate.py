@@ -233,7 +233,12 @@ def validate(
         raise ValueError(f"t1: {t1:g} s leaves no steady second half to average (the ensemble is saved every "
                          f"0.05 s; the statistics need t1 >= {MIN_T1:g} s, and several build-up times 1/(eta omega))")
     nonstationary = not scene.stationary
+    from .._direct._ground_motion import resolve_amplitudes
+
+    resolve_amplitudes(amplitudes)  # named before any work
     if direct is not None:
+        if amplitudes != "auto" and isinstance(direct, DirectResult) and amplitudes != direct.amplitudes:
+            raise ValueError(f"amplitudes: {amplitudes!r}, but the ensemble given as direct was drawn with {direct.amplitudes!r}")
         if not isinstance(direct, DirectResult) or direct.scene.n != scene.n or direct.scene.name != scene.name:
             raise ValueError(f"direct: expected the DirectResult of an earlier validation of {scene.name!r}")
         if abs(float(direct.ts[-1]) - float(t1)) > 1e-9 * max(1.0, float(t1)):

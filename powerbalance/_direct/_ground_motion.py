@@ -23,7 +23,7 @@ defined for all t, so t − xᵣ/c < 0 is fine): the energy model switches the e
 t = 0 at every base at once, the oscillators at rest, and keeps the delay only as a phase lag.
 
 Base velocity and displacement are the analytic antiderivatives of the same sum, zero-mean and
-stationary: vᵣ = Σⱼ Aⱼ/(2πfⱼ) sin(·), xᵣ = −Σⱼ Aⱼ/(2πfⱼ)² cos(·). With a flat acceleration
+stationary: vᵣ = Re Σⱼ cⱼ/(2πifⱼ) e^{2πifⱼt}, xᵣ = −Re Σⱼ cⱼ/(2πfⱼ)² e^{2πifⱼt}. With a flat acceleration
 spectrum down to f_lo = 0 they are dominated by the lowest components and grow with the record
 length (Var v ≈ G/(4π²Δf)·Σⱼ1/j², Var x ∝ G/Δf³), and so does the difference between
 neighbouring bases. Only the ``absolute`` contact of :func:`powerbalance._direct.simulate_direct`
@@ -31,12 +31,12 @@ and the OpenSees model use them; with f_lo = 0 their collisions depend on the re
 through Δf.
 
 Evaluation. On the grid tₙ = n dt the sum is one real inverse FFT per base and realisation
-(SciPy's pocketfft, several threads): a(tₙ) = Re Σⱼ cⱼ e^{2πijn/L}, cⱼ = Aⱼ e^{i(φⱼ − 2πfⱼτᵣ)}
-holding the delay τᵣ = xᵣ/c exactly as a phase (no interpolation, no rounding to the grid).
+(SciPy's pocketfft, several threads): a(tₙ) = Re Σⱼ cⱼ e^{−2πifⱼτᵣ} e^{2πijn/L}, holding the
+delay τᵣ = xᵣ/c exactly as a phase (no interpolation, no rounding to the grid).
 L ≥ 2 (t₁ + τ_max)/dt: the record repeats after L dt, beyond the span any base sees, and Δf is
 fine enough that a lightly damped resonance is covered by many components.
 
-Realisation i of ensemble ``seed`` draws its phases from NumPy's generator seeded by the pair
+Realisation i of ensemble ``seed`` draws its coefficients from NumPy's generator seeded by the pair
 (seed, i) (:func:`realization_rng`), whatever the batch it is drawn in.
 
 Spectra, envelopes and records (``docs/model.md`` § 12). A spectrum shape S scales each bin's
@@ -71,6 +71,8 @@ __all__ = [
     "band_amplitudes",
     "record_coefficients",
     "realization_rng",
+    "AMPLITUDES",
+    "resolve_amplitudes",
     "sample_ground_motion",
     "sample_base_motion",
     "BaseMotion",
@@ -162,11 +164,27 @@ def _series(coefficients: np.ndarray, length: int, workers: int = 1) -> np.ndarr
     return fft.irfft(coefficients, n=length, axis=-1, workers=workers, overwrite_x=True)
 
 
+# the draws of random motion (``amplitudes``), "auto" first: Gaussian for random motion
+AMPLITUDES = ("auto", "gaussian", "fixed")
+
+
+def resolve_amplitudes(amplitudes, record: bool = False) -> str:
+    """``amplitudes`` checked by name and "auto" resolved: "gaussian" for random motion, "fixed"
+    for a record's own motion (which has no draw; "gaussian" is refused there)."""
+    if not isinstance(amplitudes, str) or amplitudes not in AMPLITUDES:
+        raise ValueError(f"amplitudes: expected one of {', '.join(map(repr, AMPLITUDES))}, got {amplitudes!r}")
+    if record and amplitudes == "gaussian":
+        raise ValueError(f"amplitudes: the recorded motion is the record's own (motion='record'); {amplitudes!r} is for random motion")
+    if amplitudes == "auto":
+        return "fixed" if record else "gaussian"
+    return amplitudes
+
+
 class BaseMotion:
     """The draws of one ensemble's base motion on tₙ = n dt, n = 0 … ``steps``, FFT length
     ``length``: everything that does not depend on the realisation (the band's bins, their
     amplitudes, the delay factors e^{−2πifⱼτᵣ}, the envelope at each base's delay) computed once;
-    :meth:`draw` then costs, per realisation, its phases and one real inverse FFT per base.
+    :meth:`draw` then costs, per realisation, its coefficients and one real inverse FFT per base.
 
     ``record``: the coefficients of :func:`record_coefficients`, which replace the random ones
     (one realisation). ``absolute``: also the offsets of neighbouring bases (stationary random
@@ -180,8 +198,8 @@ class BaseMotion:
     § 14.3)."""
 
     def __init__(self, scene: Scene, dt: float, steps: int, length: int, seed: int = 0, record=None,
-                 absolute: bool = False, delays=None, amplitudes: str = "gaussian"):
-        self.amplitudes = amplitudes
+                 absolute: bool = False, delays=None, amplitudes: str = "auto"):
+        self.amplitudes = resolve_amplitudes(amplitudes, record is not None)
         if absolute and (record is not None or not isinstance(scene.envelope, Stationary)):
             raise ValueError("displacements: 'absolute' takes stationary random motion only")
         self.n, self.steps, self.length, self.seed, self.absolute = scene.n, steps, length, seed, absolute
@@ -256,7 +274,7 @@ def _envelope(scene: Scene, dt: float, steps: int, delays=None) -> np.ndarray | 
 
 def sample_base_motion(
     scene: Scene, dt: float, steps: int, seed: int, indices, length: int, record=None, absolute: bool = False,
-    workers: int = 1, amplitudes: str = "gaussian",
+    workers: int = 1, amplitudes: str = "auto",
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """:meth:`BaseMotion.draw` of the realisations ``indices`` of ensemble ``seed``: the base
     accelerations (B, n, L), the first steps + 1 samples on tₙ = n dt, and with ``absolute`` the
@@ -265,7 +283,7 @@ def sample_base_motion(
 
 
 def sample_ground_motion(scene: Scene, dt: float, steps: int, seed: int, index: int, length: int,
-                         amplitudes: str = "gaussian") -> GroundMotion:
+                         amplitudes: str = "auto") -> GroundMotion:
     """Realisation ``index`` of ensemble ``seed``: the delayed base acceleration, velocity and
     displacement of every oscillator on tₙ = n dt, each (steps + 1, n) (stationary random motion;
     the one :func:`powerbalance._direct.simulate_direct` draws as that index with the same

@@ -41,7 +41,7 @@ from jaxtyping import Array, Float
 
 from .._relations._contact import contact_damping
 from ._constants import DISPLACEMENTS, damping_coefficient, default_time_step, time_grid
-from ._ground_motion import arrival_delays, record_length, sample_ground_motion
+from ._ground_motion import arrival_delays, record_length, resolve_amplitudes, sample_ground_motion
 from .._excitation._envelopes import Stationary
 from .._scene import Scene, anonymous
 from ._simulate import _check_choice, _check_int, _check_positive
@@ -182,27 +182,27 @@ def simulate_opensees(
     tolerance: float = 1e-12,
     max_iterations: int = 100,
     max_halvings: int = 10,
-    amplitudes: str = "gaussian",
+    amplitudes: str = "auto",
 ) -> OpenSeesResult:
     """Realisation ``realization`` of ensemble ``seed`` (the one ``simulate_direct(scene, t1,
     seed=seed)`` draws as that index), integrated by OpenSees on the grid
     ``time_grid(t1, dt, 1)`` (dt default :func:`powerbalance._direct.default_time_step`). Pass
     the same ``dt``, ``save_every=1`` and ``contact_law="viscoelastic_gap"`` to the direct
-    simulator to compare step by step; ``amplitudes``: its draw (``"gaussian"`` or ``"fixed"``, as
-    ``simulate_direct``'s)."""
+    simulator to compare step by step; ``amplitudes``: its draw (``"auto"``: ``"gaussian"``, or ``"fixed"``,
+    as ``simulate_direct``'s)."""
     if scene.record is not None or not isinstance(scene.envelope, Stationary):
         raise ValueError(f"scene: the OpenSees cross-check takes stationary random motion; {scene.name!r} has a "
                          f"{'record' if scene.record is not None else scene.envelope.name + ' envelope'}")
     from .._damage._damage import refuse_damage
 
     refuse_damage(scene, "the OpenSees cross-check")
-    ops = _opensees()
     t1 = _check_positive("t1", t1)
     seed = _check_int("seed", seed, 0)
     realization = _check_int("realization", realization, 0)
     dt_max = default_time_step(scene) if dt is None else _check_positive("dt", dt)
     displacements = _check_choice("displacements", displacements, DISPLACEMENTS)
-    amplitudes = _check_choice("amplitudes", amplitudes, ("gaussian", "fixed"))
+    amplitudes = resolve_amplitudes(amplitudes)
+    ops = _opensees()  # after the checks: a bad argument is named whether or not OpenSees imports
     step, steps = time_grid(t1, dt_max, 1)
     plain = anonymous(scene)
     length = record_length(steps, step, float(np.max(arrival_delays(plain))))

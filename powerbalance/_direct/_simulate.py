@@ -19,7 +19,7 @@ from .._limits import check_memory
 from .._scene import Scene, anonymous
 from ._constants import CONTACT_LAWS, DISPLACEMENTS, ContactLaw, Displacements, default_time_step, onset_cap, row_constants, time_grid
 from .._excitation._envelopes import Stationary
-from ._ground_motion import BaseMotion, record_coefficients, record_length
+from ._ground_motion import BaseMotion, record_coefficients, record_length, resolve_amplitudes
 from ._degradation import kernel_laws
 from ._model import DirectModel
 from ._statistics import ContactStatistics
@@ -192,7 +192,6 @@ def default_batch(scene: Scene, length: int, displacements: str, realizations: i
 
 
 MOTIONS = ("auto", "record", "random")
-AMPLITUDES = ("auto", "gaussian", "fixed")
 INTEGRATORS = ("split", "newmark")
 
 
@@ -241,8 +240,8 @@ def simulate_direct(
     impact's restitution is 1.1 % off at 1/50 of the contact period, 2·10⁻⁴ at 1/4000).
     ``progress`` shows a ``tqdm`` bar over realisations where tqdm is installed.
 
-    ``motion``: ``"random"`` draws each realisation from the scene's spectrum and envelope (random
-    phases); ``"record"`` drives every base with the scene's recorded motion itself, delayed by
+    ``motion``: ``"random"`` draws each realisation from the scene's spectrum and envelope
+    (``amplitudes``, below); ``"record"`` drives every base with the scene's recorded motion itself, delayed by
     the wave (one realisation: the record is not random); ``"auto"`` (default) is ``"record"`` for
     a scene with a record, else ``"random"``. ``realizations`` defaults to 1000 (``"random"``) or
     1 (``"record"``). ``history``: also keep the input, internal and collision work at every
@@ -259,17 +258,13 @@ def simulate_direct(
     number of realisations an accuracy needs. A record's own motion (``motion="record"``) has no
     draw: ``"auto"`` there, ``"fixed"`` in ``DirectResult.amplitudes``.
     """
-    amplitudes = _check_choice("amplitudes", amplitudes, AMPLITUDES)
     motion = _check_choice("motion", motion, MOTIONS)
     integrator = _check_choice("integrator", integrator, INTEGRATORS)
     if motion == "auto":
         motion = "record" if scene.record is not None else "random"
     if motion == "record" and scene.record is None:
         raise ValueError(f"motion: 'record' needs a scene with a record; {scene.name!r} has none")
-    if motion == "record" and amplitudes == "gaussian":
-        raise ValueError(f"amplitudes: the recorded motion is the record's own (motion='record'); {amplitudes!r} is for random motion")
-    if amplitudes == "auto":
-        amplitudes = "fixed" if motion == "record" else "gaussian"
+    amplitudes = resolve_amplitudes(amplitudes, motion == "record")
     if realizations is None:
         realizations = 1 if motion == "record" else 1000
     realizations = _check_int("realizations", realizations, 1)

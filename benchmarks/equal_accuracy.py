@@ -72,11 +72,7 @@ def factor(ratios: np.ndarray) -> float:
 
 
 def _stored(key: str, scene: pb.Scene) -> tuple[np.ndarray, float]:
-    data = np.load(direct_ensembles.DIRECT / f"{key}.npz")
-    if not np.allclose(data["scene"], direct_ensembles.scene_values(scene)):
-        raise RuntimeError(f"{key}: the stored ensemble is of another scene; rerun benchmarks/direct_ensembles.py")
-    if str(data.get("amplitudes", "fixed")) != direct_ensembles.AMPLITUDES:
-        raise RuntimeError(f"{key}: the stored ensemble is of another draw; rerun benchmarks/direct_ensembles.py")
+    data = direct_ensembles.load(key, scene)  # refuses another scene's or another draw's file
     return np.asarray(data["collision_work"], float), float(data["t1"])
 
 

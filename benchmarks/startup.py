@@ -37,6 +37,8 @@ COMMANDS = {
     "sensitivity": ["sensitivity"],
     "validate --realizations 8": ["validate", "--realizations", "8"],
     "sweep --vary gap=0.01:0.2:16": ["sweep", "--vary", "gap=0.01:0.2:16"],
+    "separation": ["separation"],
+    "steady": ["steady"],
 }
 
 # Run inside the measured process: the split of its time, as JSON on the last line of stdout.

@@ -61,8 +61,10 @@ def test_same_answers_as_the_former_default(name):
     np.testing.assert_allclose(wa, wb, rtol=1e-8, atol=1e-12 * float(np.sum(b.input_work[-1])))
 
 
-# |mu| = 0.3: 28.7 s of the default run (6:02 on a clean clone, over its 5 minutes): with the slow tests
-@pytest.mark.parametrize("name", [pytest.param("|mu| = 0.3", marks=pytest.mark.slow), "random 1"])
+# |mu| = 0.3: 28.7 s of the default run (6:02 on a clean clone, over its 5 minutes); random 1: 25.4 s
+# (5:30 on a quiet clean clone): both with the slow tests. The default run keeps the switch on
+# random 1 against CVODE BDF (test_hard_cases.test_stiff_cases_recommended_solver_agrees)
+@pytest.mark.parametrize("name", [pytest.param("|mu| = 0.3", marks=pytest.mark.slow), pytest.param("random 1", marks=pytest.mark.slow)])
 def test_stiff_case_switches_and_agrees_with_rodas5p(name):
     """A pinned phase: auto hands over to Rodas5P, and its answer is Rodas5P's alone to the
     tolerance (collision work to 1e-5 at rtol 1e-9), with the books closed."""

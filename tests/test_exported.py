@@ -198,3 +198,69 @@ def test_an_entry_that_cannot_be_written_leaves_nothing(tmp_path):
 
     _exported._save(str(tmp_path / "entry.jaxexport"), (Exported(), {"model": Local()}))
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow  # the separation's two programs and the probability's, traced and exported (15-30 s on 2 cores)
+def test_a_stored_separation_is_the_traced_one(store, monkeypatch):
+    """The command line's ``separation`` (the required gaps, the peaks, the probability at the
+    gaps) from the store equals the traced answer to the last bit, read back from disk as a new
+    process would. Neither the scene's name nor its record is part of the program (a recorded
+    motion enters through its fitted spectrum and envelope), so a renamed scene holding another
+    record object shares it."""
+    import dataclasses
+
+    folder, exports = store
+    scene = pb.preset("el_centro")
+
+    def answer(s):
+        sep = pb.separation(s, 20.0, 0.1)
+        now = pb.pounding_probability(s, 20.0)
+        return [sep.required_gap, sep.peak, sep.correlation, now.final, now.mean_contacts, now.motion.relative_variance]
+
+    _exported.use_store(None)
+    traced = answer(scene)
+    _exported.use_store(str(folder))
+    stored = answer(scene)
+    assert len(exports) == 3 and len(list(folder.glob("*.jaxexport"))) == 3
+    monkeypatch.setattr(_exported, "_LOADED", {})  # as a new process: read from disk
+    again = answer(scene.replace(name="renamed", record=dataclasses.replace(scene.record, name="another")))
+    assert len(exports) == 3
+    for a, b, c in zip(traced, stored, again):
+        assert np.array_equal(a, b) and np.array_equal(a, c)
+    assert np.all(traced[0] > 0) and np.all((traced[3] > 0) & (traced[3] < 1))
+
+
+@pytest.mark.slow  # the stationary solve traced and exported (about 30 s on 2 cores)
+def test_a_stored_steady_state_is_the_traced_one(store, monkeypatch):
+    """``powerbalance steady`` from the store: the powers, offsets, moments and the iteration's
+    record equal the traced solve's to the last bit, read back from disk as a new process would."""
+    folder, exports = store
+    scene = pb.preset("reference")
+    fields = ("collision_power", "internal_power", "input_power", "energy", "collision_offset", "internal_offset",
+              "second_moment", "mean", "iterations", "rejected", "residual")
+    _exported.use_store(None)
+    traced = pb.steady_state(scene)
+    _exported.use_store(str(folder))
+    stored = pb.steady_state(scene)
+    monkeypatch.setattr(_exported, "_LOADED", {})
+    again = pb.steady_state(scene)
+    assert len(exports) == 1
+    for name in fields:
+        a, b, c = (np.asarray(getattr(x, name)) for x in (traced, stored, again))
+        assert np.array_equal(a, b) and np.array_equal(a, c), name
+    assert np.all(np.asarray(traced.collision_power) > 0)
+
+
+def test_under_a_transformation_the_store_steps_aside(store):
+    """Traced inputs (a derivative, a jit around the call) are never exported: the caller's own
+    trace takes them, nothing is written, and the answer is the function's."""
+    import jax
+    import jax.numpy as jnp
+
+    folder, exports = store
+    double = lambda x: {"y": 2.0 * x}  # noqa: E731
+    assert float(jax.grad(lambda x: _exported.served("test", double, {"x": x})["y"])(3.0)) == 2.0
+    assert float(jax.jit(lambda x: _exported.served("test", double, {"x": x})["y"])(jnp.asarray(3.0))) == 6.0
+    assert exports == [] and not any(folder.iterdir())
+    assert float(_exported.served("test", double, {"x": np.float64(3.0)})["y"]) == 6.0  # concrete: stored
+    assert len(exports) == 1

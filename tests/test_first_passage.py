@@ -109,6 +109,7 @@ def test_joint_rate_is_the_explicit_conditioning_of_a_building_up_motion():
         assert abs(joint[i, j] - _joint_rate_explicit(level, cxx, cxv, cvv, i, j)) < 1e-5 * max(1.0, joint[i, j])
 
 
+@pytest.mark.slow  # three compiles of the T × T program, 17 s (the default run measured 5:30, over its 5 minutes)
 def test_the_probability_is_differentiable_from_rest():
     """d P(t1)/d level by forward-mode and reverse-mode derivatives equals the central
     difference, finite while the motion builds up from rest (rates below 1e-100 count zero)."""

@@ -109,6 +109,7 @@ def test_failed_lane_is_marked_and_leaves_its_chunk_alone():
             _close(lane.collision_work, r.collision_work[-1])
 
 
+@pytest.mark.slow  # a program per row length, 11-16 s (the default run measured 5:30, over its 5 minutes)
 def test_list_of_scenes_of_different_lengths(tsit5_grid):
     scenes = [REF.replace(gap=0.05, contact_stiffness=50.0), pb.Scene(1.0, 40.0, 0.05, 0.05, 100.0, 0.5, 0.01, [0.0, 10.0], 300.0, n=3, name="three"),
               REF.replace(gap=0.2, contact_stiffness=500.0), REF.replace(gap=0.05, contact_stiffness=500.0),

@@ -22,6 +22,10 @@ one that will not run, is replaced; a program that cannot be exported (a host ca
 equinox's runtime checks under ``EQX_ON_ERROR=raise``) is simply never stored. Nothing in the
 store can stop a solve. Entries are never evicted: each version or source edit adds its own.
 
+:func:`served` does the same for any traceable function of arrays and modules whose failures
+are outputs like any other: the pounding statistics (``separation``, ``pounding_probability``)
+and the stationary solve (``steady_state``).
+
 The store is off unless :func:`use_store` names a folder: the library never writes outside what it
 is told; the command line turns it on with its compilation cache.
 """
@@ -40,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["call_stored", "solve_stored", "store", "use_store"]
+__all__ = ["call_stored", "served", "solve_stored", "store", "use_store"]
 
 _STORE: list[str | None] = [None]
 _UNEXPORTABLE: set[str] = set()  # keys whose program could not be exported in this process
@@ -257,6 +261,8 @@ def call_stored(tag: str, config, args, program):
     if folder is None or _host_checks():
         return None
     leaves, in_tree = jax.tree_util.tree_flatten(args)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):  # under a transformation: its own trace
+        return None
     types = _node_types(in_tree)
     if not _storable(in_tree, types):
         return None
@@ -288,6 +294,30 @@ def call_stored(tag: str, config, args, program):
         return None
     _LOADED[path] = entry
     return out, trees
+
+
+def served(tag: str, fn, args: dict, static: dict | None = None):
+    """``fn(**args, **static)``, from the stored program where the store is on (exported and
+    stored first if missing: a new process then skips the tracing), else ``fn`` called as it is
+    (traced or jitted as always): the same numbers either way. ``args``: the arrays and modules
+    (their structure, shapes and dtypes part of the key); ``static``: the hashable options,
+    repr'd into the key. For programs that cannot fail in a way the caller must diagnose from
+    diffrax's objects (the statistics of the contact-free row, the stationary solve: their
+    status is an output like any other)."""
+    static = static or {}
+
+    def program(in_tree, trees):
+        def run(*leaves):
+            flat, trees["out"] = jax.tree_util.tree_flatten(fn(**jax.tree_util.tree_unflatten(in_tree, leaves), **static))
+            return flat
+
+        return run
+
+    found = call_stored(tag, tuple(sorted(static.items())), args, program)
+    if found is None:
+        return fn(**args, **static)
+    out, trees = found
+    return jax.tree_util.tree_unflatten(trees["out"], out)
 
 
 def solve_stored(values, widths, ts, rtol, atol, energy0, phase0, *, config) -> tuple[Any, Any] | None:

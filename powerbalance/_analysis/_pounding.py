@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 
 import equinox as eqx
 import jax
@@ -17,8 +18,9 @@ from .._excitation._envelopes import Stationary
 from .._excitation._response import RelativeMotion, amplitudes, delayed_state, relative_motion, undelayed_states
 from .._relations._crossing import FIRST_PASSAGE_RULES, HAZARD_RULES, first_passage_hazard, upcrossing_rate
 from .._relations._first_passage import conditioning, first_passage_probability, joint_rate_at
-from .._scene import Scene, check_horizon
+from .._scene import Scene, ValidityWarning, anonymous, check_horizon
 from .._damage._damage import refuse_damage
+from ._exported import served
 
 __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "probability_against_gap", "separation", "TIME_STEP"]
 
@@ -89,6 +91,20 @@ def _check(scene, t1, rule):
     if np.any(np.asarray(scene.loss_factor) <= 0):
         raise ValueError("loss_factor: the contact-free response needs every oscillator damped, got "
                          f"{np.asarray(scene.loss_factor).tolist()!r}")
+
+
+def _bare(scene: Scene) -> Scene:
+    """The scene as its statistics see it: anonymous (:func:`anonymous`), and without the record
+    a recorded motion was fitted from (it enters through its fitted spectrum and envelope, which
+    are kept; the record is a static field, so the compiled programs would be one per record).
+    What the programs are called with, from the command line's store (:func:`._exported.served`:
+    a new process skips their tracing) or traced."""
+    scene = anonymous(scene)
+    if scene.record is None:
+        return scene
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ValidityWarning)  # already said when it was built
+        return scene.replace(record=None)
 
 
 def _times(t1: float, step: float | None = None) -> np.ndarray:
@@ -180,7 +196,7 @@ def pounding_probability(scene: Scene, t1: float, *, rule: str = "integral") -> 
     on 191, Vanmarcke's on 149. A recorded motion enters through its fitted spectrum and envelope
     (the ensemble it stands for)."""
     _check(scene, t1, rule)
-    probability, mean, motion = _probability(scene, float(t1), rule)
+    probability, mean, motion = served("pounding.probability", _probability, {"scene": _bare(scene)}, {"t1": float(t1), "rule": rule})
     return Pounding(scene, _grid(float(t1), rule), np.asarray(probability), np.asarray(mean), rule, motion)
 
 
@@ -479,9 +495,12 @@ def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str =
     target = -np.log1p(-float(probability))
     hazard_rule = rule if rule in HAZARD_RULES else "vanmarcke"
     start_of = None if rule in HAZARD_RULES else rule
-    required, peak, rho, slope, slope_peak = _separation(scene, float(t1), target, hazard_rule, start_of)
+    bare = _bare(scene)
+    required, peak, rho, slope, slope_peak = served("pounding.separation", _separation, {"scene": bare, "target": target},
+                                                     {"t1": float(t1), "rule": hazard_rule, "start_of": start_of})
     if rule not in HAZARD_RULES:
-        required, peak = _separation_integral(scene, float(t1), target, required, peak, slope, slope_peak)
+        found = {"scene": bare, "target": target, "start": required, "start_peak": peak, "slope": slope, "slope_peak": slope_peak}
+        required, peak = served("pounding.separation_integral", _separation_integral, found, {"t1": float(t1)})
     required, peak, rho = (np.asarray(x) for x in (required, peak, rho))
     u1, u2 = peak[:-1], peak[1:]
     return Separation(

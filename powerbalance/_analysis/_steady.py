@@ -33,6 +33,7 @@ from .._excitation._envelopes import Stationary
 from .._models._base import AbstractModel, MomentModel, as_model
 from .._models import _moments_steady as ms
 from .._scene import Scene, ValidityWarning, anonymous
+from ._exported import served
 from ._program import DOMAIN_TOLERANCE
 
 __all__ = ["SteadyState", "steady_state"]
@@ -196,7 +197,8 @@ def steady_state(
     # every option a traced value: one compiled program whatever the options
     options = jax.tree_util.tree_map(jnp.asarray, PseudoTransient(**chosen))
     tic = time.perf_counter()
-    state, d, off_c, off_i, stats, margin, energy = _solve_jit(anonymous(scene), spec, options)
+    # from the command line's store where it is on (a new process skips the 3-4 s of tracing)
+    state, d, off_c, off_i, stats, margin, energy = served("steady", _solve_jit, {"scene": anonymous(scene), "spec": spec, "options": options})
     traced = any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(scene))
     if traced:
         # under jax.grad / jit: the checks run on the device (EQX_ON_ERROR), the message is shorter

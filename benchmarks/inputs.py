@@ -1,14 +1,15 @@
 """The second-moment model's two inputs (and its two impact laws) against the direct ensembles.
 
     python -m benchmarks.inputs [--only validation heldout earthquake fuzz cost] [--realizations 1000]
-                                [--variants equivalent spectral restoring soft]
+                                [--variants equivalent spectral restoring soft soft_restoring]
 
 Variants: ``MomentModel(input="equivalent")`` (the constant input term of ``docs/model.md``
 § 11.2), ``input="spectral"`` (the cross-moments of § 11.7), ``impact="restoring"`` (the
 equivalent input with the loss per impact of a pair pulled out of its contact by its own springs,
 § 11.3) and ``closure="soft"`` (the equivalent input with the Gibbs density of a contact of finite
-stiffness behind the impact rate, § 11.3). ``--variants`` runs some of them and merges their
-figures into the stored ones.
+stiffness behind the impact rate, § 11.3), and ``soft_restoring``, the two together (the stored
+figures of that variant: validation and held-out only). ``--variants`` runs some of them and
+merges their figures into the stored ones.
 
 1. ``validation`` and ``heldout``: collision work per pair at 60 s on the 28 scenes of the stored
    direct ensembles (``benchmarks/direct_ensembles.py``), and apart on the 16 held-out rows
@@ -55,6 +56,7 @@ VARIANTS = {
     "spectral": dict(input="spectral"),
     "restoring": dict(input="equivalent", impact="restoring"),
     "soft": dict(input="equivalent", closure="soft"),
+    "soft_restoring": dict(input="equivalent", closure="soft", impact="restoring"),
 }
 
 

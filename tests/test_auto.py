@@ -43,7 +43,7 @@ FORMER = [
       # same scene's closed forms and clean solve stay there (test_hard_cases)
       else pytest.param(name, marks=pytest.mark.slow) if name == "gap never closes"
       else pytest.param(name, marks=pytest.mark.slow) if name == "contact stiffness 1e6 N/m"  # 14.6 s, likewise
-      else pytest.param(name, marks=pytest.mark.slow) if name == "frequency ratio 2"  # 26.2 s loaded, likewise
+      else pytest.param(name, marks=pytest.mark.slow) if name == "frequency ratio 2"  # 26.2 s loaded (its clean solve is slow too)
       else name for name in NOT_STIFF),
 ]
 
@@ -63,7 +63,7 @@ def test_same_answers_as_the_former_default(name):
 
 # |mu| = 0.3: 28.7 s of the default run (6:02 on a clean clone, over its 5 minutes); random 1: 25.4 s
 # (5:30 on a quiet clean clone): both with the slow tests. The default run keeps the switch on
-# random 1 against CVODE BDF (test_hard_cases.test_stiff_cases_recommended_solver_agrees)
+# random 1 (test_hard_cases: the clean solve asserts it, and CVODE BDF agrees where installed)
 @pytest.mark.parametrize("name", [pytest.param("|mu| = 0.3", marks=pytest.mark.slow), pytest.param("random 1", marks=pytest.mark.slow)])
 def test_stiff_case_switches_and_agrees_with_rodas5p(name):
     """A pinned phase: auto hands over to Rodas5P, and its answer is Rodas5P's alone to the

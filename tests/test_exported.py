@@ -228,6 +228,10 @@ def test_a_stored_separation_is_the_traced_one(store, monkeypatch):
     for a, b, c in zip(traced, stored, again):
         assert np.array_equal(a, b) and np.array_equal(a, c)
     assert np.all(traced[0] > 0) and np.all((traced[3] > 0) & (traced[3] < 1))
+    # the scene as given, name and record kept: the same probabilities
+    from powerbalance._analysis import _pounding
+
+    assert np.array_equal(np.asarray(_pounding._probability(scene, t1=20.0, rule="integral")[0][-1]), traced[3])
 
 
 @pytest.mark.slow  # the stationary solve traced and exported (about 30 s on 2 cores)

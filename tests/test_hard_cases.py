@@ -27,7 +27,7 @@ SLOW_CASES = ("n = 500", "random 0", "unequal pair k = [60, 25]",  # each pays a
               "contact stiffness 1e6 N/m",  # 16.4 s (a stiff compile of its own): the default run's stiff
               # solves are "random 1" here (auto switches; CVODE BDF agrees) and test_auto's fail-fast explicit solve
               "|mu| = 0.3",  # 19.1 s (the default run measured 5:33-5:43 in .ci/run with it)
-              "frequency ratio 2")  # 14.0 s (the default run measured 5:30 on a quiet clean clone)
+              "frequency ratio 2")  # 14.0 s (the default run measured 5:30 on a quiet clean clone): all its tests are slow
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n for n in CASES])
@@ -42,6 +42,8 @@ def test_hard_case_is_solved_cleanly(name):
     for field in ("collision_work", "internal_work"):
         assert np.all(np.diff(np.asarray(getattr(r, field)), axis=0) >= -1e-9 * scale), field
     assert np.max(np.abs(np.asarray(r.balance_error))) <= 1e-9 * scale
+    if name in ("random 1", "|mu| = 0.3"):  # pinned phases: the default (auto) hands over to its implicit method
+        assert r.switches >= 1 and r.stiff_steps > 0
 
 
 def _free(scene, t, e0=0.0):
@@ -105,7 +107,6 @@ def test_stiff_cases_recommended_solver_agrees(name):
         warnings.simplefilter("ignore", pb.ValidityWarning)
         r = pb.simulate(case.scene, case.t1, solver="cvode-BDF", rtol=1e-9, atol=1e-12, n_save=201)
     ref = solved(name)
-    assert ref.switches >= 1 and ref.stiff_steps > 0  # the default (auto) handed over to its implicit method
     w, w_ref = float(r.total_collision_work[-1]), float(ref.total_collision_work[-1])
     assert abs(w - w_ref) <= 1e-5 * w_ref
     scale = float(np.sum(r.input_work[-1]))

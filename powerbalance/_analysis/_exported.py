@@ -303,8 +303,12 @@ def served(tag: str, fn, args: dict, static: dict | None = None):
     (their structure, shapes and dtypes part of the key); ``static``: the hashable options,
     repr'd into the key. For programs that cannot fail in a way the caller must diagnose from
     diffrax's objects (the statistics of the contact-free row, the stationary solve: their
-    status is an output like any other)."""
+    status is an output like any other). Served outputs are NumPy arrays (on the host), traced
+    ones JAX arrays: callers read either."""
     static = static or {}
+    for name, value in static.items():  # repr'd into the key: only values whose repr is their value
+        if type(value) not in (int, float, str, bool, type(None)):
+            raise TypeError(f"served: static option {name!r} must be an int, float, str, bool or None, got {type(value).__name__}")
 
     def program(in_tree, trees):
         def run(*leaves):

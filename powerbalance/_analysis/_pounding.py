@@ -99,12 +99,11 @@ def _bare(scene: Scene) -> Scene:
     are kept; the record is a static field, so the compiled programs would be one per record).
     What the programs are called with, from the command line's store (:func:`._exported.served`:
     a new process skips their tracing) or traced."""
-    scene = anonymous(scene)
     if scene.record is None:
-        return scene
+        return anonymous(scene)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ValidityWarning)  # already said when it was built
-        return scene.replace(record=None)
+        return scene.replace(name="scene", record=None)
 
 
 def _times(t1: float, step: float | None = None) -> np.ndarray:

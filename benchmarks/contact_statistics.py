@@ -1,7 +1,7 @@
 """Which statistic of the contacts the second-moment model gets wrong: per pair, the direct
 histories' stationary statistics against the model's stationary state, factor by factor.
 
-    python -m benchmarks.contact_statistics [--realizations 200] [--scenes reference narrow_gap ...]
+    python -m benchmarks.contact_statistics [--realizations 200] [--scenes reference narrow_gap ...] [--name STEM]
 
 The direct runs draw fixed spectral amplitudes (``amplitudes="fixed"``): the draw the stored
 results were measured with (the simulator's default is now a Gaussian process, ``docs/model.md``
@@ -26,9 +26,11 @@ gone 0.3σ_δ back out (re-contacts, "chatter").
 (no direct run): what a new closure is checked with first.
 
 The scene ``reference_pair`` is the reference row's first two oscillators alone (a pair with no
-other neighbour), to tell the impact closure's error from the row's.
+other neighbour), to tell the impact closure's error from the row's; ``weak_alone`` and
+``weak_beside_strong`` are the reference's pair of k = 14 and 12 N/m alone and beside a softer
+third oscillator that takes most of the collisions (``benchmarks/shared_oscillator.py``).
 
-Writes ``benchmarks/results/contact_statistics.json`` and ``contact_statistics.md``.
+Writes ``benchmarks/results/<--name>.json`` and ``.md`` (default ``contact_statistics``).
 """
 
 from __future__ import annotations
@@ -61,6 +63,13 @@ def scene_named(name: str) -> pb.Scene:
                         gap=keep(s.gap, 1), contact_stiffness=keep(s.contact_stiffness, 1),
                         contact_loss_factor=keep(s.contact_loss_factor, 1), psd=s.psd, band=s.band,
                         wave_speed=s.wave_speed, name="reference_pair")
+    if name in ("weak_alone", "weak_beside_strong"):
+        # the reference's pair of k = 14 and 12 N/m, alone and with a softer neighbour (k = 10) whose
+        # contact with the shared oscillator takes most of the collision work
+        # (benchmarks/shared_oscillator.py: the model's excess on such a weak pair)
+        from .shared_oscillator import row
+
+        return row([14, 12] if name == "weak_alone" else [14, 12, 10]).replace(name=name)
     return pb.preset(name)
 
 
@@ -186,14 +195,15 @@ def main(argv=None) -> None:
     parser.add_argument("--realizations", type=int, default=200)
     parser.add_argument("--scenes", nargs="+", default=["reference", "reference_pair", "narrow_gap", "low_contact_damping", "soft_contact"])
     parser.add_argument("--closures-only", action="store_true", help="recompute the closures' columns from the stored JSON")
+    parser.add_argument("--name", default="contact_statistics", help="the results' file stem in benchmarks/results/")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     if args.closures_only:
-        stored = json.loads((RESULTS / "contact_statistics.json").read_text())
+        stored = json.loads((RESULTS / f"{args.name}.json").read_text())
         for row in stored["rows"]:
             closure_rates(scene_named(row["scene"]), row["direct"])
-        (RESULTS / "contact_statistics.json").write_text(json.dumps(stored, indent=1))
-        (RESULTS / "contact_statistics.md").write_text(_table(stored["rows"]))
+        (RESULTS / f"{args.name}.json").write_text(json.dumps(stored, indent=1))
+        (RESULTS / f"{args.name}.md").write_text(_table(stored["rows"]))
         print(_table(stored["rows"]))
         return
     rows = []
@@ -208,8 +218,8 @@ def main(argv=None) -> None:
         rows.append(row)
         print(name, f"{row['wall_s']:.1f} s", flush=True)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "contact_statistics.json").write_text(json.dumps({"machine": MACHINE, "rows": rows}, indent=1))
-    (RESULTS / "contact_statistics.md").write_text(_table(rows))
+    (RESULTS / f"{args.name}.json").write_text(json.dumps({"machine": MACHINE, "rows": rows}, indent=1))
+    (RESULTS / f"{args.name}.md").write_text(_table(rows))
     print(_table(rows))
 
 

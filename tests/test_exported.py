@@ -85,6 +85,37 @@ def test_the_store_round_trips_a_program(store, monkeypatch):
     assert len(exports) == 4 and np.array_equal(again["sum"], out["sum"])
 
 
+@pytest.mark.parametrize("failure, kept", [(MemoryError("no room"), True), (RuntimeError("RESOURCE_EXHAUSTED: Out of memory"), True),
+                                            (RuntimeError("incompatible program"), False)])
+def test_a_call_that_runs_out_of_memory_keeps_its_entry(store, monkeypatch, failure, kept):
+    """A stored program whose call fails is not served (the traced path takes the call); the
+    entry is removed unless the failure was for want of memory, which says nothing about it."""
+    import jax
+
+    folder, exports = store
+
+    def program(in_tree, trees):
+        def run(*leaves):
+            (x,) = jax.tree_util.tree_unflatten(in_tree, leaves)
+            return {"y": 2.0 * x}
+
+        return run
+
+    args = (np.arange(3.0),)
+    _exported.call_stored("test", None, args, program)
+    (entry,) = folder.glob("*.jaxexport")
+    monkeypatch.setattr(_exported, "_LOADED", {})
+    exported, _ = _exported._load(str(entry))
+
+    class Failing:
+        def call(self, *leaves):
+            raise failure
+
+    monkeypatch.setattr(_exported, "_load", lambda path: (Failing(), {}))
+    assert _exported.call_stored("test", None, args, program) is None
+    assert entry.exists() == kept and exported is not None
+
+
 @pytest.mark.slow  # two programs of the pair compiled (9-12 s on 2 cores); the store's mechanics are tested above
 def test_a_stored_solve_is_the_traced_one(store, monkeypatch):
     """Tsit5 (the smallest program: the default solver's explicit stage is the slow test's)."""

@@ -18,7 +18,8 @@ is served from disk: a program that reports a solver failure, or an automatic so
 its implicit stage, returns ``None`` and the caller takes the traced path, which reproduces the
 diagnosis (and compiles the implicit stage) exactly as without the store; a stiff scene thus
 runs its explicit stage twice (milliseconds warm, a second compile cold). An unreadable entry, or
-one that will not run, is replaced; a program that cannot be exported (a host callback:
+one that will not run, is replaced (one whose call ran out of memory is kept: the traced path
+meets the same limit and says so); a program that cannot be exported (a host callback:
 equinox's runtime checks under ``EQX_ON_ERROR=raise``) is simply never stored. Nothing in the
 store can stop a solve. Entries are never evicted: each version or source edit adds its own.
 
@@ -251,6 +252,13 @@ def _export(program, leaves):
     return exported, trees
 
 
+def _transient(error: BaseException) -> bool:
+    """Whether a stored program's call failed for want of memory (the traced path then meets the
+    same limit and reports it), not because of the entry."""
+    text = str(error)
+    return isinstance(error, MemoryError) or "RESOURCE_EXHAUSTED" in text or "Out of memory" in text
+
+
 def call_stored(tag: str, config, args, program):
     """``(outputs on the host, trees)`` of the stored program of ``args`` (a pytree of arrays and
     modules; its structure, shapes and dtypes are part of the key, with ``tag`` and ``config``),
@@ -284,13 +292,14 @@ def call_stored(tag: str, config, args, program):
         # on the host at once: the caller's slicing and summing then runs in NumPy, not as eager
         # JAX operations that each compile (or load) a program of their own
         out = jax.device_get(exported.call(*leaves))
-    except Exception:  # an entry that deserialised but does not run here: dropped, traced again
+    except Exception as error:  # an entry that deserialised but does not run here: dropped, traced again
         _LOADED.pop(path, None)
         _UNEXPORTABLE.add(key)
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
+        if not _transient(error):  # out of memory says nothing about the entry: it stays for the next run
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
         return None
     _LOADED[path] = entry
     return out, trees

@@ -217,6 +217,23 @@ def test_a_users_own_class_is_never_stored(store):
     assert exports == [] and not any(folder.iterdir())
 
 
+def test_a_static_value_whose_repr_is_not_whole_is_never_stored(store):
+    """A scene's record is a static field whose repr NumPy shortens (two records of one length
+    could print alike): inputs holding it are traced, nothing written; the statistics' scene
+    without it (``_pounding._bare``) is stored."""
+    import jax
+
+    from powerbalance._analysis._pounding import _bare
+
+    folder, exports = store
+    scene = pb.preset("el_centro")
+    assert "..." in repr(scene.record)
+    assert not _exported._storable(jax.tree_util.tree_structure(scene))
+    assert _exported._storable(jax.tree_util.tree_structure(_bare(scene)))
+    assert _exported.call_stored("test", None, (scene,), lambda in_tree, trees: None) is None
+    assert exports == [] and not any(folder.iterdir())
+
+
 def test_an_entry_that_cannot_be_written_leaves_nothing(tmp_path):
     """A tree structure that does not pickle (a local class): no entry, no temporary file, no error."""
 

@@ -13,7 +13,8 @@ digest of this package's own source files (an edited source never loads a stale 
 equinox's error mode, the solve's :class:`Config` and the structure, shapes and dtypes of its
 inputs with each module's full class name (the scene's excitation and damage kinds are
 structure). Inputs holding a class from outside the package (a user's own ``pb.Spectrum``
-subclass: code the digest does not cover) are never stored. Only the successful, non-stiff case
+subclass: code the digest does not cover) are never stored, nor inputs with a static value
+whose repr is not the whole value (a NumPy array, an object's address: :func:`_plain`). Only the successful, non-stiff case
 is served from disk: a program that reports a solver failure, or an automatic solve that wants
 its implicit stage, returns ``None`` and the caller takes the traced path, which reproduces the
 diagnosis (and compiles the implicit stage) exactly as without the store; a stiff scene thus
@@ -111,12 +112,31 @@ def _node_types(tree) -> list[type]:
     return [data[0]] + [t for child in tree.children() for t in _node_types(child)]
 
 
+def _plain(value) -> bool:
+    """Whether ``value`` (a node's static data) is written out whole by ``repr``: numbers, strings,
+    None, classes, equinox's marker of a dynamic field, and tuples and lists of these. NumPy
+    shortens a long array's repr and an object's default repr is its address, so a key holding
+    either could match other values (a scene's record) or never match again."""
+    if value is None or isinstance(value, (bool, int, float, str, type)) or value is _sentinel():
+        return True
+    return isinstance(value, (tuple, list)) and all(_plain(v) for v in value)
+
+
+def _static_plain(tree) -> bool:
+    data = tree.node_data()
+    if data is None:  # a leaf
+        return True
+    return _plain(data[1]) and all(_static_plain(child) for child in tree.children())
+
+
 def _storable(in_tree, types: list[type] | None = None) -> bool:
     """Whether every module of the inputs (``types``: their node types, if already walked) is one
-    of the package's own: a user's subclass (of ``pb.Spectrum``, say) is code the source digest
-    does not cover, so its solves are traced."""
+    of the package's own (a user's subclass of ``pb.Spectrum``, say, is code the source digest
+    does not cover) and every static value is :func:`_plain` (the key holds its repr); otherwise
+    the call is traced."""
     types = _node_types(in_tree) if types is None else types
-    return all(t in (tuple, list, dict, type(None)) or t.__module__.startswith(_OWN) for t in types)
+    own = all(t in (tuple, list, dict, type(None)) or t.__module__.startswith(_OWN) for t in types)
+    return own and _static_plain(in_tree)
 
 
 @functools.cache

@@ -96,7 +96,8 @@ def _check(scene, t1, rule):
 def _bare(scene: Scene) -> Scene:
     """The scene as its statistics see it: anonymous (:func:`anonymous`), and without the record
     a recorded motion was fitted from (it enters through its fitted spectrum and envelope, which
-    are kept; the record is a static field, so the compiled programs would be one per record).
+    are kept; the record is a static field, so the compiled programs would be one per record, and
+    the store keeps no program whose key would hold its shortened repr).
     What the programs are called with, from the command line's store (:func:`._exported.served`:
     a new process skips their tracing) or traced."""
     if scene.record is None:

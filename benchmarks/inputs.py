@@ -1,14 +1,19 @@
 """The second-moment model's two inputs (and its two impact laws) against the direct ensembles.
 
     python -m benchmarks.inputs [--only validation heldout earthquake fuzz cost] [--realizations 1000]
-                                [--variants equivalent spectral restoring soft soft_restoring]
+                                [--variants equivalent spectral restoring soft soft_restoring departing
+                                            restoring_departing contact contact_departing]
 
 Variants: ``MomentModel(input="equivalent")`` (the constant input term of ``docs/model.md``
 § 11.2), ``input="spectral"`` (the cross-moments of § 11.7), ``impact="restoring"`` (the
 equivalent input with the loss per impact of a pair pulled out of its contact by its own springs,
 § 11.3) and ``closure="soft"`` (the equivalent input with the Gibbs density of a contact of finite
 stiffness behind the impact rate, § 11.3), and ``soft_restoring``, the two together (the stored
-figures of that variant: validation and held-out only). ``--variants`` runs some of them and
+figures of that variant: validation and held-out only); ``departing`` and
+``restoring_departing``, the free and the restoring loss with ``crossing="departing"`` (the share
+of the pairs at the gap that are arriving), ``contact`` (``impact="contact"``: the restoring
+loss and the contact force's impulse as the kick) and ``contact_departing`` (the last four:
+validation, held-out and earthquake-like figures). ``--variants`` runs some of them and
 merges their figures into the stored ones.
 
 1. ``validation`` and ``heldout``: collision work per pair at 60 s on the 28 scenes of the stored
@@ -57,6 +62,10 @@ VARIANTS = {
     "restoring": dict(input="equivalent", impact="restoring"),
     "soft": dict(input="equivalent", closure="soft"),
     "soft_restoring": dict(input="equivalent", closure="soft", impact="restoring"),
+    "departing": dict(input="equivalent", crossing="departing"),
+    "restoring_departing": dict(input="equivalent", impact="restoring", crossing="departing"),
+    "contact": dict(input="equivalent", impact="contact"),
+    "contact_departing": dict(input="equivalent", impact="contact", crossing="departing"),
 }
 
 

@@ -497,6 +497,36 @@ def _loss_by_integration(kappa: float, zeta: float) -> float:
     return 2 * sol.y[2, -1]
 
 
+def _impulse_by_integration(kappa: float, zeta: float) -> float:
+    """j(κ, ζ) by SciPy: the contact force's impulse ∫max(D + 2ζD', 0) dτ over m_iV, from D = 0, D' = 1 to the exit."""
+    def f(t, y):
+        d, dp, _ = y
+        force = max(d + 2 * zeta * dp, 0.0) if d > 0 else 0.0
+        return [dp, -kappa - force, force]
+
+    def out(t, y):
+        return y[0] if t > 1e-9 else 1.0
+
+    out.terminal, out.direction = True, -1
+    sol = scipy.integrate.solve_ivp(f, [0, 200], [0.0, 1.0, 0.0], events=out, rtol=1e-11, atol=1e-13, max_step=1e-3)
+    return sol.y[2, -1]
+
+
+@pytest.mark.slow  # twelve SciPy integrations of the contact (8 s): the default suite stays within 5 minutes
+def test_contact_impulse_table_against_integration_and_the_free_impact():
+    """The tabulated contact impulse j(κ, ζ) (``impact="contact"``) equals the integrated one to 2e-3,
+    and at κ = 0 it is the free impact's 1 + ε; it falls with κ (the springs take over the rebound)."""
+    from powerbalance._models._moments import _contact_impulse
+
+    for kappa, zeta in [(0.0, 0.486), (0.3, 0.486), (1.73, 0.486), (0.05, 0.2), (5.0, 1.5), (20.0, 0.05)]:
+        assert abs(float(_contact_impulse(kappa, zeta)) - _impulse_by_integration(kappa, zeta)) <= 2e-3
+    for zeta in (0.05, 0.486, 1.5):
+        eps = float(kelvin_voigt_restitution(jnp.asarray(zeta)))
+        assert abs(float(_contact_impulse(0.0, zeta)) - (1 + eps)) <= 2e-3
+    values = [float(_contact_impulse(k, 0.486)) for k in (0.0, 0.3, 1.0, 3.0, 10.0)]
+    assert all(a > b for a, b in zip(values, values[1:]))
+
+
 @pytest.mark.slow  # nine SciPy integrations of the contact (5 s): the default suite stays within 5 minutes
 def test_restoring_loss_table_against_integration_and_the_free_impact():
     """The tabulated loss fraction equals the integrated one to 2e-3 (worst measured 1.6e-3, the
@@ -514,8 +544,9 @@ def test_restoring_loss_table_against_integration_and_the_free_impact():
 def test_restoring_law_reproduces_a_two_oscillator_impact():
     """Two oscillators of the reference (m = 1, k = 10 and 14) meet at the gap with relative speed
     0.04 m/s, the pull of their springs 0.976 m/s² (κ = 1.73): the energy the contact takes is 0.294
-    of ½m_iV² by integration of the two masses, against 0.906 for a free impact."""
-    from powerbalance._models._moments import _loss_fraction
+    of ½m_iV² by integration of the two masses, against 0.906 for a free impact, and the contact
+    force's impulse is the tabulated j(κ, ζ) (``impact="contact"``)."""
+    from powerbalance._models._moments import _contact_impulse, _loss_fraction
 
     m, k, gap, kc = np.array([1.0, 1.0]), np.array([10.0, 14.0]), 0.1, 100.0
     c, mi, zeta = 0.1 * k / np.sqrt(k / m), 0.5, 0.486
@@ -527,27 +558,36 @@ def test_restoring_law_reproduces_a_two_oscillator_impact():
         d, dd = u[0] - u[1] - gap, v[0] - v[1]
         force = max(kc * d + cc * dd, 0.0) if d > 0 else 0.0
         acc = (-k * u - c * v + np.array([-force, force])) / m
-        return np.r_[v, acc, (force - kc * d) * dd if d > 0 else 0.0]
+        return np.r_[v, acc, (force - kc * d) * dd if d > 0 else 0.0, force]
 
     def leave(t, y):
         return y[0] - y[1] - gap + (1e-12 if t < 1e-6 else 0.0)
 
     leave.terminal, leave.direction = True, -1
-    y0 = np.r_[u1 + gap, u1, v_rel / 2, -v_rel / 2, 0.0]
+    y0 = np.r_[u1 + gap, u1, v_rel / 2, -v_rel / 2, 0.0, 0.0]
     sol = scipy.integrate.solve_ivp(f, [0, 2], y0, events=leave, rtol=1e-10, atol=1e-13, max_step=1e-4)
     loss = sol.y[4, -1] / (0.5 * mi * v_rel**2)
+    impulse = sol.y[5, -1] / (mi * v_rel)  # the contact force's, over m_iV
     pull = k[0] * (u1 + gap) - k[1] * u1
     kappa = pull / (np.sqrt(kc / mi) * v_rel)
     assert loss == pytest.approx(0.2937, abs=1e-3)
     assert float(_loss_fraction(kappa, zeta)) == pytest.approx(loss, abs=1e-2)
+    # the contact pushes with 0.265 m_iV where the rebound is m_iV(1 + ε) = 1.84 m_iV: the springs give the rest
+    exit_speed = float(-(sol.y[2, -1] - sol.y[3, -1])) / v_rel
+    assert impulse == pytest.approx(0.2650, abs=1e-3)
+    assert exit_speed == pytest.approx(0.835, abs=1e-3)
+    assert float(_contact_impulse(kappa, zeta)) == pytest.approx(impulse, abs=2e-2)
 
 
-@pytest.mark.slow  # a program of its own (10 s on 2 cores): the default suite stays within 5 minutes
-def test_restoring_law_keeps_the_books():
+@pytest.mark.slow  # a program each (10 s on 2 cores): the default suite stays within 5 minutes
+@pytest.mark.parametrize("impact, crossing", [("restoring", "symmetric"), ("contact", "symmetric"), ("contact", "departing"),
+                                              ("free", "departing")])
+def test_impact_laws_keep_the_books(impact, crossing):
     """At an arbitrary positive state of a 3-oscillator row, d/dt Σ Eᵣ equals input − internal −
-    collision power to round-off with the restoring law (the identity holds for any ε)."""
+    collision power to round-off with each impact law and crossing rule (the identity holds for
+    any ε, and for the contact law's kick by the choice of its square)."""
     scene = anonymous(_row(3))
-    model = MomentBalance(scene, impact="restoring")
+    model = MomentBalance(scene, impact=impact, crossing=crossing)
     rng = np.random.default_rng(3)
     a = rng.normal(size=(6, 6))
     dense = a @ a.T * 1e-3 + np.diag(np.full(6, 2e-3))
@@ -583,3 +623,46 @@ def test_scenes_the_equivalent_input_refused_solve(seed):
     assert r.model.input == "spectral"
     assert r.model.negative_variance(r.state)[0] >= -1e-12
     assert abs(float(r.balance_error[-1])) <= 1e-13 * float(np.sum(np.asarray(r.input_work[-1])))
+
+
+def _impacts_at_rest_speed(scene, **options):
+    """The impact terms of ``MomentBalance(scene, **options)`` at a state of zero mean whose pairs'
+    displacement and velocity are uncorrelated (conditional mean crossing speed μ_c = 0)."""
+    n = scene.n
+    # the impact terms do not read the stationary covariance: a zero one spares its quadrature
+    model = MomentBalance(scene, stationary=jnp.zeros((2 * n - 1, n, 2, 2)), **options)
+    b = model.bandwidth
+    band = np.zeros((2 * b + 1, n, 2, 2))
+    band[b] = np.diag([4e-4, 4e-3])  # every oscillator σ_u = 0.02 m, σ_u̇ = 0.063 m/s, independent
+    return model.impacts(jnp.asarray(band), jnp.zeros((n, 2)))
+
+
+def test_departing_crossings_count_the_arrivals_among_the_pairs_at_the_gap():
+    """``crossing="departing"``: at μ_c = 0 with the free impact, the arrivals' share of the density
+    at the gap is ε/(1 + ε) (a departure at εV spends 1/ε as long there), so the rate is 2ε/(1 + ε)
+    of the symmetric rule's and every rate-weighted moment with it; elastic impacts (ε = 1) leave it
+    unchanged."""
+    scene = anonymous(_row(2, gap=0.03))
+    eps = float(MomentBalance(scene).restitution[0])
+    sym, dep = _impacts_at_rest_speed(scene), _impacts_at_rest_speed(scene, crossing="departing")
+    assert 0.2 < eps < 0.6
+    assert float(sym["rate"][0]) > 1e-3
+    for key in ("rate", "j1", "j2", "loss"):
+        assert float(dep[key][0]) == pytest.approx(2 * eps / (1 + eps) * float(sym[key][0]), rel=1e-12)
+    elastic = anonymous(_row(2, gap=0.03, contact_loss_factor=0.0))
+    assert float(MomentBalance(elastic).restitution[0]) == pytest.approx(1.0, abs=1e-12)
+    a, c = _impacts_at_rest_speed(elastic), _impacts_at_rest_speed(elastic, crossing="departing")
+    assert float(c["rate"][0]) == pytest.approx(float(a["rate"][0]), rel=1e-12)
+
+
+def test_contact_law_kicks_with_the_contact_impulse_and_loses_the_restoring_loss():
+    """``impact="contact"`` takes the restoring law's loss, and kicks with the contact force's
+    impulse, less than the restoring law's m_iV(1 + ε(V)) (the springs give the rest of the
+    rebound): ν⟨L⟩ equal, ν⟨J⟩ smaller, and ν⟨J²⟩ = 2m_i(ν⟨JV⟩ − ν⟨L⟩)."""
+    scene = anonymous(_row(2, gap=0.03))
+    rest, cont = _impacts_at_rest_speed(scene, impact="restoring"), _impacts_at_rest_speed(scene, impact="contact")
+    assert float(cont["loss"][0]) == pytest.approx(float(rest["loss"][0]), rel=1e-12)
+    assert float(cont["rate"][0]) == pytest.approx(float(rest["rate"][0]), rel=1e-12)
+    assert float(cont["j1"][0]) < 0.95 * float(rest["j1"][0])
+    free = _impacts_at_rest_speed(scene)
+    assert float(rest["loss"][0]) < float(free["loss"][0])

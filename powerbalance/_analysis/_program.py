@@ -47,6 +47,7 @@ class Config:
     closure: str = "truncated"  # moments model
     input: str = "equivalent"  # moments model
     impact: str = "free"  # moments model
+    crossing: str = "symmetric"  # moments model
     # method "auto" only: "whole" (one program, both methods: sweeps), "explicit" (Tsit5's
     # stretch to t1 or to the first switch, without Rodas5P compiled) or "resume" (both methods,
     # from the explicit stage's carry): `simulate` compiles the implicit method only for a scene
@@ -86,7 +87,8 @@ def trace_scene(values: dict[str, Any], n: int) -> Scene:
 
 def bind(config: Config, widths: Regularisation | None, scene: Scene) -> PowerBalance | MomentBalance:
     if config.model == "moments":
-        return MomentBalance(scene, config.bandwidth, closure=config.closure, input=config.input, impact=config.impact)
+        return MomentBalance(scene, config.bandwidth, closure=config.closure, input=config.input, impact=config.impact,
+                             crossing=config.crossing)
     return PowerBalance(scene, widths, phase_drift=config.phase_drift)
 
 

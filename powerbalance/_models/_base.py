@@ -21,7 +21,7 @@ import equinox as eqx
 import numpy as np
 
 from ._paper import PowerBalance, row_sparsity
-from ._moments import CLOSURES, IMPACTS, INPUTS, MomentBalance, spectral_node_count
+from ._moments import CLOSURES, CROSSINGS, IMPACTS, INPUTS, MomentBalance, spectral_node_count
 from .._scene import Scene, ValidityWarning, caller_stacklevel
 from .._relations._smooth import Regularisation
 
@@ -173,15 +173,23 @@ class MomentModel(AbstractModel):
     and in :func:`powerbalance.simulate` ``"spectral"`` where the equivalent input's final state is
     outside the domain, which it refused before; ``result.model.input`` says which ran).
     ``impact``: the loss per impact, ``"free"`` (the default: the free two-mass impact on the
-    Kelvin–Voigt contact, a constant restitution) or ``"restoring"`` (speed by speed, the loss of a
+    Kelvin–Voigt contact, a constant restitution), ``"restoring"`` (speed by speed, the loss of a
     contact of finite duration while the pair's own springs pull it out, § 11.3: closer per
     contact on the reference and per pair on the validation set, not on the presets and the
-    earthquake-like scenes; measured in ``benchmarks/results/moments_inputs.json``)."""
+    earthquake-like scenes) or ``"contact"`` (the restoring law's loss, and a kick of the contact
+    force's impulse only, the springs' share of the rebound left to the free row: closer than the
+    default on the validation set, the held-out rows and in the worst pair, § 11.3); measured in
+    ``benchmarks/results/moments_inputs.json``. ``crossing``: which of the pairs at the gap are
+    arriving, ``"symmetric"`` (the default: the Gaussian conditional speed, half of them at zero
+    conditional mean) or ``"departing"`` (a departure leaves at εV and so spends 1/ε as long at the
+    gap as its arrival: counts the direct contacts from their own moments within 0.89–1.08 with
+    the restoring loss, the symmetric rule 1.20–1.36, but as a model it is not closer, § 11.3)."""
 
     bandwidth: int | None = eqx.field(static=True, default=None)
     closure: str = eqx.field(static=True, default="truncated")
     input: str = eqx.field(static=True, default="auto")
     impact: str = eqx.field(static=True, default="free")
+    crossing: str = eqx.field(static=True, default="symmetric")
     name: ClassVar[str] = "moments"
     default_solver: ClassVar[str] = "tsit5"
     has_phase: ClassVar[bool] = False
@@ -196,12 +204,15 @@ class MomentModel(AbstractModel):
             raise ValueError(f"closure: expected one of {', '.join(repr(c) for c in CLOSURES)}, got {self.closure!r}")
         if self.impact not in IMPACTS:
             raise ValueError(f"impact: expected one of {', '.join(repr(c) for c in IMPACTS)}, got {self.impact!r}")
+        if self.crossing not in CROSSINGS:
+            raise ValueError(f"crossing: expected one of {', '.join(repr(c) for c in CROSSINGS)}, got {self.crossing!r}")
         if self.input not in INPUTS + ("auto",):
             raise ValueError(f"input: expected one of {', '.join(repr(c) for c in INPUTS + ('auto',))}, got {self.input!r}")
 
     def bind(self, scene: Scene) -> MomentBalance:
         return MomentBalance(scene, self.bandwidth, closure=self.closure,
-                            input="equivalent" if self.input == "auto" else self.input, impact=self.impact)
+                            input="equivalent" if self.input == "auto" else self.input, impact=self.impact,
+                            crossing=self.crossing)
 
     def state_size(self, n: int, breakpoints: int = 0, degrading: bool = False) -> int:
         """4n(2b + 1) band entries, 2n means and 3n − 1 accumulators, and with the spectral input 4n
@@ -213,7 +224,8 @@ class MomentModel(AbstractModel):
 
     def config_fields(self) -> dict[str, Any]:
         return {"model": "moments", "bandwidth": self.bandwidth, "closure": self.closure,
-                "input": "equivalent" if self.input == "auto" else self.input, "impact": self.impact}
+                "input": "equivalent" if self.input == "auto" else self.input, "impact": self.impact,
+                "crossing": self.crossing}
 
     def check_options(self, solver: str, energy0: Any, phase0: Any, width_check: bool | None) -> None:
         """The second-moment model starts at rest, has no fixed-step scheme and no phase width."""

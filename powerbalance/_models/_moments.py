@@ -219,7 +219,8 @@ class MomentBalance(eqx.Module):
     cut at the gap, :func:`truncated_density`), ``"soft"`` (the Gibbs density of the pair's spring
     and its contact spring, :mod:`._soft_barrier`, whose rigid limit is the cut Gaussian) or
     ``"gaussian"``. The restitution is that of a
-    free two-mass impact on the Kelvin–Voigt contact (:func:`kelvin_voigt_restitution`).
+    free two-mass impact on the Kelvin–Voigt contact (:func:`kelvin_voigt_restitution`);
+    ``impact`` and ``crossing`` as :class:`powerbalance.MomentModel`'s.
     """
 
     scene: Scene
@@ -232,15 +233,18 @@ class MomentBalance(eqx.Module):
     closure: str = eqx.field(static=True)
     input: str = eqx.field(static=True)
     impact: str = eqx.field(static=True)
+    crossing: str = eqx.field(static=True)
 
     def __init__(self, scene: Scene, bandwidth: int | None = None, stationary: Array | None = None,
                  closure: str = "truncated", input: str = "equivalent", quadrature: dict | None = None,
-                 impact: str = "free"):
+                 impact: str = "free", crossing: str = "symmetric"):
         if closure not in CLOSURES:
             raise ValueError(f"closure: expected one of {', '.join(repr(c) for c in CLOSURES)}, got {closure!r}")
         if input not in INPUTS:
             raise ValueError(f"input: expected one of {', '.join(repr(c) for c in INPUTS)}, got {input!r}")
-        self.closure, self.input, self.impact = closure, input, impact
+        if crossing not in CROSSINGS:
+            raise ValueError(f"crossing: expected one of {', '.join(repr(c) for c in CROSSINGS)}, got {crossing!r}")
+        self.closure, self.input, self.impact, self.crossing = closure, input, impact, crossing
         n = scene.n
         b = n - 1 if bandwidth is None else int(bandwidth)
         if b < 0:
@@ -390,11 +394,39 @@ class MomentBalance(eqx.Module):
         loss = density * 0.5 * m_i * (1 - eps * eps) * i3  # ν⟨L⟩, L = ½m_iV²(1 − ε²)
         if self.impact == "restoring":
             # ε(V) = ε₀ + Δε(V): the free impact's part in closed form, Δε's by quadrature
-            d2, d3, dd3 = self._restoring_correction(g, cov, mean, level, mu, mu_c, sd_c, eps)
+            v, w, _, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c)
+            eps_v = jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0))
+            d_eps = eps_v - eps[:, None]
+            d2, d3, dd3 = (jnp.sum(w * v**2 * d_eps, 1), jnp.sum(w * v**3 * d_eps, 1), jnp.sum(w * v**3 * d_eps**2, 1))
             j1 = j1 + density * m_i * d2
             jv = jv + density * m_i * (d3 - mean[:, 1] * d2)
             j2 = j2 + density * m_i**2 * (2 * (1 + eps) * d3 + dd3)
             loss = loss - density * 0.5 * m_i * (2 * eps * d3 + dd3)
+            dwell = _dwell(big_phi, eps, w, eps_v)
+        elif self.impact == "contact":
+            # the kick is the contact force's impulse m_iV j(κ(V), ζ) (the pair's springs give the
+            # rest of the rebound, through the free part), the loss the contact's ½m_iV²λ; the
+            # kick's square is set so that the relative velocity's variance falls by 2ν⟨L⟩/m_i
+            # (the books): ν⟨J²⟩ = 2m_i(ν⟨JV⟩ − ν⟨L⟩)
+            v, w, kappa, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c)
+            d_j = _contact_impulse(kappa, contact_damping_ratio(s)[:, None]) - (1 + eps[:, None])
+            d_lam = lam - (1 - eps * eps)[:, None]
+            dj2, dj3, dl3 = jnp.sum(w * v**2 * d_j, 1), jnp.sum(w * v**3 * d_j, 1), jnp.sum(w * v**3 * d_lam, 1)
+            j1 = j1 + density * m_i * dj2
+            jv = jv + density * m_i * (dj3 - mean[:, 1] * dj2)
+            loss = loss + density * 0.5 * m_i * dl3
+            j_v = density * m_i * ((1 + eps) * i3 + dj3)  # ν⟨JV⟩
+            j2 = 2 * m_i * jnp.maximum(j_v - loss, 0.0)
+            dwell = _dwell(big_phi, eps, w, jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0)))
+        else:
+            dwell = big_phi * (1.0 / jnp.maximum(eps, _DWELL_RESTITUTION) - 1.0)
+        if self.crossing == "departing":
+            # the pairs at the gap are arrivals and departures, and a departure leaves at εV, so it
+            # spends 1/ε as long there as its arrival: of the density p_x(Δ) the arriving share is
+            # 1/D, D = 1 + ∫₀^∞ N(V; μ_c, s_c²)(1/ε(V) − 1) dV (D = 1 for elastic impacts)
+            share = 1.0 / (1.0 + dwell)
+            density = density * share
+            rate, j1, jv, j2, loss = rate * share, j1 * share, jv * share, j2 * share, loss * share
         # E[z_s | x = Δ, ẋ = V] = μ_s + G_s S⁻¹ (λ, V − μ_ẋ): solve S w = (ν⟨J⟩λ, ν⟨J(V − μ_ẋ)⟩).
         det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
         det = jnp.where(jnp.abs(det) > _FLOOR * sxx * svv, det, _FLOOR * sxx * svv)
@@ -416,13 +448,15 @@ class MomentBalance(eqx.Module):
         rel = relative_block(self.stationary, self.bandwidth)
         return s.contact_stiffness * rel[:, 0, 0] / (pair.interaction_mass(s.mass) * rel[:, 1, 1])
 
-    def _restoring_correction(self, g, cov, mean, level, mu, mu_c, sd_c, eps0):
-        """∫₀^∞ Δε V² φ, ∫ Δε V³ φ and ∫ Δε² V³ φ (φ = N(V; μ_c, s_c²)) for the restoring impact law
-        (``docs/model.md`` § 11.3): ε(V) = √(1 − λ(κ(V), ζ_c)), Δε = ε − ε₀, κ = a(V)/(ω_c V) with
+    def _held_contact(self, g, cov, mean, level, mu, mu_c, sd_c):
+        """The crossing speeds V (p, k), their weights dV·φ(V) (φ = N(V; μ_c, s_c²)) and the loss
+        fraction λ(κ(V), ζ_c) of a contact held by the pair's springs (``docs/model.md`` § 11.3),
+        κ = a(V)/(ω_c V) with
         a(V) = ωᵣ²E[uᵣ | x = Δ, ẋ = V] − ωᵣ₊₁²E[uᵣ₊₁ | x = Δ, ẋ = V] (the springs' pull out of the
         contact, from the Gaussian regression, linear in V; held at ≥ 0), by Gauss–Legendre on
-        [0, max(μ_c, 0) + 10 s_c]. Δε → 0 as V grows (κ → 0), so the quadrature carries only the
-        correction; the books hold pointwise in V, so they close whatever its error."""
+        [0, max(μ_c, 0) + 10 s_c]. λ tends to the free impact's as V grows (κ → 0), so the laws'
+        quadratures carry only their corrections to the free impact; the books hold pointwise in V,
+        so they close whatever its error. Returns V, the weights, κ(V) and λ."""
         s, b = self.scene, self.bandwidth
         m_i = pair.interaction_mass(s.mass)
         det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
@@ -443,10 +477,7 @@ class MomentBalance(eqx.Module):
         phi = jnp.exp(-0.5 * ((v - mu_c[:, None]) / sd_c[:, None]) ** 2) / (jnp.sqrt(2 * jnp.pi) * sd_c[:, None])
         omega_c = jnp.sqrt(s.contact_stiffness / m_i)
         kappa = jnp.maximum(a0[:, None] + a1[:, None] * v, 0.0) / (omega_c[:, None] * v)
-        lam = _loss_fraction(kappa, contact_damping_ratio(s)[:, None])
-        d_eps = jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0)) - eps0[:, None]
-        base = dv * phi * v * v
-        return jnp.sum(base * d_eps, 1), jnp.sum(base * v * d_eps, 1), jnp.sum(base * v * d_eps * d_eps, 1)
+        return v, dv * phi, kappa, _loss_fraction(kappa, contact_damping_ratio(s)[:, None])
 
     def work_variance_rates(self, y: MomentState) -> tuple[Float[Array, " n"], Float[Array, " n-1"]]:
         """d Var(W)/dt across realisations at the state ``y`` (one time), of each oscillator's
@@ -660,19 +691,23 @@ class MomentBalance(eqx.Module):
 
 
 CLOSURES = ("gaussian", "truncated", "soft")
-IMPACTS = ("free", "restoring")
+IMPACTS = ("free", "restoring", "contact")
+CROSSINGS = ("symmetric", "departing")
+_DWELL_RESTITUTION = 0.05  # the least ε in the departures' dwell 1/ε (a near-plastic contact)
 _SPEED_NODES = 32  # Gauss–Legendre nodes over the crossing speed for the restoring law
 
 
 
 @functools.lru_cache(maxsize=1)
-def _loss_table() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """λ(κ, ζ) on a grid of s = κ/(1 + κ) ∈ [0, 0.99] and ζ ∈ [0, 4] (RK4 in NumPy, all lanes at once)."""
+def _contact_table() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """λ(κ, ζ) and j(κ, ζ) on a grid of s = κ/(1 + κ) ∈ [0, 0.99] and ζ ∈ [0, 4] (RK4 in NumPy, all
+    lanes at once): the energy the contact takes over ½m_iV², and the contact force's impulse over
+    m_iV, j = ∫max(D + 2ζD', 0) dt' = 1 − D'(exit) − κ t'(exit) (the springs give the rest of the rebound)."""
     s_grid = np.linspace(0.0, 0.99, 100)
     z_grid = np.linspace(0.0, 4.0, 81)
     kk, zz = np.meshgrid(s_grid / (1 - s_grid), z_grid, indexing="ij")
     d, p = np.zeros_like(kk), np.ones_like(kk)
-    alive, exit_v = np.ones(kk.shape, bool), np.zeros_like(kk)
+    alive, exit_v, exit_t = np.ones(kk.shape, bool), np.zeros_like(kk), np.zeros_like(kk)
     dt, t = 1e-3, 0.0
 
     def acc(d, p):
@@ -688,14 +723,21 @@ def _loss_table() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         out = alive & (dn <= 0) & (t > 0)
         frac = d[out] / (d[out] - dn[out])
         exit_v[out] = p[out] + frac * (pn[out] - p[out])
+        exit_t[out] = t + frac * dt
         alive &= ~out
         d, p = np.where(alive, dn, d), np.where(alive, pn, p)
         t += dt
-    return 1.0 - exit_v**2, s_grid, z_grid
+    return 1.0 - exit_v**2, 1.0 - exit_v - kk * exit_t, s_grid, z_grid
 
 
-def _loss_fraction(kappa, zeta):
-    table, s_grid, z_grid = _loss_table()
+def _dwell(big_phi, eps0, w, eps_v):
+    """∫₀^∞ φ (1/ε(V) − 1) dV: the free impact's part in closed form (Φ(μ_c/s_c)(1/ε₀ − 1)), the rest on the nodes."""
+    floor = lambda e: jnp.maximum(e, _DWELL_RESTITUTION)  # noqa: E731
+    return big_phi * (1.0 / floor(eps0) - 1.0) + jnp.sum(w * (1.0 / floor(eps_v) - 1.0 / floor(eps0)[:, None]), 1)
+
+
+def _bilinear(which: int, kappa, zeta):
+    *tables, s_grid, z_grid = _contact_table()
     s = jnp.clip(kappa / (1 + kappa), 0.0, s_grid[-1])
     z = jnp.clip(zeta, 0.0, z_grid[-1])
     fs = s / (s_grid[1] - s_grid[0])
@@ -703,8 +745,20 @@ def _loss_fraction(kappa, zeta):
     i = jnp.clip(jnp.floor(fs).astype(int), 0, s_grid.size - 2)
     j = jnp.clip(jnp.floor(fz).astype(int), 0, z_grid.size - 2)
     a, c = fs - i, fz - j
-    t = jnp.asarray(table)
+    t = jnp.asarray(tables[which])
     return ((1 - a) * (1 - c) * t[i, j] + a * (1 - c) * t[i + 1, j] + (1 - a) * c * t[i, j + 1] + a * c * t[i + 1, j + 1])
+
+
+def _loss_fraction(kappa, zeta):
+    """λ(κ, ζ): the energy a contact held by the pair's springs takes, over ½m_iV² (§ 11.3)."""
+    return _bilinear(0, kappa, zeta)
+
+
+def _contact_impulse(kappa, zeta):
+    """j(κ, ζ): the contact force's impulse over m_iV, 1 + ε for a free impact (κ = 0)."""
+    return _bilinear(1, kappa, zeta)
+
+
 INPUTS = ("equivalent", "spectral")
 
 # The truncated-Gaussian closure: x ~ N(m, s²) cut at the gap, x ≤ Δ. α = (Δ − m)/s is found from

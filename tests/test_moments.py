@@ -295,6 +295,35 @@ def test_the_jacobian_is_finite_at_rest_and_continuous():
     assert changes[1] < 0.2 * changes[0]  # Lipschitz: a tenth of the step, a tenth of the change
 
 
+@pytest.mark.slow  # a Jacobian program each (10 s on 2 cores): the default suite stays within 5 minutes
+@pytest.mark.parametrize("impact, crossing", [("restoring", "symmetric"), ("contact", "symmetric"), ("contact", "departing")])
+def test_the_jacobian_is_finite_at_rest_with_each_impact_law(impact, crossing):
+    """The speed-by-speed laws regress the springs' pull on (x, ẋ) through S⁻¹: with det S floored as
+    the impacts' own regression is, their derivatives are finite at rest (M = 0) too."""
+    model = MomentBalance(anonymous(_row(3)), impact=impact, crossing=crossing)
+    flat0, unravel = jax.flatten_util.ravel_pytree(model.initial_state())
+    jac = jax.jit(jax.jacfwd(lambda f: jax.flatten_util.ravel_pytree(model.vector_field(0.0, unravel(f)))[0]))
+    state, _, _ = _random_state(model, seed=3)
+    flat, _ = jax.flatten_util.ravel_pytree(state)
+    assert np.all(np.isfinite(np.asarray(jac(flat0)))) and np.all(np.isfinite(np.asarray(jac(flat))))
+
+
+def test_impact_and_crossing_travel_with_the_model_and_are_checked():
+    """``MomentModel(crossing=..., impact=...)`` reaches the compiled solve's configuration and the
+    bound model; an unknown value is refused by name, before anything is traced."""
+    from powerbalance._analysis._program import bind, config_of
+
+    spec = pb.MomentModel(impact="contact", crossing="departing")
+    config = config_of(spec, 3, "tsit5", 1000)
+    assert (config.impact, config.crossing) == ("contact", "departing")
+    bound = bind(config, None, anonymous(_row(3)))
+    assert (bound.impact, bound.crossing) == ("contact", "departing")
+    with pytest.raises(ValueError, match="crossing: expected one of 'symmetric', 'departing', got 'leaving'"):
+        pb.MomentModel(crossing="leaving")
+    with pytest.raises(ValueError, match="impact: expected one of"):
+        MomentBalance(anonymous(_row(2)), impact="sticky")
+
+
 @pytest.mark.slow  # over 12 s on 2 cores: the default suite stays within 5 minutes
 def test_vmap_over_scenes_matches_one_by_one():
     base = anonymous(_row(3))
@@ -664,5 +693,10 @@ def test_contact_law_kicks_with_the_contact_impulse_and_loses_the_restoring_loss
     assert float(cont["loss"][0]) == pytest.approx(float(rest["loss"][0]), rel=1e-12)
     assert float(cont["rate"][0]) == pytest.approx(float(rest["rate"][0]), rel=1e-12)
     assert float(cont["j1"][0]) < 0.95 * float(rest["j1"][0])
+    mass = np.asarray(scene.mass)
+    m_i = 1.0 / (1.0 / mass[0] + 1.0 / mass[1])
+    # zero mean speed: ν⟨JV⟩ = ν⟨J(V − μ_ẋ)⟩
+    assert float(cont["j2"][0]) == pytest.approx(2 * m_i * (float(cont["jv"][0]) - float(cont["loss"][0])), rel=1e-12)
+    assert float(rest["j2"][0]) > float(cont["j2"][0])
     free = _impacts_at_rest_speed(scene)
     assert float(rest["loss"][0]) < float(free["loss"][0])

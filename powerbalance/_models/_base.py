@@ -183,7 +183,8 @@ class MomentModel(AbstractModel):
     arriving, ``"symmetric"`` (the default: the Gaussian conditional speed, half of them at zero
     conditional mean) or ``"departing"`` (a departure leaves at εV and so spends 1/ε as long at the
     gap as its arrival: counts the direct contacts from their own moments within 0.89–1.08 with
-    the restoring loss, the symmetric rule 1.20–1.36, but as a model it is not closer, § 11.3)."""
+    the restoring loss on the reference's pairs and the pairs alone, where the symmetric rule
+    counts 1.20–1.36, but as a model it is not closer, § 11.3)."""
 
     bandwidth: int | None = eqx.field(static=True, default=None)
     closure: str = eqx.field(static=True, default="truncated")

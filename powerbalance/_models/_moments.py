@@ -242,6 +242,8 @@ class MomentBalance(eqx.Module):
             raise ValueError(f"closure: expected one of {', '.join(repr(c) for c in CLOSURES)}, got {closure!r}")
         if input not in INPUTS:
             raise ValueError(f"input: expected one of {', '.join(repr(c) for c in INPUTS)}, got {input!r}")
+        if impact not in IMPACTS:
+            raise ValueError(f"impact: expected one of {', '.join(repr(c) for c in IMPACTS)}, got {impact!r}")
         if crossing not in CROSSINGS:
             raise ValueError(f"crossing: expected one of {', '.join(repr(c) for c in CROSSINGS)}, got {crossing!r}")
         self.closure, self.input, self.impact, self.crossing = closure, input, impact, crossing
@@ -386,6 +388,8 @@ class MomentBalance(eqx.Module):
         i1 = mu_c * big_phi + sd_c * small_phi
         i2 = (mu_c**2 + var_c) * big_phi + mu_c * sd_c * small_phi
         i3 = (mu_c**3 + 3 * mu_c * var_c) * big_phi + (mu_c**2 + 2 * var_c) * sd_c * small_phi
+        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
+        det = jnp.where(jnp.abs(det) > _FLOOR * sxx * svv, det, _FLOOR * sxx * svv)
         impulse = m_i * (1 + eps)  # J = m_i(1 + ε)V
         rate = density * i1
         j1 = density * impulse * i2  # ν⟨J⟩
@@ -394,7 +398,7 @@ class MomentBalance(eqx.Module):
         loss = density * 0.5 * m_i * (1 - eps * eps) * i3  # ν⟨L⟩, L = ½m_iV²(1 − ε²)
         if self.impact == "restoring":
             # ε(V) = ε₀ + Δε(V): the free impact's part in closed form, Δε's by quadrature
-            v, w, _, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c)
+            v, w, _, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c, det)
             eps_v = jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0))
             d_eps = eps_v - eps[:, None]
             d2, d3, dd3 = (jnp.sum(w * v**2 * d_eps, 1), jnp.sum(w * v**3 * d_eps, 1), jnp.sum(w * v**3 * d_eps**2, 1))
@@ -407,8 +411,9 @@ class MomentBalance(eqx.Module):
             # the kick is the contact force's impulse m_iV j(κ(V), ζ) (the pair's springs give the
             # rest of the rebound, through the free part), the loss the contact's ½m_iV²λ; the
             # kick's square is set so that the relative velocity's variance falls by 2ν⟨L⟩/m_i
-            # (the books): ν⟨J²⟩ = 2m_i(ν⟨JV⟩ − ν⟨L⟩)
-            v, w, kappa, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c)
+            # (the books): ν⟨J²⟩ = 2m_i(ν⟨JV⟩ − ν⟨L⟩), which is not the square of the mean kick
+            # (at κ = 1.73, 2j − λ = 0.236 against j² = 0.070): the kicks at a given V spread
+            v, w, kappa, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c, det)
             d_j = _contact_impulse(kappa, contact_damping_ratio(s)[:, None]) - (1 + eps[:, None])
             d_lam = lam - (1 - eps * eps)[:, None]
             dj2, dj3, dl3 = jnp.sum(w * v**2 * d_j, 1), jnp.sum(w * v**3 * d_j, 1), jnp.sum(w * v**3 * d_lam, 1)
@@ -422,14 +427,14 @@ class MomentBalance(eqx.Module):
             dwell = big_phi * (1.0 / jnp.maximum(eps, _DWELL_RESTITUTION) - 1.0)
         if self.crossing == "departing":
             # the pairs at the gap are arrivals and departures, and a departure leaves at εV, so it
-            # spends 1/ε as long there as its arrival: of the density p_x(Δ) the arriving share is
-            # 1/D, D = 1 + ∫₀^∞ N(V; μ_c, s_c²)(1/ε(V) − 1) dV (D = 1 for elastic impacts)
+            # spends 1/ε as long there as its arrival: the density p_x(Δ) holds the Gaussian's
+            # pairs plus the departures' lingering, D = 1 + ∫₀^∞ N(V; μ_c, s_c²)(1/ε(V) − 1) dV
+            # times the Gaussian's, and the rate is 1/D of the symmetric rule's (the mirror-image
+            # split Φ + ∫₀^∞ N/ε at μ_c = 0; D = 1 for elastic impacts at every state)
             share = 1.0 / (1.0 + dwell)
             density = density * share
             rate, j1, jv, j2, loss = rate * share, j1 * share, jv * share, j2 * share, loss * share
         # E[z_s | x = Δ, ẋ = V] = μ_s + G_s S⁻¹ (λ, V − μ_ẋ): solve S w = (ν⟨J⟩λ, ν⟨J(V − μ_ẋ)⟩).
-        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
-        det = jnp.where(jnp.abs(det) > _FLOOR * sxx * svv, det, _FLOOR * sxx * svv)
         r1, r2 = j1 * level, jv
         w1 = (cov[:, 1, 1] * r1 - cov[:, 0, 1] * r2) / det
         w2 = (-cov[:, 1, 0] * r1 + cov[:, 0, 0] * r2) / det
@@ -437,7 +442,7 @@ class MomentBalance(eqx.Module):
         mu_s = jnp.where(inside[..., None], mu[s_idx], 0.0)  # μ_{r+j}
         y = j1[None, :, None] * mu_s + jnp.einsum("jrab,rb->jra", g, weight)
         y = jnp.where(inside[..., None], y, 0.0)
-        return {"rate": rate, "j1": j1, "j2": j2, "loss": loss, "y": y, "impact": density * 0.5 * m_i * i3, "weight": weight}
+        return {"rate": rate, "j1": j1, "jv": jv, "j2": j2, "loss": loss, "y": y, "impact": density * 0.5 * m_i * i3, "weight": weight}
 
     def barrier_stiffness(self) -> Float[Array, " n-1"]:
         """κ = k_c/(m_i ω_x²) of each pair, ω_x² = ⟨ẋ²⟩/⟨x²⟩ of the contact-free pair (C_lin): the
@@ -448,7 +453,7 @@ class MomentBalance(eqx.Module):
         rel = relative_block(self.stationary, self.bandwidth)
         return s.contact_stiffness * rel[:, 0, 0] / (pair.interaction_mass(s.mass) * rel[:, 1, 1])
 
-    def _held_contact(self, g, cov, mean, level, mu, mu_c, sd_c):
+    def _held_contact(self, g, cov, mean, level, mu, mu_c, sd_c, det):
         """The crossing speeds V (p, k), their weights dV·φ(V) (φ = N(V; μ_c, s_c²)) and the loss
         fraction λ(κ(V), ζ_c) of a contact held by the pair's springs (``docs/model.md`` § 11.3),
         κ = a(V)/(ω_c V) with
@@ -456,12 +461,10 @@ class MomentBalance(eqx.Module):
         contact, from the Gaussian regression, linear in V; held at ≥ 0), by Gauss–Legendre on
         [0, max(μ_c, 0) + 10 s_c]. λ tends to the free impact's as V grows (κ → 0), so the laws'
         quadratures carry only their corrections to the free impact; the books hold pointwise in V,
-        so they close whatever its error. Returns V, the weights, κ(V) and λ."""
+        so they close whatever its error. ``det``: det S, floored. Returns V, the weights, κ(V) and λ."""
         s, b = self.scene, self.bandwidth
         m_i = pair.interaction_mass(s.mass)
-        det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
-        det = jnp.where(jnp.abs(det) > 0, det, 1e-300)
-        # S⁻¹ (λ, V − μ_ẋ) = p + q V
+        # S⁻¹ (λ, V − μ_ẋ) = p + q V, det S floored as in impacts (finite derivatives at rest)
         p1 = (cov[:, 1, 1] * level + cov[:, 0, 1] * mean[:, 1]) / det
         q1 = -cov[:, 0, 1] / det
         p2 = (-cov[:, 1, 0] * level - cov[:, 0, 0] * mean[:, 1]) / det

@@ -44,11 +44,10 @@ import powerbalance as pb
 
 from powerbalance._models._moments import flip
 
-from .contact_statistics import scene_named
+from .contact_statistics import scene_named, stationary_half
 
 RESULTS = Path(__file__).parent / "results"
 MACHINE = f"{platform.machine()}, {__import__('os').cpu_count()} cores, Python {platform.python_version()}"
-T1 = 60.0
 VARIANTS = {
     "free, symmetric (default)": dict(impact="free", crossing="symmetric"),
     "restoring, symmetric": dict(impact="restoring", crossing="symmetric"),
@@ -79,13 +78,8 @@ def scene_of(name: str) -> pb.Scene:
 
 def direct_moments(scene: pb.Scene, realizations: int) -> dict:
     """The stationary half's moments and per-pair contact statistics of ``realizations`` direct runs."""
-    d = pb.simulate_direct(scene, T1, realizations=realizations, save_every=1, progress=False, amplitudes="fixed")
-    ts = np.asarray(d.ts)
-    late = ts >= T1 / 2
-    u, v = np.asarray(d.displacement)[:, late], np.asarray(d.velocity)[:, late]
-    dt = float(ts[1] - ts[0])
-    n, gap, m = scene.n, np.asarray(scene.gap), np.asarray(scene.mass)
-    m_i = 1.0 / (1.0 / m[:-1] + 1.0 / m[1:])
+    d, u, v, dt, m_i = stationary_half(scene, realizations)
+    n, gap = scene.n, np.asarray(scene.gap)
     z = np.stack([u, v], -1).reshape(-1, n, 2)
     duration = realizations * u.shape[1] * dt
     rate, onset_energy, barrier, energy = [], [], [], []

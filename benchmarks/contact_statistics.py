@@ -73,14 +73,21 @@ def scene_named(name: str) -> pb.Scene:
     return pb.preset(name)
 
 
-def direct_statistics(scene: pb.Scene, realizations: int) -> dict:
+def stationary_half(scene: pb.Scene, realizations: int):
+    """``realizations`` direct runs of 60 s saved at every step (the fixed draw): the result, the
+    displacements and velocities of the second half (realisation, step, oscillator), the step and
+    each pair's interaction mass m_i."""
     d = pb.simulate_direct(scene, T1, realizations=realizations, save_every=1, progress=False, amplitudes="fixed")
     ts = np.asarray(d.ts)
     late = ts >= T1 / 2
     u, v = np.asarray(d.displacement)[:, late], np.asarray(d.velocity)[:, late]
-    dt = float(ts[1] - ts[0])
+    m = np.asarray(scene.mass)
+    return d, u, v, float(ts[1] - ts[0]), 1.0 / (1.0 / m[:-1] + 1.0 / m[1:])
+
+
+def direct_statistics(scene: pb.Scene, realizations: int) -> dict:
+    d, u, v, dt, m_i = stationary_half(scene, realizations)
     n, gap = scene.n, np.asarray(scene.gap)
-    m_i = 1.0 / (1.0 / np.asarray(scene.mass)[:-1] + 1.0 / np.asarray(scene.mass)[1:])
     flat = u.reshape(-1, n) - u.reshape(-1, n).mean(0)
     out = {"sd_u": flat.std(0).tolist(), "pairs": []}
     late_work = np.asarray(d.contacts.late_collision_work)

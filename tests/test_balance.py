@@ -79,6 +79,7 @@ def _random_scene(rng, n):
     )
 
 
+@pytest.mark.slow  # 9.8 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes): the books and the Jacobian at the special states stay there
 def test_rhs_smooth_and_books_exact_at_random_states_and_scenes():
     """Random admissible scenes (unequal masses, zero loss factors, no excitation, a band that
     leaves some oscillators out, gaps 1e-4 to 1 m, contacts 0.1 to 1e6 N/m) and states: the
@@ -218,6 +219,7 @@ def _collision_work_at(**widths):
                              max_steps=300_000).total_collision_work[-1])
 
 
+@pytest.mark.slow  # 6.6 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes)
 def test_regularisation_widths_plateau():
     """Total collision work changes less and less as the onset width and energy floor shrink,
     and by under 3e-4 as the phase width goes from 1e-3 to 1e-7 (docs/model.md table)."""

@@ -99,6 +99,7 @@ def test_console_script_entry_point():
     assert proc.returncode == 0 and "reference" in proc.stdout
 
 
+@pytest.mark.slow  # 7.7 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes): the sensitivity API's own tests stay there
 def test_sensitivity_json(capsys):
     assert main(["sensitivity", "--preset", "reference", "--wrt", "gap", "--of", "total_collision_work", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

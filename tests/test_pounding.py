@@ -162,7 +162,8 @@ def test_probability_falls_as_the_gap_grows(rule):
     assert np.all(np.diff(p, axis=0) <= 1e-12) and p[0].min() > 0.9 and p[-1].max() < 0.05
 
 
-@pytest.mark.parametrize("rule, tolerance", [("integral", 2e-6), ("vanmarcke", 1e-6)])
+# Vanmarcke's: 9.8 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes); the default rule's stays there
+@pytest.mark.parametrize("rule, tolerance", [("integral", 2e-6), pytest.param("vanmarcke", 1e-6, marks=pytest.mark.slow)])
 def test_separation_puts_the_target_probability_at_the_required_gap(rule, tolerance):
     """The root: 12 Illinois iterations over the whole range (hazard rules); a Newton step from
     the Vanmarcke root with its slope and one or two secant steps (integral; measured within

@@ -37,7 +37,8 @@ def exact():
     return sol
 
 
-@pytest.mark.parametrize("solver, order, low", [(Rodas5P(), 5, 4.7), (Rodas4(), 4, 3.8)])
+# Rodas5P's: 9.3 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes); Rodas4's order stays there
+@pytest.mark.parametrize("solver, order, low", [pytest.param(Rodas5P(), 5, 4.7, marks=pytest.mark.slow), (Rodas4(), 4, 3.8)])
 def test_convergence_order(solver, order, low, exact):
     """Halving the fixed step divides the error at t1 by about 2^order (measured 5.0 for
     Rodas5P, 4.4 for Rodas4 here)."""

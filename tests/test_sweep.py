@@ -74,6 +74,7 @@ def test_sweep_labels_units_and_settings(grid):
     assert np.all(total[-1] <= total[0])
 
 
+@pytest.mark.slow  # 13 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes): the lane-by-lane equality with simulate stays there
 def test_sweep_per_element_axis_and_time_histories():
     """A per-pair vector per value, and histories kept at n_save times (values at t1 as simulate's
     saved history)."""

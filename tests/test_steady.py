@@ -43,7 +43,6 @@ def test_powers_are_the_late_rates_of_a_long_integration():
     assert int(s.iterations) < 30
 
 
-@pytest.mark.slow  # 27 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes): the fixed point's energies and its iterations stay there (above)
 def test_books_close_and_the_lagged_works_keep_them():
     s = _steady()
     put_in = float(jnp.sum(s.input_power))

@@ -17,7 +17,6 @@ def validated(name="reference", realizations=R, t1=T1):
     return pb.validate(pb.preset(name), t1, realizations, seed=3, progress=False)
 
 
-@pytest.mark.slow  # 12 s (the default run measured 5:49–6:09 on a clean clone, over its 5 minutes): the validate command's output stays there (test_cli)
 def test_model_column_is_the_power_balance_at_t1():
     v = validated()
     r = pb.simulate(REF, v.t1, ts=np.asarray(v.direct.ts))

@@ -654,23 +654,27 @@ def test_scenes_the_equivalent_input_refused_solve(seed):
     assert abs(float(r.balance_error[-1])) <= 1e-13 * float(np.sum(np.asarray(r.input_work[-1])))
 
 
-def _impacts_at_rest_speed(scene, **options):
-    """The impact terms of ``MomentBalance(scene, **options)`` at a state of zero mean whose pairs'
-    displacement and velocity are uncorrelated (conditional mean crossing speed μ_c = 0)."""
+def _impacts_at_rest_speed(scene, speed=0.0, **options):
+    """The impact terms of ``MomentBalance(scene, **options)`` at a state whose pairs' displacement
+    and velocity are uncorrelated and whose first oscillator moves at the mean ``speed`` (so the
+    conditional mean crossing speed of pair 1 is μ_c = speed; 0 by default)."""
     n = scene.n
     # the impact terms do not read the stationary covariance: a zero one spares its quadrature
     model = MomentBalance(scene, stationary=jnp.zeros((2 * n - 1, n, 2, 2)), **options)
     b = model.bandwidth
+    mean = np.zeros((n, 2))
+    mean[0, 1] = speed
     band = np.zeros((2 * b + 1, n, 2, 2))
     band[b] = np.diag([4e-4, 4e-3])  # every oscillator σ_u = 0.02 m, σ_u̇ = 0.063 m/s, independent
-    return model.impacts(jnp.asarray(band), jnp.zeros((n, 2)))
+    band[b] += mean[:, :, None] * mean[:, None, :]  # the raw second moment M = C + μμᵀ
+    return model.impacts(jnp.asarray(band), jnp.asarray(mean))
 
 
 def test_departing_crossings_count_the_arrivals_among_the_pairs_at_the_gap():
     """``crossing="departing"``: at μ_c = 0 with the free impact, the arrivals' share of the density
     at the gap is ε/(1 + ε) (a departure at εV spends 1/ε as long there), so the rate is 2ε/(1 + ε)
-    of the symmetric rule's and every rate-weighted moment with it; elastic impacts (ε = 1) leave it
-    unchanged."""
+    of the symmetric rule's and every rate-weighted moment with it, and at a mean approach speed
+    1/(1 + Φ(μ_c/s_c)(1/ε − 1)); elastic impacts (ε = 1) leave it unchanged."""
     scene = anonymous(_row(2, gap=0.03))
     eps = float(MomentBalance(scene).restitution[0])
     sym, dep = _impacts_at_rest_speed(scene), _impacts_at_rest_speed(scene, crossing="departing")
@@ -678,6 +682,11 @@ def test_departing_crossings_count_the_arrivals_among_the_pairs_at_the_gap():
     assert float(sym["rate"][0]) > 1e-3
     for key in ("rate", "j1", "j2", "loss"):
         assert float(dep[key][0]) == pytest.approx(2 * eps / (1 + eps) * float(sym[key][0]), rel=1e-12)
+    # off zero mean speed: D = 1 + Φ(μ_c/s_c)(1/ε − 1), s_c² = Var u̇₁ + Var u̇₂
+    speed, s_c = 0.05, float(np.sqrt(8e-3))
+    d = 1 + scipy.stats.norm.cdf(speed / s_c) * (1 / eps - 1)
+    fast_sym, fast_dep = _impacts_at_rest_speed(scene, speed), _impacts_at_rest_speed(scene, speed, crossing="departing")
+    assert float(fast_dep["rate"][0]) == pytest.approx(float(fast_sym["rate"][0]) / d, rel=1e-12)
     elastic = anonymous(_row(2, gap=0.03, contact_loss_factor=0.0))
     assert float(MomentBalance(elastic).restitution[0]) == pytest.approx(1.0, abs=1e-12)
     a, c = _impacts_at_rest_speed(elastic), _impacts_at_rest_speed(elastic, crossing="departing")

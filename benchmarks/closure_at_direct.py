@@ -42,7 +42,7 @@ import numpy as np
 
 import powerbalance as pb
 
-from powerbalance._models._moments import flip
+from powerbalance._models._moments import flip, relative_block
 
 from .contact_statistics import scene_named, stationary_half
 
@@ -135,11 +135,9 @@ def at_direct(scene: pb.Scene, direct: dict, options: dict) -> dict:
     field = bound.vector_field(0.0, state)
     rates, mean_rates = np.asarray(field.second_moment), np.asarray(field.mean)
     m = 0.5 * (jnp.asarray(band) + flip(jnp.asarray(band), b))
-    free = np.asarray(bound._free_rate(m) + bound.input_term)  # the contact-free row's rate (stationary input)
-
-    def rel(a, r):  # the (x, ẋ) block of pair r from the blocks of a (full or band storage)
-        get = (lambda p, q: a[p, q]) if a.ndim == 4 and a.shape[0] == n else (lambda p, q: a[b + q - p, p])
-        return get(r, r) + get(r + 1, r + 1) - get(r, r + 1) - get(r + 1, r)
+    free = bound._free_rate(m) + bound.input_term  # the contact-free row's rate (stationary input)
+    # the (x, ẋ) blocks of each pair: of the direct moments, of the model's rates and of the free row's
+    moments, model_rates, free_rates = (np.asarray(relative_block(jnp.asarray(a), b)) for a in (band, rates, free))
 
     out = {"rate": [], "impact_energy": [], "collision_power": [], "velocity_variance_residual": [], "displacement_kick": []}
     for r in range(n - 1):
@@ -147,12 +145,12 @@ def at_direct(scene: pb.Scene, direct: dict, options: dict) -> dict:
         out["impact_energy"].append(float(stats["impact"][r] / direct["onset_energy"][r]))
         out["collision_power"].append(float(stats["rate"][r] * stats["work_per_collision"][r] / direct["collision_power"][r]))
         dmu = mu[r, 1] - mu[r + 1, 1]
-        var = rel(full, r)[1, 1] - dmu**2
-        d_var = rel(rates, r)[1, 1] - 2 * dmu * (mean_rates[r, 1] - mean_rates[r + 1, 1])  # d/dt Var ẋ
+        var = moments[r, 1, 1] - dmu**2
+        d_var = model_rates[r, 1, 1] - 2 * dmu * (mean_rates[r, 1] - mean_rates[r + 1, 1])  # d/dt Var ẋ
         out["velocity_variance_residual"].append(float(d_var / var))
         # the impacts' part of d/dt E[xẋ] over the direct contacts' (minus the free row's rate with
         # the equivalent input at the direct moments: within 1e-4 of zero in a contact-free check)
-        kick, true = rel(rates, r)[0, 1] - rel(free, r)[0, 1], -rel(free, r)[0, 1]
+        kick, true = model_rates[r, 0, 1] - free_rates[r, 0, 1], -free_rates[r, 0, 1]
         out["displacement_kick"].append(float(kick / true))
     return out
 

@@ -396,24 +396,24 @@ class MomentBalance(eqx.Module):
         jv = density * impulse * (i3 - mean[:, 1] * i2)  # ν⟨J(V − μ_ẋ)⟩
         j2 = density * impulse**2 * i3  # ν⟨J²⟩
         loss = density * 0.5 * m_i * (1 - eps * eps) * i3  # ν⟨L⟩, L = ½m_iV²(1 − ε²)
+        w = eps_v = None  # the crossing-speed nodes' weights and ε(V) there, of the speed-by-speed laws
+        if self.impact in ("restoring", "contact"):
+            v, w, kappa, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c, det)
+            eps_v = jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0))
         if self.impact == "restoring":
             # ε(V) = ε₀ + Δε(V): the free impact's part in closed form, Δε's by quadrature
-            v, w, _, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c, det)
-            eps_v = jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0))
             d_eps = eps_v - eps[:, None]
             d2, d3, dd3 = (jnp.sum(w * v**2 * d_eps, 1), jnp.sum(w * v**3 * d_eps, 1), jnp.sum(w * v**3 * d_eps**2, 1))
             j1 = j1 + density * m_i * d2
             jv = jv + density * m_i * (d3 - mean[:, 1] * d2)
             j2 = j2 + density * m_i**2 * (2 * (1 + eps) * d3 + dd3)
             loss = loss - density * 0.5 * m_i * (2 * eps * d3 + dd3)
-            dwell = _dwell(big_phi, eps, w, eps_v)
         elif self.impact == "contact":
             # the kick is the contact force's impulse m_iV j(κ(V), ζ) (the pair's springs give the
             # rest of the rebound, through the free part), the loss the contact's ½m_iV²λ; the
             # kick's square is set so that the relative velocity's variance falls by 2ν⟨L⟩/m_i
             # (the books): ν⟨J²⟩ = 2m_i(ν⟨JV⟩ − ν⟨L⟩), which is not the square of the mean kick
             # (at κ = 1.73, 2j − λ = 0.236 against j² = 0.070): the kicks at a given V spread
-            v, w, kappa, lam = self._held_contact(g, cov, mean, level, mu, mu_c, sd_c, det)
             d_j = _contact_impulse(kappa, contact_damping_ratio(s)[:, None]) - (1 + eps[:, None])
             d_lam = lam - (1 - eps * eps)[:, None]
             dj2, dj3, dl3 = jnp.sum(w * v**2 * d_j, 1), jnp.sum(w * v**3 * d_j, 1), jnp.sum(w * v**3 * d_lam, 1)
@@ -422,16 +422,13 @@ class MomentBalance(eqx.Module):
             loss = loss + density * 0.5 * m_i * dl3
             j_v = density * m_i * ((1 + eps) * i3 + dj3)  # ν⟨JV⟩
             j2 = 2 * m_i * jnp.maximum(j_v - loss, 0.0)
-            dwell = _dwell(big_phi, eps, w, jnp.sqrt(jnp.clip(1.0 - lam, 0.0, 1.0)))
-        else:
-            dwell = big_phi * (1.0 / jnp.maximum(eps, _DWELL_RESTITUTION) - 1.0)
         if self.crossing == "departing":
             # the pairs at the gap are arrivals and departures, and a departure leaves at εV, so it
             # spends 1/ε as long there as its arrival: the density p_x(Δ) holds the Gaussian's
             # pairs plus the departures' lingering, D = 1 + ∫₀^∞ N(V; μ_c, s_c²)(1/ε(V) − 1) dV
             # times the Gaussian's, and the rate is 1/D of the symmetric rule's (the mirror-image
             # split Φ + ∫₀^∞ N/ε at μ_c = 0; D = 1 for elastic impacts at every state)
-            share = 1.0 / (1.0 + dwell)
+            share = 1.0 / (1.0 + _dwell(big_phi, eps, w, eps_v))
             density = density * share
             rate, j1, jv, j2, loss = rate * share, j1 * share, jv * share, j2 * share, loss * share
         # E[z_s | x = Δ, ẋ = V] = μ_s + G_s S⁻¹ (λ, V − μ_ẋ): solve S w = (ν⟨J⟩λ, ν⟨J(V − μ_ẋ)⟩).
@@ -697,7 +694,7 @@ CLOSURES = ("gaussian", "truncated", "soft")
 IMPACTS = ("free", "restoring", "contact")
 CROSSINGS = ("symmetric", "departing")
 _DWELL_RESTITUTION = 0.05  # the least ε in the departures' dwell 1/ε (a near-plastic contact)
-_SPEED_NODES = 32  # Gauss–Legendre nodes over the crossing speed for the restoring law
+_SPEED_NODES = 32  # Gauss–Legendre nodes over the crossing speed for the speed-by-speed laws
 
 
 
@@ -734,9 +731,13 @@ def _contact_table() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _dwell(big_phi, eps0, w, eps_v):
-    """∫₀^∞ φ (1/ε(V) − 1) dV: the free impact's part in closed form (Φ(μ_c/s_c)(1/ε₀ − 1)), the rest on the nodes."""
+    """∫₀^∞ φ (1/ε(V) − 1) dV: the free impact's part in closed form (Φ(μ_c/s_c)(1/ε₀ − 1)), and for
+    a law with ε(V) on the nodes (weights ``w``; ``None`` for the free impact) the rest there."""
     floor = lambda e: jnp.maximum(e, _DWELL_RESTITUTION)  # noqa: E731
-    return big_phi * (1.0 / floor(eps0) - 1.0) + jnp.sum(w * (1.0 / floor(eps_v) - 1.0 / floor(eps0)[:, None]), 1)
+    free = big_phi * (1.0 / floor(eps0) - 1.0)
+    if eps_v is None:
+        return free
+    return free + jnp.sum(w * (1.0 / floor(eps_v) - 1.0 / floor(eps0)[:, None]), 1)
 
 
 def _bilinear(which: int, kappa, zeta):

@@ -509,36 +509,21 @@ def test_auto_input_solves_the_scene_the_equivalent_input_refuses():
 
 
 # -- the restoring impact law (docs/model.md § 11.3) ----------------------------------------------
-def _loss_by_integration(kappa: float, zeta: float) -> float:
-    """λ(κ, ζ) by SciPy: D'' = −κ − max(D + 2ζD', 0) while D > 0, from D = 0, D' = 1, to the exit;
-    the loss fraction is 2∫(F − D)D' dτ (the dashpot's work and the spring energy the no-tension
-    cut leaves behind)."""
+def _contact_by_integration(kappa: float, zeta: float) -> tuple[float, float]:
+    """λ(κ, ζ) and j(κ, ζ) by SciPy: D'' = −κ − max(D + 2ζD', 0) while D > 0, from D = 0, D' = 1, to
+    the exit. The loss fraction is 2∫(F − D)D' dτ (the dashpot's work and the spring energy the
+    no-tension cut leaves behind); the contact force's impulse over m_iV is ∫F dτ."""
     def f(t, y):
-        d, dp, _ = y
+        d, dp, _, _ = y
         force = max(d + 2 * zeta * dp, 0.0) if d > 0 else 0.0
-        return [dp, -kappa - force, (force - d) * dp if d > 0 else 0.0]
+        return [dp, -kappa - force, (force - d) * dp if d > 0 else 0.0, force]
 
     def out(t, y):
         return y[0] if t > 1e-9 else 1.0
 
     out.terminal, out.direction = True, -1
-    sol = scipy.integrate.solve_ivp(f, [0, 200], [0.0, 1.0, 0.0], events=out, rtol=1e-11, atol=1e-13, max_step=1e-3)
-    return 2 * sol.y[2, -1]
-
-
-def _impulse_by_integration(kappa: float, zeta: float) -> float:
-    """j(κ, ζ) by SciPy: the contact force's impulse ∫max(D + 2ζD', 0) dτ over m_iV, from D = 0, D' = 1 to the exit."""
-    def f(t, y):
-        d, dp, _ = y
-        force = max(d + 2 * zeta * dp, 0.0) if d > 0 else 0.0
-        return [dp, -kappa - force, force]
-
-    def out(t, y):
-        return y[0] if t > 1e-9 else 1.0
-
-    out.terminal, out.direction = True, -1
-    sol = scipy.integrate.solve_ivp(f, [0, 200], [0.0, 1.0, 0.0], events=out, rtol=1e-11, atol=1e-13, max_step=1e-3)
-    return sol.y[2, -1]
+    sol = scipy.integrate.solve_ivp(f, [0, 200], [0.0, 1.0, 0.0, 0.0], events=out, rtol=1e-11, atol=1e-13, max_step=1e-3)
+    return 2 * sol.y[2, -1], sol.y[3, -1]
 
 
 @pytest.mark.slow  # twelve SciPy integrations of the contact (8 s): the default suite stays within 5 minutes
@@ -548,7 +533,7 @@ def test_contact_impulse_table_against_integration_and_the_free_impact():
     from powerbalance._models._moments import _contact_impulse
 
     for kappa, zeta in [(0.0, 0.486), (0.3, 0.486), (1.73, 0.486), (0.05, 0.2), (5.0, 1.5), (20.0, 0.05)]:
-        assert abs(float(_contact_impulse(kappa, zeta)) - _impulse_by_integration(kappa, zeta)) <= 2e-3
+        assert abs(float(_contact_impulse(kappa, zeta)) - _contact_by_integration(kappa, zeta)[1]) <= 2e-3
     for zeta in (0.05, 0.486, 1.5):
         eps = float(kelvin_voigt_restitution(jnp.asarray(zeta)))
         assert abs(float(_contact_impulse(0.0, zeta)) - (1 + eps)) <= 2e-3
@@ -564,7 +549,7 @@ def test_restoring_loss_table_against_integration_and_the_free_impact():
     from powerbalance._models._moments import _loss_fraction
 
     for kappa, zeta in [(0.0, 0.486), (0.3, 0.486), (1.73, 0.486), (0.05, 0.2), (5.0, 1.5), (20.0, 0.05)]:
-        assert abs(float(_loss_fraction(kappa, zeta)) - _loss_by_integration(kappa, zeta)) <= 2e-3
+        assert abs(float(_loss_fraction(kappa, zeta)) - _contact_by_integration(kappa, zeta)[0]) <= 2e-3
     for zeta in (0.05, 0.486, 1.5):
         eps = float(kelvin_voigt_restitution(jnp.asarray(zeta)))
         assert abs(float(_loss_fraction(0.0, zeta)) - (1 - eps**2)) <= 2e-3

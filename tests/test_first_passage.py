@@ -190,3 +190,43 @@ def test_a_fixed_motion_search_is_the_whole_evaluation():
     for level in (0.05, 0.1, 0.2):
         b = jnp.asarray([level])
         np.testing.assert_allclose(np.asarray(fixed(b)), np.asarray(whole(b)), rtol=1e-12)
+
+
+def _coarse(level, cxx, cxv, cvx, cvv, dt, rows):
+    var, vvar, own = np.diagonal(cxx), np.diagonal(cvv), np.diagonal(cxv)
+    rate = upcrossing_rate(level, var, vvar, own)
+    given = _first_passage.coarse_conditioning(*(jnp.asarray(a) for a in (var, vvar, own, cxx[rows], cxv[rows], cvx[rows], cvv[rows])), rows)
+    return np.asarray(_first_passage.first_passage_coarse(level, given, rate, dt, rows)), rate
+
+
+def test_coarse_solution_at_every_time_is_the_whole_grids():
+    """Imposed at every time (stride 1) the coarse-time equation is the whole grid's, to round-off."""
+    ts = np.linspace(0.0, 30.0, 41)
+    cxx, cxv, cvv = _oscillator_covariances(ts, omega=3.0, zeta=0.05)
+    level, dt = 1.5, float(ts[1] - ts[0])
+    rows = _first_passage.coarse_times(ts.size, 1)
+    coarse, rate = _coarse(level, cxx, cxv, cxv.T, cvv, dt, rows)
+    whole = np.asarray(first_passage_integral(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv)), dt, rate))
+    assert np.max(np.abs(coarse - whole)) < 1e-13 and whole[-1] > 0.3
+
+
+def test_coarse_times_keep_the_probability_of_a_building_up_motion():
+    """The reference pair's motion from rest over 20 s on the 0.125 s grid: the equation imposed at
+    every fourth time (0.5 s, the default INTEGRAL_STRIDE) against every time. Measured: P(t1)
+    within 5.2e-5 and 6e-6, the history within 3.3e-4 and 2.3e-5, at 2σ and 3σ."""
+    from powerbalance._analysis import _pounding
+    import powerbalance as pb
+
+    ts = np.linspace(0.0, 20.0, 161)
+    disp, vel = _pounding._weighted(pb.preset("reference"), ts)
+    z, zv = disp[:, :, 2] - disp[:, :, 3], vel[:, :, 2] - vel[:, :, 3]
+    sd = float(np.sqrt(np.max(np.sum(np.abs(np.asarray(z)) ** 2, 1))))
+    zr, zi, vr, vi = (np.asarray(f(a)) for f, a in ((np.real, z), (np.imag, z), (np.real, zv), (np.imag, zv)))
+    cxx, cxv, cvx, cvv = zr @ zr.T + zi @ zi.T, zr @ vr.T + zi @ vi.T, vr @ zr.T + vi @ zi.T, vr @ vr.T + vi @ vi.T
+    rows = _first_passage.coarse_times(ts.size, _pounding.INTEGRAL_STRIDE)
+    for k in (2.0, 3.0):
+        coarse, rate = _coarse(k * sd, cxx, cxv, cvx, cvv, 0.125, rows)
+        whole = np.asarray(first_passage_integral(k * sd, *(jnp.asarray(c) for c in (cxx, cxv, cvv)), 0.125, rate))
+        assert whole[-1] > 0.01
+        assert abs(coarse[-1] - whole[-1]) < 2e-4, (k, coarse[-1], whole[-1])
+        assert np.max(np.abs(coarse - whole)) < 1e-3, (k, np.max(np.abs(coarse - whole)))

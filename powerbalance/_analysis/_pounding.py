@@ -17,7 +17,7 @@ import numpy as np
 from .._excitation._envelopes import Stationary
 from .._excitation._response import RelativeMotion, amplitudes, delayed_state, relative_motion, undelayed_states
 from .._relations._crossing import FIRST_PASSAGE_RULES, HAZARD_RULES, first_passage_hazard, upcrossing_rate
-from .._relations._first_passage import conditioning, first_passage_probability, joint_rate_at
+from .._relations._first_passage import coarse_conditioning, coarse_times, first_passage_coarse
 from .._scene import Scene, ValidityWarning, anonymous, check_horizon
 from .._damage._damage import refuse_damage
 from ._exported import served
@@ -45,6 +45,13 @@ TIME_STEP = 0.25
 # converged to 2e-4 at 0.125 s (the kernel's rise within a period after a crossing is what a
 # coarser grid misses).
 INTEGRAL_STEP = 0.125
+# The integral rule's equation is imposed at every INTEGRAL_STRIDE-th time of that grid (0.5 s),
+# its integral over the earlier times still on the whole grid (the first-passage density f is
+# smooth in t; the kernel is sharp in s): a quarter of the T² joint rates and a third of the
+# covariances' products. Measured against the whole grid (stride 1), P(t1) at 0.0625 and 0.125 s
+# on reference 3-4 at 0.238 m, a rise-hold-decay 1-2 at 0.13 m and reference 1-2 at 0.25 m moves by
+# at most 6e-5 at stride 4 (7e-4 at stride 8).
+INTEGRAL_STRIDE = 4
 POUNDING_QUADRATURE = {"GL_NODES": 8, "PEAK_LEVELS": 4, "UNIFORM_PANELS": 16}
 # The integral rule's: a tabulated spectrum's panels merged eight into one (a record's fitted
 # spectrum has 250 breakpoints, 8 nodes each: most of the nodes, and of the T × T covariances'
@@ -117,25 +124,30 @@ def _grid(t1: float, rule: str) -> np.ndarray:
     return _times(t1, INTEGRAL_STEP if rule not in HAZARD_RULES else None)
 
 
-def _two_time(z, zv):
-    """E[x(tᵢ)x(tⱼ)], E[x(tᵢ)ẋ(tⱼ)], E[ẋ(tᵢ)ẋ(tⱼ)] (T, T) of a motion x = Σ Re(zξ), ẋ = Σ Re(zᵥξ)
-    over independent complex Gaussians ξ with E|ξ|² = 2 (the random phases of § 13.1), from its
-    weighted node amplitudes z, zᵥ (T, W) (real products: a complex one is slower on the CPU)."""
+def _two_time(z, zv, rows):
+    """The moments of :func:`coarse_conditioning` of a motion x = Σ Re(zξ), ẋ = Σ Re(zᵥξ) over
+    independent complex Gaussians ξ with E|ξ|² = 2 (the random phases of § 13.1), from its
+    weighted node amplitudes z, zᵥ (T, W): E[x²], E[ẋ²], E[xẋ] (T), and E[x(t_c)x(tⱼ)],
+    E[x(t_c)ẋ(tⱼ)], E[ẋ(t_c)x(tⱼ)], E[ẋ(t_c)ẋ(tⱼ)] (C, T) between the coarse times ``rows`` and
+    the grid (real products: a complex one is slower on the CPU)."""
     zr, zi, vr, vi = jnp.real(z), jnp.imag(z), jnp.real(zv), jnp.imag(zv)
-    return zr @ zr.T + zi @ zi.T, zr @ vr.T + zi @ vi.T, vr @ vr.T + vi @ vi.T
+    var, vvar, own = (jnp.sum(a * b + c * d, 1) for a, b, c, d in ((zr, zr, zi, zi), (vr, vr, vi, vi), (zr, vr, zi, vi)))
+    x, v = jnp.concatenate([zr, zi], 1), jnp.concatenate([vr, vi], 1)
+    k = jnp.asarray(rows)
+    return var, vvar, own, x[k] @ x.T, x[k] @ v.T, v[k] @ x.T, v[k] @ v.T
 
 
 def _probability_of(z, zv, dt):
     """level ↦ P(first up-crossing of level by each time) of the motion of node amplitudes z, zᵥ
-    (:func:`_two_time`) by the integral equation: its two-time covariances and their level-free
-    conditioning (:func:`conditioning`) computed once, for every level asked."""
-    cxx, cxv, cvv = _two_time(z, zv)
-    given = conditioning(cxx, cxv, cvv)
-    var, vvar, dv = jnp.diagonal(cxx), jnp.diagonal(cvv), jnp.diagonal(cxv)
+    (:func:`_two_time`) by the integral equation at every ``INTEGRAL_STRIDE``-th time
+    (:func:`first_passage_coarse`): its two-time covariances and their level-free conditioning
+    computed once, for every level asked."""
+    rows = coarse_times(z.shape[0], INTEGRAL_STRIDE)
+    var, vvar, own, *two = _two_time(z, zv, rows)
+    given = coarse_conditioning(var, vvar, own, *two, rows)
 
     def probability(level):
-        rate = upcrossing_rate(level, var, vvar, dv)
-        return first_passage_probability(joint_rate_at(level, given, var.shape[0]), rate, dt)
+        return first_passage_coarse(level, given, upcrossing_rate(level, var, vvar, own), dt, rows)
 
     return probability
 
@@ -372,7 +384,13 @@ def _separation(scene, t1, target, rule, start_of=None):
     scale = jnp.sqrt(jnp.max(motion.displacement_variance, 0))
     peak_excess = lambda b: _log_excess(b[None, :], motion.displacement_variance, motion.velocity_variance,
                                         motion.displacement_velocity, motion.moment1, ts, rule, target)
-    peak = _root(peak_excess, 40.0 * scale)
+    # The hazard rule's own roots: Illinois over the whole range (14 evaluations). As the integral
+    # rule's starts they need less: a Newton step from 3σ with the Gaussian tail's slope −1/2σ²
+    # of the excess in level², then secants (3-5 evaluations; :func:`_search`).
+    def root(excess, hi, sd):
+        return _search(excess, hi, 3.0 * sd, -0.5 / sd**2) if start_of else _root(excess, hi)
+
+    peak = root(peak_excess, 40.0 * scale, scale)
     stationary = isinstance(scene.envelope, Stationary)
     if stationary:  # the delay is a phase on the node amplitudes: computed once, at zero delay
         w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n), quadrature)
@@ -417,8 +435,9 @@ def _separation(scene, t1, target, rule, start_of=None):
             return _log_excess(jnp.reshape(gap, (1, 1)), var, vvar, dv, m1, ts, rule, target)
 
         hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))
-        root = _root(excess, jnp.reshape(hi, (1,)))
-        return root[0], (_square_slope(excess, root)[0] if start_of else None)
+        sd = jnp.sqrt(jnp.max(motion.relative_variance[:, r]))  # at the scene's own gap: a start
+        found = root(excess, jnp.reshape(hi, (1,)), jnp.reshape(sd, (1,)))
+        return found[0], (_square_slope(excess, found)[0] if start_of else None)
 
     required, slope = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
     return required, peak, motion.correlation[-1], slope, (_square_slope(peak_excess, peak) if start_of else None)

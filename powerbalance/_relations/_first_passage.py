@@ -27,7 +27,7 @@ from jax.scipy.special import erfc
 from jaxtyping import Array, Float
 
 __all__ = ["Conditioning", "conditioning", "positive_part_product", "joint_rate_at", "joint_upcrossing_rate",
-           "first_passage_integral", "first_passage_probability"]
+           "first_passage_integral", "first_passage_probability", "coarse_times", "coarse_conditioning", "first_passage_coarse"]
 
 _INV_SQRT_2PI = 0.3989422804014327
 _INV_SQRT_2 = 0.7071067811865476
@@ -111,27 +111,24 @@ class Conditioning(NamedTuple):
     rho: Float[Array, " P"]
 
 
-def conditioning(cxx: Float[Array, "T T"], cxv: Float[Array, "T T"], cvv: Float[Array, "T T"]) -> Conditioning:
-    """The level-free part of :func:`joint_upcrossing_rate` (:class:`Conditioning`): computed
-    once where only the level changes (a building's own peak, whose covariances are fixed)."""
-    count = cxx.shape[0]
-    i, j = _lower_pairs(count)
-    var = jnp.diagonal(cxx)
-    a11, a22, a12 = var[j], var[i], cxx[i, j]  # E[x(tⱼ)²], E[x(tᵢ)²], E[x(tᵢ)x(tⱼ)]
+def _conditioned(var, vvar, own, i, j, a12, b12, b21, v12) -> Conditioning:
+    """:class:`Conditioning` of the pairs of times (tᵢ later, tⱼ earlier) from their equal-time
+    moments ``var`` = E[x²], ``vvar`` = E[ẋ²], ``own`` = E[xẋ] (indexed by ``i`` and ``j``) and
+    their two-time ones per pair: ``a12`` = E[x(tᵢ)x(tⱼ)], ``b12`` = E[x(tᵢ)ẋ(tⱼ)], ``b21`` =
+    E[ẋ(tᵢ)x(tⱼ)], ``v12`` = E[ẋ(tᵢ)ẋ(tⱼ)]."""
+    a11, a22 = var[j], var[i]  # E[x(tⱼ)²], E[x(tᵢ)²]
     det = a11 * a22 - a12 * a12
     ok = (a11 > 0) & (a22 > 0) & (det > 1e-12 * a11 * a22)
     det = jnp.where(ok, det, 1.0)
     a11, a22, a12 = jnp.where(ok, a11, 1.0), jnp.where(ok, a22, 1.0), jnp.where(ok, a12, 0.0)
     i11, i22, i12 = a22 / det, a11 / det, -a12 / det  # the inverse of [[a11, a12], [a12, a22]]
     # Cov(velocities (ẋⱼ, ẋᵢ), displacements (xⱼ, xᵢ)): rows ẋ, columns x
-    own = jnp.diagonal(cxv)
-    b11, b12, b21, b22 = own[j], cxv[i, j], cxv[j, i], own[i]  # E[ẋⱼxⱼ], E[ẋⱼxᵢ], E[ẋᵢxⱼ], E[ẋᵢxᵢ]
+    b11, b22 = own[j], own[i]  # E[ẋⱼxⱼ], E[ẋᵢxᵢ]
     k11, k12 = b11 * i11 + b12 * i12, b11 * i12 + b12 * i22
     k21, k22 = b21 * i11 + b22 * i12, b21 * i12 + b22 * i22
-    vvar = jnp.diagonal(cvv)
     c11 = vvar[j] - (k11 * b11 + k12 * b12)
     c22 = vvar[i] - (k21 * b21 + k22 * b22)
-    c12 = cvv[i, j] - (k11 * b21 + k12 * b22)
+    c12 = v12 - (k11 * b21 + k12 * b22)
     s1 = jnp.sqrt(jnp.maximum(jnp.where(ok, c11, 1.0), 1e-300))
     s2 = jnp.sqrt(jnp.maximum(jnp.where(ok, c22, 1.0), 1e-300))
     rho = jnp.clip(jnp.where(ok, c12, 0.0) / (s1 * s2), -1.0, 1.0)
@@ -139,12 +136,26 @@ def conditioning(cxx: Float[Array, "T T"], cxv: Float[Array, "T T"], cvv: Float[
                         jnp.where(ok, k11 + k12, 0.0), jnp.where(ok, k21 + k22, 0.0), s1, s2, rho)
 
 
-def joint_rate_at(level: Float[Array, ""], given: Conditioning, count: int) -> Float[Array, "T T"]:
-    """ν₂(tⱼ, tᵢ) (T, T; zero on and above the diagonal) at ``level`` from its level-free part."""
+def conditioning(cxx: Float[Array, "T T"], cxv: Float[Array, "T T"], cvv: Float[Array, "T T"]) -> Conditioning:
+    """The level-free part of :func:`joint_upcrossing_rate` (:class:`Conditioning`): computed
+    once where only the level changes (a building's own peak, whose covariances are fixed)."""
+    i, j = _lower_pairs(cxx.shape[0])
+    return _conditioned(jnp.diagonal(cxx), jnp.diagonal(cvv), jnp.diagonal(cxv), i, j,
+                        cxx[i, j], cxv[i, j], cxv[j, i], cvv[i, j])
+
+
+def _pair_density(level, given: Conditioning):
+    """ν₂ of each pair of :class:`Conditioning` at ``level`` (zero where it counts zero)."""
     density = given.norm * jnp.exp(-0.5 * level * level * given.exponent)
     product = positive_part_product(level * given.mean_j, given.s_j, level * given.mean_i, given.s_i, given.rho)
+    return jnp.where(given.ok, density * product, 0.0)
+
+
+def joint_rate_at(level: Float[Array, ""], given: Conditioning, count: int) -> Float[Array, "T T"]:
+    """ν₂(tⱼ, tᵢ) (T, T; zero on and above the diagonal) at ``level`` from its level-free part."""
     i, j = _lower_pairs(count)
-    return jnp.zeros((count, count), density.dtype).at[i, j].set(jnp.where(given.ok, density * product, 0.0))
+    joint = _pair_density(level, given)
+    return jnp.zeros((count, count), joint.dtype).at[i, j].set(joint)
 
 
 def joint_upcrossing_rate(
@@ -179,5 +190,68 @@ def first_passage_probability(joint: Float[Array, "T T"], rate: Float[Array, " T
     kernel = joint / jnp.where(moving, rate, 1.0)[None, :] * moving[None, :]
     system = jnp.eye(rate.shape[0]) + dt * kernel
     density = jax.scipy.linalg.solve_triangular(system, rate, lower=True, unit_diagonal=True)
+    probability = dt * (jnp.cumsum(density) - 0.5 * density - 0.5 * density[0])
+    return jax.lax.cummax(jnp.clip(probability, 0.0, 1.0))
+
+
+# The coarse-time solution (docs/model.md § 13.2): the equation is imposed at every
+# ``stride``-th time of the grid (and the last), its integral over s still taken on the whole
+# grid, with f linear between the coarse times. The kernel ν₂(s, t)/ν⁺(s) is sharp in s (the
+# return a period after a crossing) and needs the fine grid; f, a convolution of it with the
+# smooth f, is smooth in t and does not.
+
+
+def coarse_times(count: int, stride: int) -> np.ndarray:
+    """The grid indices of the coarse times: every ``stride``-th of ``count``, and the last."""
+    return np.unique(np.r_[np.arange(0, count, stride), count - 1])
+
+
+def _coarse_pairs(rows: np.ndarray):
+    """(c, j) of the pairs of a coarse time c (grid index ``rows``[c]) and an earlier grid time
+    j < ``rows``[c], row by row, computed in the program from the pair's number (a search in
+    the rows' cumulative counts: constants of the size of the rows, not of the pairs)."""
+    ends = np.cumsum(rows)
+    p = jnp.arange(int(ends[-1]))
+    c = jnp.searchsorted(jnp.asarray(ends), p, side="right")
+    return c, p - jnp.asarray(ends - rows)[c]
+
+
+def _interpolation(rows: np.ndarray, count: int):
+    """Per grid time, the coarse interval it lies in and its weight on the interval's end."""
+    t = np.arange(count)
+    a = np.clip(np.searchsorted(rows, t, side="right") - 1, 0, rows.size - 2)
+    return a, (t - rows[a]) / (rows[a + 1] - rows[a])
+
+
+def coarse_conditioning(
+    var: Float[Array, " T"], vvar: Float[Array, " T"], own: Float[Array, " T"],
+    cxx: Float[Array, "C T"], cxv: Float[Array, "C T"], cvx: Float[Array, "C T"], cvv: Float[Array, "C T"], rows: np.ndarray,
+) -> Conditioning:
+    """:class:`Conditioning` of the pairs (coarse time c, earlier grid time j) of
+    :func:`_coarse_pairs`, from the equal-time moments E[x²], E[ẋ²], E[xẋ] on the grid and the
+    two-time ones between the coarse times (rows) and the grid (columns): ``cxx``[c, j] =
+    E[x(t_c)x(tⱼ)], ``cxv`` = E[x(t_c)ẋ(tⱼ)], ``cvx`` = E[ẋ(t_c)x(tⱼ)], ``cvv`` = E[ẋ(t_c)ẋ(tⱼ)]."""
+    c, j = _coarse_pairs(rows)
+    i = jnp.asarray(rows)[c]
+    return _conditioned(var, vvar, own, i, j, cxx[c, j], cxv[c, j], cvx[c, j], cvv[c, j])
+
+
+def first_passage_coarse(
+    level: Float[Array, ""], given: Conditioning, rate: Float[Array, " T"], dt: float, rows: np.ndarray
+) -> Float[Array, " T"]:
+    """P(first up-crossing of ``level`` by tᵢ) on the grid tᵢ = i·``dt``, the equation imposed
+    at the coarse times ``rows`` only (:func:`coarse_conditioning`): f_c + dt Σ_{j < i_c}
+    ν₂(tⱼ, t_c)/ν⁺(tⱼ) f(tⱼ) = ν⁺(t_c) with f(tⱼ) linear between the coarse values, a lower
+    triangular system of the coarse times; then P the trapezoidal integral of that f on the
+    grid, clipped to [0, 1] and made non-decreasing (as :func:`first_passage_probability`)."""
+    count = rate.shape[0]
+    c, j = _coarse_pairs(rows)
+    a, r = (jnp.asarray(x) for x in _interpolation(rows, count))
+    moving = rate > 1e-100  # below, the rate counts zero (and its square stays finite in the derivative)
+    kernel = dt * _pair_density(level, given) / jnp.where(moving, rate, 1.0)[j] * moving[j]
+    size = rows.size
+    system = jnp.eye(size).at[c, a[j]].add(kernel * (1.0 - r[j])).at[c, a[j] + 1].add(kernel * r[j])
+    coarse = jax.scipy.linalg.solve_triangular(system, rate[jnp.asarray(rows)], lower=True)
+    density = coarse[a] * (1.0 - r) + coarse[a + 1] * r
     probability = dt * (jnp.cumsum(density) - 0.5 * density - 0.5 * density[0])
     return jax.lax.cummax(jnp.clip(probability, 0.0, 1.0))

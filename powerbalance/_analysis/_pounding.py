@@ -48,9 +48,10 @@ INTEGRAL_STEP = 0.125
 # The integral rule's equation is imposed at every INTEGRAL_STRIDE-th time of that grid (0.5 s),
 # its integral over the earlier times still on the whole grid (the first-passage density f is
 # smooth in t; the kernel is sharp in s): a quarter of the T² joint rates and a third of the
-# covariances' products. Measured against the whole grid (stride 1), P(t1) at 0.0625 and 0.125 s
-# on reference 3-4 at 0.238 m, a rise-hold-decay 1-2 at 0.13 m and reference 1-2 at 0.25 m moves by
-# at most 6e-5 at stride 4 (7e-4 at stride 8).
+# covariances' products (docs/model.md § 13.2). Measured against the whole grid on six pairs
+# (reference 1-2 and 3-4, a rise-hold-decay 1-2, rows 1000 and 1001, El Centro 2-3; 21 levels at
+# 1.5-3.5σ): P(t1) moves by at most 7e-5, the history P(t) by at most 2.4e-3 (at 1.5σ, where P
+# rises through 0.6-1 within seconds) and 3.4e-4 at 2.5σ.
 INTEGRAL_STRIDE = 4
 POUNDING_QUADRATURE = {"GL_NODES": 8, "PEAK_LEVELS": 4, "UNIFORM_PANELS": 16}
 # The integral rule's: a tabulated spectrum's panels merged eight into one (a record's fitted
@@ -201,7 +202,7 @@ def pounding_probability(scene: Scene, t1: float, *, rule: str = "integral") -> 
     spectrum, envelope and travelling wave, exact) and a first-passage ``rule`` over the gap
     Δᵣ: ``"integral"`` (default: the integral equation of the first-passage density, with the
     joint rate of up-crossings at two times from the motion's two-time covariances, on a
-    ``INTEGRAL_STEP`` grid), or a hazard of the moments at each time alone, ``"vanmarcke"``
+    ``INTEGRAL_STEP`` grid, imposed at every ``INTEGRAL_STRIDE``-th time), or a hazard of the moments at each time alone, ``"vanmarcke"``
     (crossings of a narrow-band motion come in clumps) or ``"poisson"`` (independent crossings).
     ``docs/model.md`` § 13.2 gives all three and what the direct simulation supports: on 198
     isolated pairs' gaps the integral rule is within 0.03 of 2000 Gaussian direct realisations
@@ -506,8 +507,8 @@ def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str =
     and beside it ABS, SRSS and the double-difference rule from the peak displacements of the
     same probability (:class:`Separation`), all by the first-passage ``rule`` of
     :func:`pounding_probability`. The integral rule's searches start from the Vanmarcke rule's
-    roots and slopes (a Newton step, then secant steps: two or three evaluations of T² joint
-    rates each, :func:`_search`)."""
+    roots and slopes (a Newton step, then secant steps: two or three evaluations of the integral
+    equation each, :func:`_search`)."""
     _check(scene, t1, rule)
     if isinstance(probability, bool) or not isinstance(probability, (int, float, np.floating)) or not 0 < probability < 1:
         raise ValueError(f"probability: must be in (0, 1), got {probability!r}")

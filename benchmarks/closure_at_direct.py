@@ -17,7 +17,9 @@ own moments move to balance it, and the impacts' part of d/dt E[xẋ] against th
 (minus the free row's rate there). Of the direct runs alone: the share of the pairs just below the
 gap that are arriving, the contacts' parting speed over their arrival speed, and the relative
 motion's energy H around the barrier's (its tail above the barrier against the exponential of a
-Gaussian motion). The scenes ``"weak_alone FIELD=VALUE"`` are the pair alone with one property
+Gaussian motion), and the arrivals in clumps (within ``CLUMP`` periods of the pair's previous one)
+against those after a longer wait, each group's mean V² over the Gaussian conditional flux's. The
+scenes ``"weak_alone FIELD=VALUE"`` are the pair alone with one property
 changed (``eta`` the loss factor, ``eta_c`` the contact's, ``gap``, ``k`` the two stiffnesses).
 
 ``--variants-only`` recomputes the model columns from the stored direct moments (no direct run):
@@ -58,7 +60,9 @@ VARIANTS = {
 }
 SCENES = ["reference", "reference_pair", "weak_alone", "weak_beside_strong", "narrow_gap", "soft_contact", "low_contact_damping",
           "weak_alone eta=0.05", "weak_alone eta=0.2", "weak_alone eta_c=0.3", "weak_alone eta_c=3", "weak_alone gap=0.05",
-          "weak_alone gap=0.15", "weak_alone k=14,10"]
+          "weak_alone gap=0.15", "weak_alone k=14,10", "weak_alone k=12,10", "weak_alone k=10,12", "weak_alone k=12,14"]
+# an arrival within CLUMP periods 2π/ω̄ of the pair's previous one is in a clump (ω̄ the pair's mean natural frequency)
+CLUMP = 1.5
 # the pair alone with one property changed (what sets the relative motion's energy above the barrier)
 _CHANGES = {"eta": "loss_factor", "eta_c": "contact_loss_factor", "gap": "gap", "k": "stiffness"}
 
@@ -82,7 +86,8 @@ def direct_moments(scene: pb.Scene, realizations: int) -> dict:
     n, gap = scene.n, np.asarray(scene.gap)
     z = np.stack([u, v], -1).reshape(-1, n, 2)
     duration = realizations * u.shape[1] * dt
-    rate, onset_energy, barrier, energy = [], [], [], []
+    rate, onset_energy, barrier, energy, arrivals = [], [], [], [], []
+    omega = np.sqrt(np.asarray(scene.stiffness) / np.asarray(scene.mass))
     parting = np.asarray(d.contacts.parting_energy).sum(0) / np.asarray(d.contacts.impact_energy_completed).sum(0)
     for r in range(n - 1):
         x, xd = u[:, :, r] - u[:, :, r + 1], v[:, :, r] - v[:, :, r + 1]
@@ -102,6 +107,25 @@ def direct_moments(scene: pb.Scene, realizations: int) -> dict:
         flux = s_c * math.exp(-0.5 * (mu_c / s_c) ** 2) / math.sqrt(2 * math.pi) + mu_c * 0.5 * math.erfc(-mu_c / (s_c * math.sqrt(2)))
         barrier.append({"arriving_share": float((xd[near] > 0).mean()), "parting_ratio": float(math.sqrt(parting[r])),
                         "density_flux_over_rate": float(near.mean() / h * flux / rate[-1])})
+        # the arrivals in clumps (within CLUMP periods of the pair's previous one) and the others:
+        # their share and their mean V² over the Gaussian conditional flux's E[V²]
+        grid = mu_c + s_c * np.linspace(-10.0, 10.0, 4001)
+        weight = np.where(grid > 0, grid, 0.0) * np.exp(-0.5 * ((grid - mu_c) / s_c) ** 2)
+        gaussian_v2 = float(np.sum(weight * grid**2) / np.sum(weight))
+        period = 2 * math.pi / omega[r : r + 2].mean()
+        clumped, fresh = [], []
+        for k in range(onset.shape[0]):
+            steps = np.flatnonzero(onset[k])
+            if steps.size > 1:
+                v2 = xd[k, steps[1:]] ** 2
+                short = np.diff(steps) * dt < CLUMP * period
+                clumped.append(v2[short])
+                fresh.append(v2[~short])
+        clumped, fresh = np.concatenate(clumped or [np.zeros(0)]), np.concatenate(fresh or [np.zeros(0)])
+        arrivals.append({"clumped_share": float(clumped.size / max(clumped.size + fresh.size, 1)),
+                         "all_over_gaussian": float(np.mean(speeds**2) / gaussian_v2) if speeds.size else float("nan"),
+                         "clumped_over_gaussian": float(clumped.mean() / gaussian_v2) if clumped.size else float("nan"),
+                         "fresh_over_gaussian": float(fresh.mean() / gaussian_v2) if fresh.size else float("nan")})
         # the relative motion's energy H = ½ẋ² + ½ω_x²(x − μ_x)², ω_x² = Var ẋ/Var x, against the
         # exponential (the Gaussian's) around the barrier's H_b = ½ω_x²(Δ − μ_x)²
         w2 = s[1, 1] / s[0, 0]
@@ -115,7 +139,7 @@ def direct_moments(scene: pb.Scene, realizations: int) -> dict:
     return {
         "second_moment": (np.einsum("kra,ksb->rsab", z, z) / z.shape[0]).tolist(),
         "mean": z.mean(0).tolist(),
-        "rate": rate, "onset_energy": onset_energy, "barrier": barrier, "energy": energy,
+        "rate": rate, "onset_energy": onset_energy, "barrier": barrier, "energy": energy, "arrivals": arrivals,
         "collision_power": (np.asarray(d.contacts.late_collision_work).sum(0) / duration).tolist(),
     }
 
@@ -181,6 +205,15 @@ def _table(rows: list[dict]) -> str:
             tail = ", ".join(f"{v:.2f}" for v in en["tail_over_exponential"].values())
             lines.append(f"| {row['scene']} | {r + 1}–{r + 2} | {bar['arriving_share']:.3f} | {bar['parting_ratio']:.2f} | "
                          f"{bar['density_flux_over_rate']:.2f} | {en['barrier_over_mean']:.2f} | {tail} | {en['excess_over_mean']:.2f} | {en['beta']:.2f} |")
+    lines += ["", f"The direct arrivals in clumps (within {CLUMP} periods 2π/ω̄ of the pair's previous arrival) and the others",
+              "(after a longer wait): the clumps' share, and each group's mean arrival V² over the Gaussian conditional",
+              "flux's E[V²] = ∫v³N(v; μ_c, s_c²)dv / ∫vN dv over v > 0 (what every variant's impact energy assumes).", "",
+              "| scene | pair | clumped share | all arrivals V² / Gaussian | clumped | after a longer wait |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for row in rows:
+        for r, a in enumerate(row["direct"].get("arrivals", [])):
+            lines.append(f"| {row['scene']} | {r + 1}–{r + 2} | {a['clumped_share']:.2f} | {a['all_over_gaussian']:.3f} | "
+                         f"{a['clumped_over_gaussian']:.3f} | {a['fresh_over_gaussian']:.3f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -210,23 +210,28 @@ def test_coarse_solution_at_every_time_is_the_whole_grids():
     assert np.max(np.abs(coarse - whole)) < 1e-13 and whole[-1] > 0.3
 
 
-def test_coarse_times_keep_the_probability_of_a_building_up_motion():
-    """The reference pair's motion from rest over 20 s on the 0.125 s grid: the equation imposed at
-    every fourth time (0.5 s, the default INTEGRAL_STRIDE) against every time. Measured: P(t1)
-    within 5.2e-5 and 6e-6, the history within 3.3e-4 and 2.3e-5, at 2σ and 3σ."""
+@pytest.mark.parametrize("t1", [1.0, 6.0, 20.0])
+def test_coarse_times_keep_the_probability_of_a_building_up_motion(t1):
+    """The reference pair 3-4's motion from rest on the 0.125 s grid: the equation imposed at the
+    default coarse times (every time for INTEGRAL_DENSE s, then every INTEGRAL_STRIDE-th) against
+    every time, at 1.5σ, 2σ and 3σ. Interpolating the density f itself instead of the share
+    g = f/ν⁺ left P(1 s) off by 0.010-0.020 here (f rises with ν⁺ from rest). Measured, over the
+    three levels: P(t1) within 0 (1 s: every time is a coarse one), 6.8e-4 and 1.7e-5, the history
+    within 0, 6.8e-4 and 3.8e-4 at 1, 6 and 20 s."""
     from powerbalance._analysis import _pounding
     import powerbalance as pb
 
-    ts = np.linspace(0.0, 20.0, 161)
+    ts = np.linspace(0.0, t1, int(round(t1 / 0.125)) + 1)
     disp, vel = _pounding._weighted(pb.preset("reference"), ts)
     z, zv = disp[:, :, 2] - disp[:, :, 3], vel[:, :, 2] - vel[:, :, 3]
     sd = float(np.sqrt(np.max(np.sum(np.abs(np.asarray(z)) ** 2, 1))))
     zr, zi, vr, vi = (np.asarray(f(a)) for f, a in ((np.real, z), (np.imag, z), (np.real, zv), (np.imag, zv)))
     cxx, cxv, cvx, cvv = zr @ zr.T + zi @ zi.T, zr @ vr.T + zi @ vi.T, vr @ zr.T + vi @ zi.T, vr @ vr.T + vi @ vi.T
-    rows = _first_passage.coarse_times(ts.size, _pounding.INTEGRAL_STRIDE)
-    for k in (2.0, 3.0):
+    rows = _first_passage.coarse_times(ts.size, _pounding.INTEGRAL_STRIDE, int(np.ceil(_pounding.INTEGRAL_DENSE / 0.125)))
+    assert rows.size < ts.size or t1 <= _pounding.INTEGRAL_DENSE
+    for k in (1.5, 2.0, 3.0):
         coarse, rate = _coarse(k * sd, cxx, cxv, cvx, cvv, 0.125, rows)
         whole = np.asarray(first_passage_integral(k * sd, *(jnp.asarray(c) for c in (cxx, cxv, cvv)), 0.125, rate))
-        assert whole[-1] > 0.01
-        assert abs(coarse[-1] - whole[-1]) < 2e-4, (k, coarse[-1], whole[-1])
+        assert whole[-1] > 1e-3
+        assert abs(coarse[-1] - whole[-1]) < 1e-3, (k, coarse[-1], whole[-1])
         assert np.max(np.abs(coarse - whole)) < 1e-3, (k, np.max(np.abs(coarse - whole)))

@@ -141,8 +141,8 @@ def test_secant_search_falls_back_to_the_whole_range_from_a_poor_start():
         assert len(calls) <= most, (guess, s, len(calls))
 
 
-# The integral rule's tests use 6 s (T = 49 on its grid: its T² joint rates per level are the
-# cost); the hazard rules' 30 s.
+# The integral rule's tests use 6 s (T = 49 on its grid: its joint rates per level, about T²/4,
+# are the cost); the hazard rules' 30 s.
 T1 = {"integral": 6.0, "vanmarcke": 30.0}
 
 

@@ -38,24 +38,28 @@ __all__ = ["Pounding", "Separation", "gap_tradeoff", "pounding_probability", "pr
 # 1001 and 1005; integral and Vanmarcke rules) move by at most 3e-6 (3 levels: 1e-6 and 7e-5
 # with 6 nodes a panel; 6 nodes at 4 levels: 8e-4).
 TIME_STEP = 0.25
-# The time step (s) of the integral rule's grid (its T × T two-time covariances). Measured on
+# The time step (s) of the integral rule's grid (its two-time covariances). Measured on
 # four isolated pairs (reference 3-4 at 0.238 m, a rise-hold-decay 1-2 at 0.13 m, rows 1001 and
 # 1000): the probability at 0.5 / 0.25 / 0.125 / 0.0625 s is 0.857 / 0.847 / 0.836 / 0.836,
 # 0.689 / 0.643 / 0.631 / 0.631, 0.819 / 0.822 / 0.821 / 0.821, 0.559 / 0.533 / 0.530 / 0.530:
 # converged to 2e-4 at 0.125 s (the kernel's rise within a period after a crossing is what a
 # coarser grid misses).
 INTEGRAL_STEP = 0.125
-# The integral rule's equation is imposed at every INTEGRAL_STRIDE-th time of that grid (0.5 s),
-# its integral over the earlier times still on the whole grid (the first-passage density f is
-# smooth in t; the kernel is sharp in s): a quarter of the T² joint rates and a third of the
-# covariances' products (docs/model.md § 13.2). Measured against the whole grid on six pairs
-# (reference 1-2 and 3-4, a rise-hold-decay 1-2, rows 1000 and 1001, El Centro 2-3; 21 levels at
-# 1.5-3.5σ): P(t1) moves by at most 7e-5, the history P(t) by at most 2.4e-3 (at 1.5σ, where P
-# rises through 0.6-1 within seconds) and 3.4e-4 at 2.5σ.
+# The integral rule's equation is imposed at every grid time for the first INTEGRAL_DENSE seconds
+# and at every INTEGRAL_STRIDE-th (0.5 s) after, its integral over earlier times still on the
+# whole grid, the share g = f/ν⁺ of first crossings linear between (docs/model.md § 13.2): at
+# 60 s 133 of the 481 rows, a quarter of the whole grid's joint rates and 0.37 of its covariance
+# products. Measured against the whole grid on four pairs (reference 1-2 and 3-4, a
+# rise-hold-decay 1-2, El Centro 2-3) at t1 = 1, 2, 4, 6, 10, 20, 40 (and 60) s and 1.5, 2, 3σ:
+# P(t1) within 1.1e-3 and the history within 1.6e-3, largest at 1.5σ and 4-10 s (the stride
+# begins while the motion still builds up); at 2σ within 3.7e-4 and 4.7e-4. Interpolating f
+# instead of g, P(t1) was off by up to 0.07 at t1 = 1 s (f rises with ν⁺ from rest); g without
+# the dense start, by up to 2.8e-3 at 2 s.
 INTEGRAL_STRIDE = 4
+INTEGRAL_DENSE = 2.0
 POUNDING_QUADRATURE = {"GL_NODES": 8, "PEAK_LEVELS": 4, "UNIFORM_PANELS": 16}
 # The integral rule's: a tabulated spectrum's panels merged eight into one (a record's fitted
-# spectrum has 250 breakpoints, 8 nodes each: most of the nodes, and of the T × T covariances'
+# spectrum has 250 breakpoints, 8 nodes each: most of the nodes, and of the two-time covariances'
 # cost; other spectra keep their few breakpoints). Measured on El Centro at 40 s: the integral rule's probabilities at 1.5-3.5 relative
 # standard deviations move by at most 1e-5 and its required gaps by 1e-5 (relative), while its
 # separation runs 4 times faster; Vanmarcke's probabilities move by up to 1.5e-3 (its λ₁ is the
@@ -140,10 +144,10 @@ def _two_time(z, zv, rows):
 
 def _probability_of(z, zv, dt):
     """level ↦ P(first up-crossing of level by each time) of the motion of node amplitudes z, zᵥ
-    (:func:`_two_time`) by the integral equation at every ``INTEGRAL_STRIDE``-th time
-    (:func:`first_passage_coarse`): its two-time covariances and their level-free conditioning
+    (:func:`_two_time`) by the integral equation at the coarse times of ``INTEGRAL_STRIDE`` and
+    ``INTEGRAL_DENSE`` (:func:`first_passage_coarse`): its two-time covariances and their level-free conditioning
     computed once, for every level asked."""
-    rows = coarse_times(z.shape[0], INTEGRAL_STRIDE)
+    rows = coarse_times(z.shape[0], INTEGRAL_STRIDE, int(np.ceil(INTEGRAL_DENSE / dt)))
     var, vvar, own, *two = _two_time(z, zv, rows)
     given = coarse_conditioning(var, vvar, own, *two, rows)
 
@@ -202,7 +206,7 @@ def pounding_probability(scene: Scene, t1: float, *, rule: str = "integral") -> 
     spectrum, envelope and travelling wave, exact) and a first-passage ``rule`` over the gap
     Δᵣ: ``"integral"`` (default: the integral equation of the first-passage density, with the
     joint rate of up-crossings at two times from the motion's two-time covariances, on a
-    ``INTEGRAL_STEP`` grid, imposed at every ``INTEGRAL_STRIDE``-th time), or a hazard of the moments at each time alone, ``"vanmarcke"``
+    ``INTEGRAL_STEP`` grid, imposed at coarse times, ``INTEGRAL_STRIDE``), or a hazard of the moments at each time alone, ``"vanmarcke"``
     (crossings of a narrow-band motion come in clumps) or ``"poisson"`` (independent crossings).
     ``docs/model.md`` § 13.2 gives all three and what the direct simulation supports: on 198
     isolated pairs' gaps the integral rule is within 0.03 of 2000 Gaussian direct realisations
@@ -288,9 +292,9 @@ _FIRST, _NEWTON, _SECANT, _LOW, _HIGH, _ILLINOIS = range(6)
 
 
 def _search(excess, hi, guess=None, slope=None):
-    """The root of ``excess`` (falling in the level; shape (1,) in and out, or any shape from no
-    ``guess``: the columns then step together) from a hazard rule's
-    root ``guess`` and that rule's slope d(excess)/d(level²) there, on x = level² where the
+    """The root of ``excess`` (falling in the level; any shape, the columns stepping together)
+    from a start ``guess`` (a hazard rule's root, or 3σ) and a ``slope`` d(excess)/d(level²)
+    there (that rule's, or the Gaussian tail's −1/2σ²), on x = level² where the
     excess is nearly linear: a Newton step with that slope, then secant steps through the last
     two evaluations until the last two settle it (``SECANT_SETTLED``: two evaluations where the
     start and slope are good, four where the slope is 2× off); where ``SECANT_STEPS`` evaluations
@@ -374,8 +378,9 @@ def _square_slope(excess, level):
 def _separation(scene, t1, target, rule, start_of=None):
     """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
     other gaps held) and each oscillator's peak, by the Illinois method. With ``start_of`` (the
-    rule whose searches start from these roots: "integral") on that rule's quadrature, and with
-    the slopes d(excess)/d(level²) at the roots (else None)."""
+    rule whose searches start from these roots: "integral") on that rule's quadrature, by a
+    Newton step from 3σ and secants (:func:`_search`; roots within about 1e-6 of Illinois'), and
+    with the slopes d(excess)/d(level²) at the roots (else None)."""
     quadrature = _quadrature(start_of or rule)
     n = scene.n
     ts_np = _times(t1)
@@ -387,7 +392,8 @@ def _separation(scene, t1, target, rule, start_of=None):
                                         motion.displacement_velocity, motion.moment1, ts, rule, target)
     # The hazard rule's own roots: Illinois over the whole range (14 evaluations). As the integral
     # rule's starts they need less: a Newton step from 3σ with the Gaussian tail's slope −1/2σ²
-    # of the excess in level², then secants (3-5 evaluations; :func:`_search`).
+    # of the excess in level², then secants (:func:`_search`): 3-4 evaluations on most pairs and
+    # peaks, 4 failed steps and the 14 of the whole range where the root is far below 3σ.
     def root(excess, hi, sd):
         return _search(excess, hi, 3.0 * sd, -0.5 / sd**2) if start_of else _root(excess, hi)
 
@@ -543,14 +549,14 @@ def _against_gap(scene, t1, gaps, rule):
 
     if rule in HAZARD_RULES:
         return jnp.stack([jax.vmap(lambda g: one(r, g))(gaps) for r in range(scene.n - 1)], -1)
-    # the integral rule's T × T covariances, one gap at a time
+    # the integral rule's two-time covariances, one gap at a time
     return jnp.stack([jax.lax.map(lambda g: one(r, g), gaps) for r in range(scene.n - 1)], -1)
 
 
 def probability_against_gap(scene: Scene, t1: float, gaps, *, rule: str = "integral") -> np.ndarray:
     """P(at least one contact by ``t1``) of each pair (columns) at each of ``gaps`` (rows, m),
     that pair's gap set to the value and the others held (one compiled program: the gaps vmapped
-    under a hazard rule, mapped one by one under the integral rule, whose T × T arrays are the
+    under a hazard rule, mapped one by one under the integral rule, whose two-time arrays are the
     memory)."""
     _check(scene, t1, rule)
     gaps = np.asarray(gaps, dtype=float)

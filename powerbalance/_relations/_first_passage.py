@@ -14,7 +14,7 @@ a four-variate Gaussian expectation of the motion's two-time covariances. The me
 carries (a crossing just made makes the next one unlikely for part of a cycle and likely a
 period later; a beating motion's crossings come in clumps a beat apart) is what the hazard
 rules approximate with one number. The equation is solved on an even grid by forward
-substitution (a unit lower-triangular system)."""
+substitution (a unit lower-triangular system), or at coarse times only (:func:`first_passage_coarse`)."""
 
 from __future__ import annotations
 
@@ -194,16 +194,18 @@ def first_passage_probability(joint: Float[Array, "T T"], rate: Float[Array, " T
     return jax.lax.cummax(jnp.clip(probability, 0.0, 1.0))
 
 
-# The coarse-time solution (docs/model.md § 13.2): the equation is imposed at every
-# ``stride``-th time of the grid (and the last), its integral over s still taken on the whole
-# grid, with f linear between the coarse times. The kernel ν₂(s, t)/ν⁺(s) is sharp in s (the
-# return a period after a crossing) and needs the fine grid; f, a convolution of it with the
-# smooth f, is smooth in t and does not.
+# The coarse-time solution (docs/model.md § 13.2): the equation is imposed at coarse times only
+# (every ``stride``-th of the grid after a dense start, and the last), its integral over s still
+# taken on the whole grid. The unknown is g = f/ν⁺, the share of the up-crossings at t that are
+# first ones: f itself rises as steeply as ν⁺ while the motion builds up from rest, but g is
+# smooth in t, so it is linear between the coarse times. The kernel ν₂(s, t) is sharp in s (the
+# return a period after a crossing) and keeps the whole grid.
 
 
-def coarse_times(count: int, stride: int) -> np.ndarray:
-    """The grid indices of the coarse times: every ``stride``-th of ``count``, and the last."""
-    return np.unique(np.r_[np.arange(0, count, stride), count - 1])
+def coarse_times(count: int, stride: int, dense: int = 0) -> np.ndarray:
+    """The grid indices of the coarse times: the first ``dense`` of ``count``, then every
+    ``stride``-th, and the last."""
+    return np.unique(np.r_[np.arange(min(dense, count)), np.arange(0, count, stride), count - 1])
 
 
 def _coarse_pairs(rows: np.ndarray):
@@ -240,18 +242,23 @@ def first_passage_coarse(
     level: Float[Array, ""], given: Conditioning, rate: Float[Array, " T"], dt: float, rows: np.ndarray
 ) -> Float[Array, " T"]:
     """P(first up-crossing of ``level`` by tᵢ) on the grid tᵢ = i·``dt``, the equation imposed
-    at the coarse times ``rows`` only (:func:`coarse_conditioning`): f_c + dt Σ_{j < i_c}
-    ν₂(tⱼ, t_c)/ν⁺(tⱼ) f(tⱼ) = ν⁺(t_c) with f(tⱼ) linear between the coarse values, a lower
-    triangular system of the coarse times; then P the trapezoidal integral of that f on the
-    grid, clipped to [0, 1] and made non-decreasing (as :func:`first_passage_probability`)."""
+    at the coarse times ``rows`` only (:func:`coarse_conditioning`; concrete NumPy indices, not
+    traced). With f = ν⁺g, the equation at t_c divided by ν⁺(t_c) is
+
+        g_c + dt Σ_{j < i_c} ν₂(tⱼ, t_c)/ν⁺(t_c) g(tⱼ) = 1,
+
+    g(tⱼ) linear between the coarse values: a lower-triangular system of the coarse times (rows
+    where ν⁺(t_c) is below 1e-100 count no kernel, as the whole grid's columns there). Then P is
+    the trapezoidal integral of f = ν⁺g on the grid, clipped to [0, 1] and made non-decreasing
+    (as :func:`first_passage_probability`)."""
     count = rate.shape[0]
     c, j = _coarse_pairs(rows)
     a, r = (jnp.asarray(x) for x in _interpolation(rows, count))
-    moving = rate > 1e-100  # below, the rate counts zero (and its square stays finite in the derivative)
-    kernel = dt * _pair_density(level, given) / jnp.where(moving, rate, 1.0)[j] * moving[j]
-    size = rows.size
-    system = jnp.eye(size).at[c, a[j]].add(kernel * (1.0 - r[j])).at[c, a[j] + 1].add(kernel * r[j])
-    coarse = jax.scipy.linalg.solve_triangular(system, rate[jnp.asarray(rows)], lower=True)
-    density = coarse[a] * (1.0 - r) + coarse[a + 1] * r
+    at = rate[jnp.asarray(rows)]
+    moving = at > 1e-100
+    kernel = dt * _pair_density(level, given) / jnp.where(moving, at, 1.0)[c] * moving[c]
+    system = jnp.eye(rows.size).at[c, a[j]].add(kernel * (1.0 - r[j])).at[c, a[j] + 1].add(kernel * r[j])
+    share = jax.scipy.linalg.solve_triangular(system, jnp.ones(rows.size), lower=True)
+    density = rate * (share[a] * (1.0 - r) + share[a + 1] * r)
     probability = dt * (jnp.cumsum(density) - 0.5 * density - 0.5 * density[0])
     return jax.lax.cummax(jnp.clip(probability, 0.0, 1.0))

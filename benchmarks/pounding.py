@@ -2,7 +2,7 @@
 
     python -m benchmarks.pounding [--realizations 2000] [--rows 8] [--cost-only] [--validation K]
                                   [--amplitudes gaussian|fixed] [--fractions-only] [--rules-only [--required-only]]
-                                  [--name STEM]
+                                  [--isolated-only] [--seed S] [--name STEM]
 
 For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Tajimi row, El Centro's
 random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds
@@ -77,9 +77,14 @@ def scenes(rows: int) -> list[tuple[str, pb.Scene, float]]:
 AMPLITUDES = {"amplitudes": "gaussian"}
 
 
-def _ensemble(scene, t1, n, seed=0):
+# the direct ensembles' seed (main's --seed): another seed is an independent draw
+SEED = {"seed": 0}
+
+
+def _ensemble(scene, t1, n, seed=None):
     # a recorded scene: its random-phase ensemble (the process its fitted spectrum and envelope describe)
     motion = {"motion": "random"} if scene.record is not None else {}
+    seed = SEED["seed"] if seed is None else seed
     d = pb.simulate_direct(scene, t1, n, seed=seed, progress=False, **motion, **AMPLITUDES)
     return np.asarray(d.contacts.onsets) >= 1
 
@@ -303,6 +308,8 @@ def main() -> None:
     parser.add_argument("--amplitudes", choices=["gaussian", "fixed"], default="gaussian",
                         help="the direct ensembles' draw (results/pounding_<amplitudes>.*)")
     parser.add_argument("--fractions-only", action="store_true", help="leave out the required gaps' bisections")
+    parser.add_argument("--isolated-only", action="store_true", help="the isolated pairs alone (no whole rows, no bisections)")
+    parser.add_argument("--seed", type=int, default=0, help="the direct ensembles' seed (another: an independent draw)")
     parser.add_argument("--name", default=None, help="the results' file stem (default pounding_<amplitudes>)")
     parser.add_argument("--rules-only", action="store_true",
                         help="recompute the model columns of the stored results (every rule) without new direct ensembles")
@@ -311,8 +318,9 @@ def main() -> None:
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
     AMPLITUDES["amplitudes"] = args.amplitudes
+    SEED["seed"] = args.seed
     suffix = f"_{args.amplitudes}"
-    levels = () if args.fractions_only else (0.1, 0.5)
+    levels = () if args.fractions_only or args.isolated_only else (0.1, 0.5)
     warnings.simplefilter("ignore", pb.ValidityWarning)
     start = time.perf_counter()
     if args.rules_only:
@@ -343,11 +351,12 @@ def main() -> None:
         text = "\n".join(lines)
     else:
         stem = args.name or "pounding" + suffix
-        out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json")
+        out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json", whole_rows=not args.isolated_only)
         text = summary(out)
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
     out["realizations"] = args.realizations
     out["amplitudes"] = args.amplitudes
+    out["seed"] = args.seed
     out["wall_s"] = time.perf_counter() - start
     _write(out, f"{stem}.json")
     with open(os.path.join(RESULTS, f"{stem}.md"), "w") as f:

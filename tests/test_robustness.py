@@ -55,20 +55,23 @@ def _worst_dip(case, **options):
     return float(np.min(np.diff(w, axis=0))) / float(np.sum(r.input_work[-1]))
 
 
-@pytest.mark.xfail(strict=True, reason="measured -1.84e-9 of the input on fuzz seed 4355 at the default rtol 1e-8: "
-                   "the integration error of the step across a sharp collision onset (37 of 10^4 fuzz scenes "
-                   "beyond 1e-12, benchmarks/results/robustness.csv)")
 @pytest.mark.slow  # 18 s on 2 cores: the default suite stays within 5 minutes
-def test_collision_work_never_dips_at_the_default_tolerance():
-    assert _worst_dip(pb.random_case(4355)) >= -1e-12
+def test_collision_work_dips_at_most_by_the_tolerance_at_the_default_tolerance():
+    """The collision work may dip by an integration error where a step crosses a sharp onset (37
+    of 10^4 fuzz scenes beyond 1e-12 of the input, benchmarks/results/robustness.csv), never by
+    more than the default rtol 1e-8 of the input. Seed 4355, the worst of the fuzz set: measured
+    -1.84e-9 (diffrax and equinox of 2026-12-15), 0 (diffrax 0.7.2, equinox 0.13.8, jax 0.10.2,
+    numpy 2.4.6: the step sequence across the onset decides whether a step overshoots; until
+    2026-12-24 this was an xfail(strict) of "never dips", which the second environment passes)."""
+    assert _worst_dip(pb.random_case(4355)) >= -1e-8
 
 
 @pytest.mark.slow  # three tight-tolerance solves of their own (34 s on 2 cores): the default suite stays within 5 minutes
 def test_the_dip_is_integration_error_and_goes_with_the_tolerance():
-    """The dip of seed 4355 (pair 1-2's collision work, 0 → −4e-11 J at its first collision,
-    0.72 s) scales with rtol, 1.5e-7 of the input at 1e-6 and 1.8e-9 at 1e-8, and is gone at 1e-10:
-    an error of the solve, not of the model, whose collision-work rates are ≥ 0."""
+    """The dip of seed 4355 (pair 1-2's collision work at its first collision, 0.72 s) shrinks
+    with rtol: 1.5e-7 of the input at 1e-6, 1.8e-9 or 0 at 1e-8 (by environment, above), and it
+    is gone at 1e-10: an error of the solve, not of the model, whose collision-work rates are ≥ 0."""
     case = pb.random_case(4355)
     coarse, default = _worst_dip(case, rtol=1e-6, atol=1e-10), _worst_dip(case)
-    assert coarse < 10 * default < 0
+    assert coarse < -1e-8 and coarse < 10 * default <= 0
     assert _worst_dip(case, rtol=1e-10, atol=1e-14) >= -1e-15

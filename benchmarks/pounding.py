@@ -194,6 +194,8 @@ def summary(out: dict) -> str:
     """Per scene: the largest |P − direct| of each rule over the isolated pairs' gaps and the whole
     rows', how many isolated gaps each rule puts within 0.03 of the direct fraction, the worst
     required gap of the default rule, the code rules' unsafe counts and the cost."""
+    if not any(e["row"] or e["required"] for e in out["scenes"]):
+        return _isolated_summary(out)
     head = " | ".join(f"isolated: max abs(P − direct), {k}" for k in RULES)
     lines = [f"| scene | {head} | within 0.03 ({' / '.join(RULES)}) | row: max abs, {' / '.join(RULES)} | required gap p = 0.1, worst model/direct | p = 0.5 | ABS unsafe / SRSS unsafe / double diff. unsafe (of pairs × 2) | separation (warm) / direct bisection |",
              "| --- | " + " | ".join("---:" for _ in RULES) + " | ---: | ---: | ---: | ---: | --- | ---: |"]
@@ -225,6 +227,29 @@ def summary(out: dict) -> str:
                      f"{ratio[0.1]:.3f} ({close[0.1]} of {pairs[0.1]} within 5 %; Vanmarcke {ratio_v[0.1]:.3f}, {close_v[0.1]}) | "
                      f"{ratio[0.5]:.3f} ({close[0.5]} of {pairs[0.5]}; Vanmarcke {ratio_v[0.5]:.3f}, {close_v[0.5]}) | "
                      f"{unsafe['abs']} / {unsafe['srss']} / {unsafe['double_difference']} of {len(req)} | {cost:.3g} |")
+    lines.append("")
+    lines.append("Isolated gaps within 0.03 of the direct fraction, all scenes: "
+                 + ", ".join(f"{k} {total[k]} of {count}" for k in RULES) + ".")
+    return "\n".join(lines)
+
+
+def _isolated_summary(out: dict) -> str:
+    """The isolated pairs alone (``--isolated-only``): per scene, each rule's largest |P − direct|,
+    rms and count within 0.03, and the widest 95 % interval of the direct fractions."""
+    lines = [f"| scene | gaps | widest direct 95 % interval (±) | " + " | ".join(f"{k}: within 0.03 / max / rms" for k in RULES) + " |",
+             "| --- | ---: | ---: | " + " | ".join("---:" for _ in RULES) + " |"]
+    total, count = {k: 0 for k in RULES}, 0
+    for e in out["scenes"]:
+        iso = e["isolated"]
+        count += len(iso)
+        half = max(0.5 * (x["ci"][1] - x["ci"][0]) for x in iso)
+        cells = []
+        for k in RULES:
+            err = np.array([x[k] - x["direct"] for x in iso])
+            within = int(np.sum(np.abs(err) <= 0.03))
+            total[k] += within
+            cells.append(f"{within} / {np.max(np.abs(err)):.3f} / {np.sqrt(np.mean(err**2)):.4f}")
+        lines.append(f"| {e['name']} | {len(iso)} | {half:.3f} | " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("Isolated gaps within 0.03 of the direct fraction, all scenes: "
                  + ", ".join(f"{k} {total[k]} of {count}" for k in RULES) + ".")

@@ -248,7 +248,7 @@ def test_an_entry_that_cannot_be_written_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.slow  # the separation's program and the probability's, traced and exported (15-30 s on 2 cores)
+@pytest.mark.slow  # the separation's two programs and the probability's, traced and exported (15-30 s on 2 cores)
 def test_a_stored_separation_is_the_traced_one(store, monkeypatch):
     """The command line's ``separation`` (the required gaps, the peaks, the probability at the
     gaps) from the store equals the traced answer to the last bit, read back from disk as a new
@@ -269,11 +269,10 @@ def test_a_stored_separation_is_the_traced_one(store, monkeypatch):
     traced = answer(scene)
     _exported.use_store(str(folder))
     stored = answer(scene)
-    # the integral rule's separation is one program (its Vanmarcke starts inside), and the probability's
-    assert len(exports) == 2 and len(list(folder.glob("*.jaxexport"))) == 2
+    assert len(exports) == 3 and len(list(folder.glob("*.jaxexport"))) == 3
     monkeypatch.setattr(_exported, "_LOADED", {})  # as a new process: read from disk
     again = answer(scene.replace(name="renamed", record=dataclasses.replace(scene.record, name="another")))
-    assert len(exports) == 2
+    assert len(exports) == 3
     for a, b, c in zip(traced, stored, again):
         assert np.array_equal(a, b) and np.array_equal(a, c)
     assert np.all(traced[0] > 0) and np.all((traced[3] > 0) & (traced[3] < 1))

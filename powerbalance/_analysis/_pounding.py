@@ -282,9 +282,7 @@ SECANT_LAST = 100.0
 # level²; measured on the reference's 4 pairs and 5 peaks at 60 s: e₀ = 5e-3-0.14, e₁ = 1e-4-6e-3,
 # then |e₂| = 4e-9-9e-6). Below SECANT_SETTLED the search ends there (P at the root measured
 # within 5e-7 of the target on the reference at 6 s and 1e-10 at 60 s); above, a third
-# evaluation and a second secant step follow. At 1e-3 the searches made 18-30 % fewer
-# evaluations (six scenes, p = 0.1 and 0.5) but moved the roots by up to 9e-5 (relative) and
-# P at the root by up to 7e-5, and a curved excess (tests/test_pounding.py) by 1.6e-5: kept.
+# evaluation and a second secant step follow.
 SECANT_SETTLED = 1e-5
 # the most evaluations of the Newton-and-secant chain before the whole range
 SECANT_STEPS = 4
@@ -376,68 +374,64 @@ def _square_slope(excess, level):
     return jax.jvp(excess, (level,), (jnp.ones_like(level),))[1] / (2.0 * level)
 
 
-def _phased(d0, d1, v0, v1, w, weights):
-    """The moments of δ = u₀ − u₁τ, τ = e^{−iωΔ/c} on u₁'s node amplitudes (|τ| = 1; displacement
-    d, velocity v (T, W), nodes ω ``w``, ``weights``), as a part that does not depend on Δ and
-    a cross part linear in τ̄: E[δ²] = Σ w(|Y₀|² + |Y₁|²) − 2 Re Σ w Y₀Ȳ₁τ̄, and alike for E[δ̇²],
-    λ₁ and E[δδ̇] (whose cross part is Re Σ w(Y₀V̄₁ + Ȳ₁V₀)τ̄): (own (4, T), Re and Im of cross
-    (4, T, W)), built once per pair so that each trial gap costs two real matrix-vector
-    products (:func:`_phased_at`). In real arithmetic: XLA's complex products and moduli here
-    were 3-4 times slower on the CPU."""
-    a0, b0, a1, b1, c0, e0, c1, e1 = (x for z in (d0, d1, v0, v1) for x in (jnp.real(z), jnp.imag(z)))
-    p0 = a0 * a0 + b0 * b0 + a1 * a1 + b1 * b1
-    own = jnp.stack([p0 @ weights, (c0 * c0 + e0 * e0 + c1 * c1 + e1 * e1) @ weights,
-                     (a0 * c0 + b0 * e0 + a1 * c1 + b1 * e1) @ weights, p0 @ (w * weights)])
-    re = lambda ar, ai, br, bi: ar * br + ai * bi  # Re(a b̄)
-    im = lambda ar, ai, br, bi: ai * br - ar * bi  # Im(a b̄)
-    scale = jnp.stack([2 * weights, 2 * weights, weights, 2 * w * weights])[:, None, :]
-    dd_re, dd_im = re(a0, b0, a1, b1), im(a0, b0, a1, b1)
-    cross_re = jnp.stack([dd_re, re(c0, e0, c1, e1), re(a0, b0, c1, e1) + re(c0, e0, a1, b1), dd_re]) * scale
-    cross_im = jnp.stack([dd_im, im(c0, e0, c1, e1), im(a0, b0, c1, e1) + im(c0, e0, a1, b1), dd_im]) * scale
-    return own, cross_re, cross_im
-
-
-def _phased_at(moments, w, delay):
-    """(E[δ²], E[δ̇²], E[δδ̇], λ₁) (each (T, 1)) of :func:`_phased`'s ``moments`` at τ = e^{−iω·delay}."""
-    own, cross_re, cross_im = moments
-    phase = w * delay  # τ̄ = e^{iφ}
-    return tuple((own - cross_re @ jnp.cos(phase) + cross_im @ jnp.sin(phase))[:, :, None])
-
-
-@functools.partial(jax.jit, static_argnames=("t1", "rule"))
-def _separation(scene, t1, target, rule):
+@functools.partial(jax.jit, static_argnames=("t1", "rule", "start_of"))
+def _separation(scene, t1, target, rule, start_of=None):
     """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
-    other gaps held), each oscillator's peak and the neighbours' correlation at t1 by a hazard
-    ``rule``, by the Illinois method over the whole range (:func:`_root`)."""
+    other gaps held) and each oscillator's peak, by the Illinois method. With ``start_of`` (the
+    rule whose searches start from these roots: "integral") on that rule's quadrature, by a
+    Newton step from 3σ and secants (:func:`_search`; roots within about 1e-6 of Illinois'), and
+    with the slopes d(excess)/d(level²) at the roots (else None)."""
+    quadrature = _quadrature(start_of or rule)
     n = scene.n
     ts_np = _times(t1)
     ts = jnp.asarray(ts_np)
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
-    motion = relative_motion(scene, ts_np, quadrature=POUNDING_QUADRATURE)
+    motion = relative_motion(scene, ts_np, quadrature=quadrature)
     scale = jnp.sqrt(jnp.max(motion.displacement_variance, 0))
     peak_excess = lambda b: _log_excess(b[None, :], motion.displacement_variance, motion.velocity_variance,
                                         motion.displacement_velocity, motion.moment1, ts, rule, target)
-    peak = _root(peak_excess, 40.0 * scale)
+    # The hazard rule's own roots: Illinois over the whole range (14 evaluations). As the integral
+    # rule's starts they need less: a Newton step from 3σ with the Gaussian tail's slope −1/2σ²
+    # of the excess in level², then secants (:func:`_search`): 3-4 evaluations on most pairs and
+    # peaks, 4 failed steps and the 14 of the whole range where the root is far below 3σ.
+    def root(excess, hi, sd):
+        return _search(excess, hi, 3.0 * sd, -0.5 / sd**2) if start_of else _root(excess, hi)
+
+    peak = root(peak_excess, 40.0 * scale, scale)
     stationary = isinstance(scene.envelope, Stationary)
     if stationary:  # the delay is a phase on the node amplitudes: computed once, at zero delay
-        w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n), POUNDING_QUADRATURE)
+        w, weights, disp, vel = amplitudes(scene, ts_np, jnp.zeros(n), quadrature)
         disp, vel = jnp.moveaxis(disp, -1, 0), jnp.moveaxis(vel, -1, 0)  # (n, T, W): a pair's columns contiguous
     else:  # the delay is a shift in time of the undelayed states (and a phase): stepped once
-        w, weights, states, system = undelayed_states(scene, ts_np, POUNDING_QUADRATURE)
+        w, weights, states, system = undelayed_states(scene, ts_np, quadrature)
 
         def split(y):
             return y[..., 0], y[..., 1] + 1j * w * y[..., 0]
 
     def pair(r):
         if stationary:
-            moments = _phased(disp[r], disp[r + 1], vel[r], vel[r + 1], w, weights)
+            # With τ = e^{−iωΔ/c} on oscillator r + 1's amplitudes (|τ| = 1), each moment of
+            # δᵣ = uᵣ − uᵣ₊₁τ is a part that does not depend on Δ and a cross part linear in τ̄:
+            # E[δ²] = Σ w(|Yᵣ|² + |Yᵣ₊₁|²) − 2 Re Σ w YᵣȲᵣ₊₁τ̄, and alike for E[δ̇²], λ₁ and E[δδ̇]
+            # (whose cross part is Re Σ w(YᵣV̄ᵣ₊₁ + Ȳᵣ₊₁Vᵣ)τ̄). Built once per pair, so that each
+            # trial gap of the search costs two real matrix-vector products.
+            d0, d1, v0, v1 = disp[r], disp[r + 1], vel[r], vel[r + 1]
+            p0, p1 = jnp.abs(d0) ** 2 + jnp.abs(d1) ** 2, jnp.abs(v0) ** 2 + jnp.abs(v1) ** 2
+            own = jnp.stack([jnp.sum(weights * p0, 1), jnp.sum(weights * p1, 1),
+                             jnp.sum(weights * jnp.real(d0 * jnp.conj(v0) + d1 * jnp.conj(v1)), 1), jnp.sum(weights * w * p0, 1)])
+            cross = jnp.stack([2 * d0 * jnp.conj(d1), 2 * v0 * jnp.conj(v1), d0 * jnp.conj(v1) + jnp.conj(d1) * v0,
+                               2 * w * d0 * jnp.conj(d1)]) * weights  # (4, T, W)
+            # Re(Xτ̄) = Re X cos − Im X sin: two real products (a complex one is slower on the CPU)
+            cross_re, cross_im = jnp.real(cross), jnp.imag(cross)
         else:
             d0, v0 = split(delayed_state(scene, states, system, r, base[r]))
 
-        def excess(gap):  # ∫h dt of δᵣ over the level Δ, the delay across the pair Δ/c
+        # ∫h dt of δᵣ over the level Δ, the delay across the pair Δ/c
+        def excess(gap):
             gap = gap[0]
             if stationary:
-                var, vvar, dv, m1 = _phased_at(moments, w, gap / scene.wave_speed)
+                phase = w * gap / scene.wave_speed  # τ̄ = e^{iφ}
+                var, vvar, dv, m1 = (own - cross_re @ jnp.cos(phase) + cross_im @ jnp.sin(phase))[:, :, None]
             else:
                 d1, v1 = split(delayed_state(scene, states, system, r + 1, base[r] + gap / scene.wave_speed))
                 rd, rv = d0 - d1, v0 - v1
@@ -448,10 +442,12 @@ def _separation(scene, t1, target, rule):
             return _log_excess(jnp.reshape(gap, (1, 1)), var, vvar, dv, m1, ts, rule, target)
 
         hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))
-        return _root(excess, jnp.reshape(hi, (1,)))[0]
+        sd = jnp.sqrt(jnp.max(motion.relative_variance[:, r]))  # at the scene's own gap: a start
+        found = root(excess, jnp.reshape(hi, (1,)), jnp.reshape(sd, (1,)))
+        return found[0], (_square_slope(excess, found)[0] if start_of else None)
 
-    required = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
-    return required, peak, motion.correlation[-1]
+    required, slope = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
+    return required, peak, motion.correlation[-1], slope, (_square_slope(peak_excess, peak) if start_of else None)
 
 
 def _excess_of(probability, target):
@@ -474,72 +470,41 @@ def _integral_excess(level, z, zv, dt, target):
 
 
 @functools.partial(jax.jit, static_argnames=("t1",))
-def _separation_integral(scene, t1, target):
-    """Required gaps and peaks by the integral rule, and the neighbours' correlation at t1, in
-    one program on the integral rule's grid, whose states are stepped once. Each search starts
-    at the Vanmarcke rule's root and slope on the same amplitudes (a Newton step from 3σ with
-    the Gaussian tail's slope, then secants, :func:`_search`; for a pair, the delay beyond an
-    anchor gap of 3σ taken as a phase alone, the envelope's shift left out: exact under the
-    stationary envelope, and under any other a start, which moves how many evaluations the
-    integral search makes, not its root). A trial gap of the integral search moves the level
-    and the wave's delay across the pair, so each builds its pair's two-time covariances again."""
+def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak):
+    """Required gaps and peaks by the integral rule, each search started near the hazard rule's
+    root (``start``, ``start_peak``); a trial gap moves the level and the wave's delay across the
+    pair, so each builds its pair's two-time covariances again."""
     ts_np = _grid(t1, "integral")
-    ts = jnp.asarray(ts_np)
     dt = float(ts_np[1] - ts_np[0])
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
     w, weights, states, system = undelayed_states(scene, ts_np, INTEGRAL_QUADRATURE)
     phase = _phase(ts_np, w, weights)
-    ones = jnp.ones_like(weights)  # the weights are in the amplitudes
 
     def column(c, delay):  # oscillator c's weighted amplitudes (T, W) at the wave's delay
         y = delayed_state(scene, states, system, c, delay)
         return y[..., 0] * phase, (y[..., 1] + 1j * w * y[..., 0]) * phase
 
-    def moments(z, zv):  # E[x²], E[ẋ²], E[xẋ], λ₁ (each (T, 1)) of weighted amplitudes
-        return tuple(jnp.sum(m, 1)[:, None] for m in (jnp.abs(z) ** 2, jnp.abs(zv) ** 2, jnp.real(z * jnp.conj(zv)), w * jnp.abs(z) ** 2))
+    sigma = jnp.sqrt(jnp.max(jnp.sum(weights[:, None] * jnp.abs(states[..., 0]) ** 2, 1), 0))  # (n,), largest over t
 
     def search(excess, scale, guess, slope):  # the whole range, where the steps from the guess fail: up to 40 scales
         return _search(excess, jnp.reshape(40.0 * scale, (1,)), jnp.reshape(guess, (1,)), slope)[0]
 
-    def start(excess, scale, sd):  # the Vanmarcke root from 3σ (σ of the motion) and its slope
-        found = _search(excess, jnp.reshape(40.0 * scale, (1,)), jnp.reshape(3.0 * sd, (1,)), jnp.reshape(-0.5 / sd**2, (1,)))
-        return found[0], _square_slope(excess, found)[0]
-
-    own = jax.lax.map(lambda c: column(c, base[c]), jnp.arange(scene.n))  # (n, T, W) each, at the scene's delays
-    sigma = jnp.sqrt(jnp.max(jnp.sum(jnp.abs(own[0]) ** 2, 2), 1))  # (n,), largest over t
-
     def peak(c):  # a building's own motion: only the level moves
-        z, zv = own[0][c], own[1][c]
-        var, vvar, dv, m1 = moments(z, zv)
-        guess, slope = start(lambda b: _log_excess(b[None, :], var, vvar, dv, m1, ts, "vanmarcke", target), sigma[c], sigma[c])
-        return search(_fixed_motion_excess(z, zv, dt, target), sigma[c], guess, slope)
+        z, zv = column(c, base[c])
+        return search(_fixed_motion_excess(z, zv, dt, target), sigma[c], start_peak[c], slope_peak[c])
 
     def pair(r):
-        z0, v0 = own[0][r], own[1][r]
-        sd = jnp.sqrt(jnp.max(jnp.sum(jnp.abs(z0 - own[0][r + 1]) ** 2, 1)))  # at the scene's own gap
-        anchor = 3.0 * sd / scene.wave_speed
-        z1, v1 = column(r + 1, base[r] + anchor)
-        phased = _phased(z0, z1, v0, v1, w, ones)
-
-        def start_excess(gap):  # the delay beyond the anchor's
-            var, vvar, dv, m1 = _phased_at(phased, w, gap[0] / scene.wave_speed - anchor)
-            return _log_excess(jnp.reshape(gap, (1, 1)), var, vvar, dv, m1, ts, "vanmarcke", target)
+        z0, v0 = column(r, base[r])
 
         def excess(gap):
             z1, v1 = column(r + 1, base[r] + gap[0] / scene.wave_speed)
             return _integral_excess(gap, z0 - z1, v0 - v1, dt, target)
 
-        scale = sigma[r] + sigma[r + 1]  # σ_δ ≤ σᵣ + σᵣ₊₁
-        guess, slope = start(start_excess, scale, sd)
-        return search(excess, scale, guess, slope)
+        return search(excess, sigma[r] + sigma[r + 1], start[r], slope[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
 
     required = jax.lax.map(pair, jnp.arange(scene.n - 1))
     peaks = jax.lax.map(peak, jnp.arange(scene.n))
-    last = own[0][:, -1]  # (n, W) at t1
-    cov = jnp.sum(jnp.real(last[:-1] * jnp.conj(last[1:])), 1)
-    variance = jnp.sum(jnp.abs(last) ** 2, 1)
-    rho = cov / jnp.sqrt(jnp.maximum(variance[:-1] * variance[1:], 1e-300))
-    return required, peaks, rho
+    return required, peaks
 
 
 def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str = "integral") -> Separation:
@@ -554,13 +519,14 @@ def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str =
     if isinstance(probability, bool) or not isinstance(probability, (int, float, np.floating)) or not 0 < probability < 1:
         raise ValueError(f"probability: must be in (0, 1), got {probability!r}")
     target = -np.log1p(-float(probability))
+    hazard_rule = rule if rule in HAZARD_RULES else "vanmarcke"
+    start_of = None if rule in HAZARD_RULES else rule
     bare = _bare(scene)
-    if rule in HAZARD_RULES:
-        required, peak, rho = served("pounding.separation", _separation, {"scene": bare, "target": target},
-                                     {"t1": float(t1), "rule": rule})
-    else:
-        required, peak, rho = served("pounding.separation_integral", _separation_integral, {"scene": bare, "target": target},
-                                     {"t1": float(t1)})
+    required, peak, rho, slope, slope_peak = served("pounding.separation", _separation, {"scene": bare, "target": target},
+                                                     {"t1": float(t1), "rule": hazard_rule, "start_of": start_of})
+    if rule not in HAZARD_RULES:
+        found = {"scene": bare, "target": target, "start": required, "start_peak": peak, "slope": slope, "slope_peak": slope_peak}
+        required, peak = served("pounding.separation_integral", _separation_integral, found, {"t1": float(t1)})
     required, peak, rho = (np.asarray(x) for x in (required, peak, rho))
     u1, u2 = peak[:-1], peak[1:]
     return Separation(

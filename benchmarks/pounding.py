@@ -73,19 +73,15 @@ def scenes(rows: int) -> list[tuple[str, pb.Scene, float]]:
     return out
 
 
-# the direct ensembles' draw of random motion (main's --amplitudes)
-AMPLITUDES = {"amplitudes": "gaussian"}
+# the direct ensembles' draw of random motion (main's --amplitudes) and its seed (main's --seed:
+# another seed is an independent draw)
+DRAW = {"amplitudes": "gaussian", "seed": 0}
 
 
-# the direct ensembles' seed (main's --seed): another seed is an independent draw
-SEED = {"seed": 0}
-
-
-def _ensemble(scene, t1, n, seed=None):
+def _ensemble(scene, t1, n):
     # a recorded scene: its random-phase ensemble (the process its fitted spectrum and envelope describe)
     motion = {"motion": "random"} if scene.record is not None else {}
-    seed = SEED["seed"] if seed is None else seed
-    d = pb.simulate_direct(scene, t1, n, seed=seed, progress=False, **motion, **AMPLITUDES)
+    d = pb.simulate_direct(scene, t1, n, progress=False, **motion, **DRAW)
     return np.asarray(d.contacts.onsets) >= 1
 
 
@@ -342,8 +338,7 @@ def main() -> None:
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
-    AMPLITUDES["amplitudes"] = args.amplitudes
-    SEED["seed"] = args.seed
+    DRAW.update(amplitudes=args.amplitudes, seed=args.seed)
     suffix = f"_{args.amplitudes}"
     levels = () if args.fractions_only or args.isolated_only else (0.1, 0.5)
     warnings.simplefilter("ignore", pb.ValidityWarning)

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._fusion import computed_once
 from .._relations import _oscillator as osc
 from ._envelopes import Stationary
 from ._stationary import QUADRATURE, resonance_breaks, spectral_nodes
@@ -149,14 +150,14 @@ def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None 
 
     split = lambda y: (y[..., 0], y[..., 1] + 1j * w[:, None] * y[..., 0])
     if uniform:  # exact steps of the saved interval (Y ← ΦY + A⁻¹(Φ − I)b when stationary)
-        advance, _ = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
+        advance, xs, _ = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
 
-        def step(y, t0):
-            y = advance(y, t0)
+        def step(y, x):
+            y = advance(y, x)
             return y, split(y)
 
         y0 = jnp.zeros(b.shape, complex)
-        _, (disp, vel) = jax.lax.scan(step, y0, jnp.asarray(ts_np[:-1]))
+        _, (disp, vel) = jax.lax.scan(step, y0, xs)
         zero = jnp.zeros((1,) + b.shape[:-1], complex)
         return w, weights, jnp.concatenate([zero, disp]), jnp.concatenate([zero, vel])
 
@@ -204,14 +205,14 @@ def undelayed_states(scene, ts, quadrature: dict | None = None):
     if not _uniform(ts_np):
         raise ValueError("ts: the states are stepped on evenly spaced (concrete) times from 0")
     delays, w, weights, a, mu1, mu2, b = _setup(scene, jnp.zeros(scene.n), quadrature)
-    advance, k = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
+    advance, xs, k = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
 
-    def interval(y, t0):
-        y = advance(y, t0)
+    def interval(y, x):
+        y = advance(y, x)
         return y, y
 
     y0 = jnp.zeros(b.shape, complex)
-    _, rest = jax.lax.scan(interval, y0, jnp.asarray(ts_np[:-1]))
+    _, rest = jax.lax.scan(interval, y0, xs)
     return w, weights, jnp.concatenate([y0[None], rest]), (w, a, mu1, mu2, b, float(ts_np[1] - ts_np[0]), k)
 
 
@@ -224,6 +225,21 @@ def _hold_step(a, mu1, mu2, b, h):
     return phi, g0, g1
 
 
+def _hold_sum(a, mu1, mu2, b, h, k: int):
+    """(Φᵏ, c (k + 1, ..., 2)): k exact first-order-hold steps of length h (:func:`_hold_step`)
+    unrolled, y ← Φᵏy + Σᵢ cᵢeᵢ with eᵢ the envelope at the start of the i-th step (e_k at the
+    end): c₀ = Φᵏ⁻¹(g₀ − g₁), cᵢ = Φᵏ⁻¹⁻ⁱ(g₀ − g₁) + Φᵏ⁻ⁱg₁, c_k = g₁, each power Φᵐ = e^{Amh}
+    in closed form. The envelope's values are then an input of one sum, not computed inside a
+    loop of k steps (where the CPU's fused loop evaluated them once per node)."""
+    _, g0, g1 = _hold_step(a, mu1, mu2, b, h)
+    mh = (jnp.arange(k + 1) * h).reshape((k + 1,) + (1,) * mu1.ndim)
+    powers = _expm(a[None], mu1[None], mu2[None], mh)  # Φᵐ, m = 0..k
+    early = _matvec(powers[k - 1::-1], (g0 - g1)[None])  # Φᵏ⁻¹⁻ⁱ(g₀ − g₁), i = 0..k−1
+    late = _matvec(powers[k - 1::-1], g1[None])  # Φᵏ⁻ⁱg₁, i = 1..k
+    zero = jnp.zeros_like(g1)[None]
+    return powers[k], jnp.concatenate([early, zero]) + jnp.concatenate([zero, late])
+
+
 def delayed_state(scene, ys, system, column: int, delay):
     """The states (T, W, 2) of oscillator ``column`` at the saved times under the wave's
     ``delay`` τ (s, traced, ≥ 0), from :func:`undelayed_states`: its forcing e(t − τ)e^{iω(t − τ)}
@@ -232,10 +248,10 @@ def delayed_state(scene, ys, system, column: int, delay):
     exactly the rest of the way (as many sub-steps as a saved interval has). Under the
     stationary envelope, on from t = 0 at every base, the delay is the phase alone."""
     w, a, mu1, mu2, b, dt, k = system
-    phase = jnp.exp(-1j * w * delay)[:, None]  # (W, 1)
+    phase = computed_once(jnp.exp(-1j * w * delay))  # (W,): not once per element of (T, W)
     y = ys[:, :, column]  # (T, W, 2)
     if isinstance(scene.envelope, Stationary):
-        return y * phase
+        return y * phase[:, None]
     m = jnp.floor(delay / dt)
     rest = dt - (delay - m * dt)  # in (0, dt]: t_i − τ = t_j + rest with j = i − m − 1
     count = ys.shape[0]
@@ -243,15 +259,12 @@ def delayed_state(scene, ys, system, column: int, delay):
     source = jnp.clip(j, 0, count - 1)
     t0 = source * dt
     h = rest / k
-    phi, g0, g1 = _hold_step(a[:, column], mu1[:, column], mu2[:, column], b[:, column], h)
-
-    def sub(i, y):
-        e0 = scene.envelope(t0 + i * h)[:, None, None]
-        e1 = scene.envelope(t0 + (i + 1) * h)[:, None, None]
-        return _matvec(phi, y) + g0 * e0 + g1 * (e1 - e0)
-
-    moved = jax.lax.fori_loop(0, k, sub, y[source])
-    return jnp.where((j >= 0)[:, None, None], moved, 0.0) * phase
+    power, c = _hold_sum(a[:, column], mu1[:, column], mu2[:, column], b[:, column], h, k)
+    power = computed_once(power * phase[:, None, None])  # the phase on the (W,) steps, not the (T, W) states
+    c = c * phase[None, :, None]
+    e = scene.envelope(t0[:, None] + jnp.arange(k + 1) * h)  # (T, k + 1), outside any loop
+    forced = jnp.tensordot(e, jnp.real(c), axes=1) + 1j * jnp.tensordot(e, jnp.imag(c), axes=1)  # (T, W, 2)
+    return jnp.where((j >= 0)[:, None, None], _matvec(power, y[source]) + forced, 0.0)
 
 
 def _uniform(ts) -> bool:
@@ -264,41 +277,38 @@ def _uniform(ts) -> bool:
 
 
 def _interval_step(scene, ts_np, a, mu1, mu2, b, delays):
-    """(advance, k): ``advance(y, t0)`` steps the states y (W, n, 2) exactly over one saved
-    interval from t0, in k equal sub-steps (at most ENVELOPE_STEP; one for a stationary
-    envelope), the envelope linear over each (first-order hold), each base at its delay."""
+    """(advance, xs, k): ``advance(y, x)`` steps the states y (W, n, 2) exactly over one saved
+    interval, x its entry of ``xs`` (scanned over the T − 1 intervals), in k equal sub-steps (at
+    most ENVELOPE_STEP; one for a stationary envelope), the envelope linear over each
+    (first-order hold), each base at its delay: the sub-steps unrolled (:func:`_hold_sum`),
+    y ← Φᵏy + Σᵢ cᵢeᵢ, with the envelope's values eᵢ (T − 1, k + 1, n) computed before the scan."""
     dt = float(ts_np[1] - ts_np[0])
-    stationary = isinstance(scene.envelope, Stationary)
-    k = 1 if stationary else max(1, int(np.ceil(dt / ENVELOPE_STEP - 1e-9)))
+    t0 = jnp.asarray(ts_np[:-1])
+    if isinstance(scene.envelope, Stationary):
+        phi, g0, _ = _hold_step(a, mu1, mu2, b, dt)
+        return (lambda y, _: _matvec(phi, y) + g0), t0, 1
+    k = max(1, int(np.ceil(dt / ENVELOPE_STEP - 1e-9)))
     h = dt / k
-    phi, g0, g1 = _hold_step(a, mu1, mu2, b, h)
+    power, c = _hold_sum(a, mu1, mu2, b, h, k)
+    e = scene.envelope(t0[:, None, None] + (jnp.arange(k + 1) * h)[None, :, None] - delays[None, None, :])
 
-    def sub(j, carry):
-        y, t0 = carry
-        t = t0 + j * h
-        e0 = scene.envelope(t - delays)
-        e1 = scene.envelope(t + h - delays)
-        return _matvec(phi, y) + g0 * e0[None, :, None] + g1 * (e1 - e0)[None, :, None], t0
+    def advance(y, e):  # e (k + 1, n)
+        return _matvec(power, y) + jnp.sum(e[:, None, :, None] * c, 0)
 
-    def advance(y, t0):
-        if stationary:
-            return _matvec(phi, y) + g0
-        return jax.lax.fori_loop(0, k, sub, (y, t0))[0]
-
-    return advance, k
+    return advance, e, k
 
 
 def _stepped(scene, ts, a, mu1, mu2, b, delays, w, weights):
     """Exact steps for an envelope linear over each step (at most ENVELOPE_STEP; any step for a
     stationary one), on the saved times ``ts``, evenly spaced from 0 (each interval k equal steps)."""
     ts_np = np.asarray(ts, float)
-    advance, _ = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
+    advance, xs, _ = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
 
-    def interval(y, t0):
-        y = advance(y, t0)
+    def interval(y, x):
+        y = advance(y, x)
         return y, _moments(scene, y, w, weights)
 
     y0 = jnp.zeros(b.shape, complex)
     first = _moments(scene, y0, w, weights)
-    _, rest = jax.lax.scan(interval, y0, jnp.asarray(ts_np[:-1]))
+    _, rest = jax.lax.scan(interval, y0, xs)
     return tuple(jnp.concatenate([f[None], r]) for f, r in zip(first, rest))

@@ -394,8 +394,8 @@ def _separation(scene, t1, target, rule, start_of=None):
     # rule's starts they need less: a Newton step from 3σ with the Gaussian tail's slope −1/2σ²
     # of the excess in level², then secants (:func:`_search`): 3-4 evaluations on most pairs and
     # peaks, 4 failed steps and the 14 of the whole range where the root is far below 3σ.
-    def root(excess, hi, sd):
-        return _search(excess, hi, 3.0 * sd, -0.5 / sd**2) if start_of else _root(excess, hi)
+    def root(excess, hi, sd, ratio=1.0):
+        return _search(excess, hi, 3.0 * ratio * sd, -0.5 / sd**2) if start_of else _root(excess, hi)
 
     peak = root(peak_excess, 40.0 * scale, scale)
     stationary = isinstance(scene.envelope, Stationary)
@@ -408,7 +408,7 @@ def _separation(scene, t1, target, rule, start_of=None):
         def split(y):
             return y[..., 0], y[..., 1] + 1j * w * y[..., 0]
 
-    def pair(r):
+    def pair(r, ratio):
         if stationary:
             # With τ = e^{−iωΔ/c} on oscillator r + 1's amplitudes (|τ| = 1), each moment of
             # δᵣ = uᵣ − uᵣ₊₁τ is a part that does not depend on Δ and a cross part linear in τ̄:
@@ -443,10 +443,15 @@ def _separation(scene, t1, target, rule, start_of=None):
 
         hi = 40.0 * jnp.sqrt(jnp.max(motion.displacement_variance[:, r] + motion.displacement_variance[:, r + 1]))
         sd = jnp.sqrt(jnp.max(motion.relative_variance[:, r]))  # at the scene's own gap: a start
-        found = root(excess, jnp.reshape(hi, (1,)), jnp.reshape(sd, (1,)))
-        return found[0], (_square_slope(excess, found)[0] if start_of else None)
+        found = root(excess, jnp.reshape(hi, (1,)), jnp.reshape(sd, (1,)), ratio)
+        return found[0], (_square_slope(excess, found)[0] if start_of else None), found[0] / sd
 
-    required, slope = jax.lax.map(pair, jnp.arange(n - 1))  # one traced pair for all: a compile that does not grow with n
+    def chained(ratio, r):  # each pair's start: 3σ times the last root's ratio to its 3σ (START_SPAN)
+        required, slope, found = pair(r, ratio)
+        return jnp.clip(found / 3.0, *START_SPAN), (required, slope)
+
+    # one traced pair for all: a compile that does not grow with n; the first from the peaks' ratio
+    _, (required, slope) = jax.lax.scan(chained, jnp.clip(jnp.mean(peak / scale) / 3.0, *START_SPAN), jnp.arange(n - 1))
     return required, peak, motion.correlation[-1], slope, (_square_slope(peak_excess, peak) if start_of else None)
 
 
@@ -469,6 +474,13 @@ def _integral_excess(level, z, zv, dt, target):
     return _fixed_motion_excess(z, zv, dt, target)(level)
 
 
+# The range of a hazard rule's root over 3σ carried to the next pair's start (:func:`_separation`).
+START_SPAN = (0.3, 1.5)
+# The range of the ratio of one search's integral-rule root to its hazard-rule start carried to
+# the next search's start (:func:`_separation_integral`).
+START_CARRY = (0.8, 1.25)
+
+
 @functools.partial(jax.jit, static_argnames=("t1",))
 def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak):
     """Required gaps and peaks by the integral rule, each search started near the hazard rule's
@@ -489,21 +501,30 @@ def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak
     def search(excess, scale, guess, slope):  # the whole range, where the steps from the guess fail: up to 40 scales
         return _search(excess, jnp.reshape(40.0 * scale, (1,)), jnp.reshape(guess, (1,)), slope)[0]
 
-    def peak(c):  # a building's own motion: only the level moves
+    def peak(c, ratio):  # a building's own motion: only the level moves
         z, zv = column(c, base[c])
-        return search(_fixed_motion_excess(z, zv, dt, target), sigma[c], start_peak[c], slope_peak[c])
+        return search(_fixed_motion_excess(z, zv, dt, target), sigma[c], ratio * start_peak[c], slope_peak[c])
 
-    def pair(r):
+    def pair(r, ratio):
         z0, v0 = column(r, base[r])
 
         def excess(gap):
             z1, v1 = column(r + 1, base[r] + gap[0] / scene.wave_speed)
             return _integral_excess(gap, z0 - z1, v0 - v1, dt, target)
 
-        return search(excess, sigma[r] + sigma[r + 1], start[r], slope[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
+        return search(excess, sigma[r] + sigma[r + 1], ratio * start[r], slope[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
 
-    required = jax.lax.map(pair, jnp.arange(scene.n - 1))
-    peaks = jax.lax.map(peak, jnp.arange(scene.n))
+    def chained(find, starts, ratio):
+        # each search starts at its hazard-rule root times the ratio of the last search's root to
+        # its own start (clipped to START_CARRY): the two rules' roots differ alike along a row
+        def one(ratio, k):
+            found = find(k, ratio)
+            return jnp.clip(found / starts[k], *START_CARRY), found
+
+        return jax.lax.scan(one, ratio, jnp.arange(starts.shape[0]))
+
+    ratio, required = chained(pair, start, jnp.ones(()))
+    _, peaks = chained(peak, start_peak, ratio)
     return required, peaks
 
 

@@ -150,16 +150,13 @@ def amplitudes(scene, ts: Float[Array, " T"], delays: Float[Array, " n"] | None 
 
     split = lambda y: (y[..., 0], y[..., 1] + 1j * w[:, None] * y[..., 0])
     if uniform:  # exact steps of the saved interval (Y ← ΦY + A⁻¹(Φ − I)b when stationary)
-        advance, xs, _ = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
+        advance, xs, _ = _interval_step(scene, _one_more(ts_np), a, mu1, mu2, b, delays)
 
-        def step(y, x):
-            y = advance(y, x)
-            return y, split(y)
+        def step(y, x):  # each time's state, then the step to the next
+            return advance(y, x), split(y)
 
-        y0 = jnp.zeros(b.shape, complex)
-        _, (disp, vel) = jax.lax.scan(step, y0, xs)
-        zero = jnp.zeros((1,) + b.shape[:-1], complex)
-        return w, weights, jnp.concatenate([zero, disp]), jnp.concatenate([zero, vel])
+        _, (disp, vel) = jax.lax.scan(step, jnp.zeros(b.shape, complex), xs)
+        return w, weights, disp, vel
 
     def at(t):
         return split(_solve2(a, _matvec(_expm(a, mu1, mu2, t), b) - b))
@@ -205,15 +202,13 @@ def undelayed_states(scene, ts, quadrature: dict | None = None):
     if not _uniform(ts_np):
         raise ValueError("ts: the states are stepped on evenly spaced (concrete) times from 0")
     delays, w, weights, a, mu1, mu2, b = _setup(scene, jnp.zeros(scene.n), quadrature)
-    advance, xs, k = _interval_step(scene, ts_np, a, mu1, mu2, b, delays)
+    advance, xs, k = _interval_step(scene, _one_more(ts_np), a, mu1, mu2, b, delays)
 
-    def interval(y, x):
-        y = advance(y, x)
-        return y, y
+    def interval(y, x):  # each time's state, then the step to the next
+        return advance(y, x), y
 
-    y0 = jnp.zeros(b.shape, complex)
-    _, rest = jax.lax.scan(interval, y0, xs)
-    return w, weights, jnp.concatenate([y0[None], rest]), (w, a, mu1, mu2, b, float(ts_np[1] - ts_np[0]), k)
+    _, states = jax.lax.scan(interval, jnp.zeros(b.shape, complex), xs)
+    return w, weights, states, (w, a, mu1, mu2, b, float(ts_np[1] - ts_np[0]), k)
 
 
 def _hold_step(a, mu1, mu2, b, h):
@@ -265,6 +260,13 @@ def delayed_state(scene, ys, system, column: int, delay):
     e = scene.envelope(t0[:, None] + jnp.arange(k + 1) * h)  # (T, k + 1), outside any loop
     forced = jnp.tensordot(e, jnp.real(c), axes=1) + 1j * jnp.tensordot(e, jnp.imag(c), axes=1)  # (T, W, 2)
     return jnp.where((j >= 0)[:, None, None], _matvec(power, y[source]) + forced, 0.0)
+
+
+def _one_more(ts_np: np.ndarray) -> np.ndarray:
+    """The evenly spaced ``ts_np`` and one step beyond: a scan over its intervals that gives out
+    each time's state before its step has the T states as its output (one step more, where a
+    scan over the T − 1 intervals and the state at rest put in front copied them all)."""
+    return np.append(ts_np, 2 * ts_np[-1] - ts_np[-2])
 
 
 def _uniform(ts) -> bool:

@@ -6,6 +6,7 @@ bad input refused by name, and the probability against the direct simulation."""
 import functools
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -69,6 +70,33 @@ def test_exact_steps_equal_the_closed_form():
     for field in ("relative_variance", "relative_velocity_variance", "relative_displacement_velocity", "displacement_variance"):
         a, b = np.asarray(getattr(stepped, field))[:-1], np.asarray(getattr(closed, field))[:-1]
         assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b)), field
+
+
+def test_unrolled_hold_steps_are_the_steps_one_by_one():
+    """One saved interval of k first-order-hold steps written as one sum, Φᵏy + Σᵢ cᵢeᵢ
+    (``_hold_sum``), is the k steps y ← Φy + g₀e₀ + g₁(e₁ − e₀) taken one by one, to round-off;
+    and ``computed_once`` returns its input bitwise."""
+    from powerbalance._fusion import computed_once
+
+    scene = pb.preset("kanai_tajimi").replace(envelope=pb.RiseHoldDecay(rise=2.0, hold=4.0, decay=3.0))
+    k, h, t0 = 7, 0.125 / 7, 1.3
+
+    @jax.jit  # one compiled program, not one per operation
+    def both(scene, key):
+        _, w, _, a, mu1, mu2, b = _response._setup(scene, jnp.zeros(scene.n))
+        e = scene.envelope(t0 + h * jnp.arange(k + 1))
+        y0 = jax.random.normal(key, b.shape) + 1j * jax.random.normal(jax.random.fold_in(key, 1), b.shape)
+        phi, g0, g1 = _response._hold_step(a, mu1, mu2, b, h)
+        y = y0
+        for i in range(k):
+            y = _response._matvec(phi, y) + g0 * e[i] + g1 * (e[i + 1] - e[i])
+        power, c = _response._hold_sum(a, mu1, mu2, b, h, k)
+        return y, _response._matvec(power, y0) + sum(c[i] * e[i] for i in range(k + 1)), w
+
+    y, unrolled, w = both(scene, jax.random.key(3))
+    assert float(jnp.max(jnp.abs(unrolled - y))) <= 1e-12 * float(jnp.max(jnp.abs(y)))
+    x = jnp.exp(-1j * w * 0.37) * (1 + 1e-3j)
+    assert np.array_equal(np.asarray(computed_once(x)), np.asarray(x))
 
 
 @pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes

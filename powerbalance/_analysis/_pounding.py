@@ -286,6 +286,15 @@ SECANT_LAST = 100.0
 SECANT_SETTLED = 1e-5
 # the most evaluations of the Newton-and-secant chain before the whole range
 SECANT_STEPS = 4
+# Along a row each search starts from what the last one found (docs/model.md § 13.3): the range
+# of a Vanmarcke root over 3σ carried to the next pair's start (:func:`_separation`), and of an
+# integral root over its Vanmarcke start carried to the next search's (:func:`_separation_integral`).
+# The rules differ alike along a row (El Centro: integral roots 5-12 % above Vanmarcke's on every
+# pair and peak); over the cost table's scenes at p = 0.1 and 0.5, 187 integral evaluations
+# against 207 without the ratio, and 20 Vanmarcke ones at p = 0.5 under a modulated envelope
+# against 48 (from 3σ, the whole range); roots within 1.6e-7.
+START_SPAN = (0.3, 1.5)
+START_CARRY = (0.8, 1.25)
 
 # the states of :func:`_search`'s loop: what the evaluation it has just made was for
 _FIRST, _NEWTON, _SECANT, _LOW, _HIGH, _ILLINOIS = range(6)
@@ -472,13 +481,6 @@ def _fixed_motion_excess(z, zv, dt, target):
 def _integral_excess(level, z, zv, dt, target):
     """:func:`_fixed_motion_excess` at one level (a pair's trial gap, which moves the motion)."""
     return _fixed_motion_excess(z, zv, dt, target)(level)
-
-
-# The range of a hazard rule's root over 3σ carried to the next pair's start (:func:`_separation`).
-START_SPAN = (0.3, 1.5)
-# The range of the ratio of one search's integral-rule root to its hazard-rule start carried to
-# the next search's start (:func:`_separation_integral`).
-START_CARRY = (0.8, 1.25)
 
 
 @functools.partial(jax.jit, static_argnames=("t1",))

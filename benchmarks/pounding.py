@@ -91,15 +91,21 @@ def _isolated(scene, r, gap, far):
     return scene.replace(gap=gaps.tolist())
 
 
-def _bisect(scene, t1, r, sigma, far, p, realizations):
+def _bisect(scene, t1, r, sigma, far, p, realizations, between=None):
     """The bracket of pair r's gap (others ``far``) at which the direct fraction with a contact
-    crosses p: HALVINGS halvings of [0.5σ, 6σ], an ensemble each."""
+    crosses p: HALVINGS halvings of [0.5σ, 6σ], an ensemble each; and the seconds the ensembles
+    took. ``between`` (no arguments) is called after each halving, outside the time counted."""
     lo, hi = 0.5 * sigma, 6.0 * sigma
+    seconds = 0.0
     for _ in range(HALVINGS):
         mid = 0.5 * (lo + hi)
+        start = time.perf_counter()
         frac = float(_ensemble(_isolated(scene, r, mid, far), t1, realizations)[:, r].mean())
+        seconds += time.perf_counter() - start
         lo, hi = (mid, hi) if frac > p else (lo, mid)
-    return lo, hi
+        if between is not None:
+            between()
+    return lo, hi, seconds
 
 
 def _scale(scene, t1):
@@ -129,10 +135,14 @@ def validation_scenes(count: int) -> list[tuple[str, pb.Scene, float]]:
 
 
 def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, levels=(0.1, 0.5),
-            file: str = "pounding_gaussian.json") -> dict:
-    """Isolated pairs, whole rows (``whole_rows``) and the required gaps at ``levels`` (none: ())."""
-    out = {"scenes": []}
+            file: str = "pounding_gaussian.json", done: list | None = None) -> dict:
+    """Isolated pairs, whole rows (``whole_rows``) and the required gaps at ``levels`` (none: ());
+    the scenes of ``done`` (entries of an earlier run) kept as they are and not measured again."""
+    out = {"scenes": list(done or [])}
+    kept = {e["name"] for e in out["scenes"]}
     for name, scene, t1 in (scenes(rows) if chosen is None else chosen):
+        if name in kept:
+            continue
         print(name, flush=True)
         sigma = _scale(scene, t1)
         far = FAR * float(np.max(sigma))
@@ -166,7 +176,7 @@ def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, 
             by_rule = _required(base, t1, p)
             for r in range(scene.n - 1):
                 start = time.perf_counter()
-                lo, hi = _bisect(scene, t1, r, sigma[r], far, p, realizations)
+                lo, hi, _ = _bisect(scene, t1, r, sigma[r], far, p, realizations)
                 direct_gap = 0.5 * (lo + hi)
                 entry["required"].append({
                     "pair": r + 1, "probability": p, "direct": direct_gap, "bracket": [lo, hi],
@@ -283,40 +293,58 @@ def reevaluate(out: dict, rows: int, validation: int = 0, required_only: bool = 
 
 def measure_cost(realizations: int, rows: int) -> dict:
     """The cost side alone: per scene, ``pb.separation`` at p = 0.1 (first call, then the median
-    of three warm ones) against the direct bisection of every pair (HALVINGS halvings of
-    ``realizations`` each), same process."""
+    of warm ones) against the direct bisection of every pair (HALVINGS halvings of
+    ``realizations`` each), same process. The warm calls (one per rule) are made between the
+    bisection's halvings, so that both sides are timed under the same load of this shared
+    machine (its load drifts over the minute a bisection takes: measured apart, a warm median
+    moved 1.5x between runs)."""
     out = {"scenes": []}
     for name, scene, t1 in scenes(rows):
         sigma = _scale(scene, t1)
         far = FAR * float(np.max(sigma))
         base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
-        timed = {}
+        first, warm, found = {}, {rule: [] for rule in RULES[:2]}, {}
         for rule in RULES[:2]:  # the default (integral) and Vanmarcke's
             start = time.perf_counter()
-            sep = pb.separation(base, t1, 0.1, rule=rule)
-            first = time.perf_counter() - start
-            warm = []
-            for _ in range(3):
+            found[rule] = pb.separation(base, t1, 0.1, rule=rule)
+            first[rule] = time.perf_counter() - start
+
+        def between():
+            for rule in RULES[:2]:
                 start = time.perf_counter()
-                sep = pb.separation(base, t1, 0.1, rule=rule)
-                warm.append(time.perf_counter() - start)
-            timed[rule] = (first, float(np.median(warm)), sep)
-        first, _, sep = timed[RULES[0]]
-        warm = [timed[RULES[0]][1]]
+                pb.separation(base, t1, 0.1, rule=rule)
+                warm[rule].append(time.perf_counter() - start)
+
+        sep = found[RULES[0]]
         direct_s, gaps = 0.0, []
         for r in range(scene.n - 1):
-            start = time.perf_counter()
-            lo, hi = _bisect(scene, t1, r, sigma[r], far, 0.1, realizations)
-            direct_s += time.perf_counter() - start
+            lo, hi, seconds = _bisect(scene, t1, r, sigma[r], far, 0.1, realizations, between)
+            direct_s += seconds
             gaps.append([float(sep.required_gap[r]), 0.5 * (lo + hi)])
-        entry = {"name": name, "n": scene.n, "t1": t1, "separation_first_s": first, "separation_warm_s": float(np.median(warm)),
-                 "direct_bisection_s": direct_s, "ratio": float(np.median(warm)) / direct_s, "gaps_model_direct": gaps,
-                 "vanmarcke_first_s": timed["vanmarcke"][0], "vanmarcke_warm_s": timed["vanmarcke"][1],
-                 "vanmarcke_ratio": timed["vanmarcke"][1] / direct_s}
+        median = {rule: float(np.median(v)) for rule, v in warm.items()}
+        entry = {"name": name, "n": scene.n, "t1": t1, "separation_first_s": first[RULES[0]],
+                 "separation_warm_s": median[RULES[0]], "separation_warm_all_s": warm[RULES[0]],
+                 "direct_bisection_s": direct_s, "ratio": median[RULES[0]] / direct_s, "gaps_model_direct": gaps,
+                 "vanmarcke_first_s": first["vanmarcke"], "vanmarcke_warm_s": median["vanmarcke"],
+                 "vanmarcke_ratio": median["vanmarcke"] / direct_s}
         print(entry["name"], f"{entry['separation_warm_s']:.3g} s against {direct_s:.3g} s: {entry['ratio']:.3g} "
               f"(Vanmarcke {entry['vanmarcke_ratio']:.3g})", flush=True)
         out["scenes"].append(entry)
     return out
+
+
+def _resumed(stem: str, args) -> list:
+    """The scenes of ``stem``'s stored results, to be kept by a resumed run: refused where the file
+    records other settings (an interrupted run's file records none: its scenes are kept)."""
+    path = os.path.join(RESULTS, f"{stem}.json")
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        stored = json.load(f)
+    for key, value in (("realizations", args.realizations), ("amplitudes", args.amplitudes), ("seed", args.seed)):
+        if key in stored and stored[key] != value:
+            raise SystemExit(f"--resume: {path} holds {key} = {stored[key]!r}, this run {value!r}")
+    return stored["scenes"]
 
 
 def main() -> None:
@@ -335,6 +363,9 @@ def main() -> None:
     parser.add_argument("--rules-only", action="store_true",
                         help="recompute the model columns of the stored results (every rule) without new direct ensembles")
     parser.add_argument("--required-only", action="store_true", help="with --rules-only: the required gaps alone, default rule")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the scenes already in the results' file (an interrupted run's) and measure the rest "
+                             "with the same settings")
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
@@ -371,8 +402,12 @@ def main() -> None:
         text = "\n".join(lines)
     else:
         stem = args.name or "pounding" + suffix
-        out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json", whole_rows=not args.isolated_only)
+        done = _resumed(stem, args) if args.resume else None
+        out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json", whole_rows=not args.isolated_only,
+                      done=done)
         text = summary(out)
+        if done:
+            out["resumed_after"] = [e["name"] for e in done]
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
     out["realizations"] = args.realizations
     out["amplitudes"] = args.amplitudes

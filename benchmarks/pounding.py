@@ -137,8 +137,10 @@ def validation_scenes(count: int) -> list[tuple[str, pb.Scene, float]]:
 def measure(realizations: int, rows: int, chosen=None, whole_rows: bool = True, levels=(0.1, 0.5),
             file: str = "pounding_gaussian.json", done: list | None = None) -> dict:
     """Isolated pairs, whole rows (``whole_rows``) and the required gaps at ``levels`` (none: ());
-    the scenes of ``done`` (entries of an earlier run) kept as they are and not measured again."""
-    out = {"scenes": list(done or [])}
+    the scenes of ``done`` (entries of an earlier run) kept as they are and not measured again.
+    The file written after each scene records the run's settings (:func:`_settings`), so that an
+    interrupted run can be resumed only with the same ones."""
+    out = {"settings": _settings(realizations, whole_rows, levels), "scenes": list(done or [])}
     kept = {e["name"] for e in out["scenes"]}
     for name, scene, t1 in (scenes(rows) if chosen is None else chosen):
         if name in kept:
@@ -333,18 +335,27 @@ def measure_cost(realizations: int, rows: int) -> dict:
     return out
 
 
-def _resumed(stem: str, args) -> list:
-    """The scenes of ``stem``'s stored results, to be kept by a resumed run: refused where the file
-    records other settings (an interrupted run's file records none: its scenes are kept)."""
+def _settings(realizations: int, whole_rows: bool, levels) -> dict:
+    """What a stored run of :func:`measure` was measured with: every setting its entries depend on."""
+    return {"realizations": realizations, "amplitudes": DRAW["amplitudes"], "seed": DRAW["seed"],
+            "whole_rows": bool(whole_rows), "levels": [float(p) for p in levels]}
+
+
+def _resumed(stem: str, settings: dict) -> dict:
+    """``stem``'s stored results (empty where there are none), to be kept by a resumed run with
+    ``settings``: refused where the file records other settings, or does not record them all."""
     path = os.path.join(RESULTS, f"{stem}.json")
     if not os.path.exists(path):
-        return []
+        return {"scenes": []}
     with open(path) as f:
         stored = json.load(f)
-    for key, value in (("realizations", args.realizations), ("amplitudes", args.amplitudes), ("seed", args.seed)):
-        if key in stored and stored[key] != value:
-            raise SystemExit(f"--resume: {path} holds {key} = {stored[key]!r}, this run {value!r}")
-    return stored["scenes"]
+    recorded = stored.get("settings", {})
+    for key, value in settings.items():
+        if key not in recorded:
+            raise SystemExit(f"--resume: {path} does not record its {key}; measure it again without --resume")
+        if recorded[key] != value:
+            raise SystemExit(f"--resume: {path} holds {key} = {recorded[key]!r}, this run {value!r}")
+    return stored
 
 
 def main() -> None:
@@ -369,6 +380,8 @@ def main() -> None:
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     args = parser.parse_args()
+    if args.resume and (args.rules_only or args.validation or args.cost_only):
+        parser.error("--resume: only a measuring run (no --rules-only, --validation or --cost-only) can be resumed")
     DRAW.update(amplitudes=args.amplitudes, seed=args.seed)
     suffix = f"_{args.amplitudes}"
     levels = () if args.fractions_only or args.isolated_only else (0.1, 0.5)
@@ -402,12 +415,14 @@ def main() -> None:
         text = "\n".join(lines)
     else:
         stem = args.name or "pounding" + suffix
-        done = _resumed(stem, args) if args.resume else None
-        out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json", whole_rows=not args.isolated_only,
-                      done=done)
+        whole_rows = not args.isolated_only
+        stored = _resumed(stem, _settings(args.realizations, whole_rows, levels)) if args.resume else {"scenes": []}
+        out = measure(args.realizations, args.rows, levels=levels, file=f"{stem}.json", whole_rows=whole_rows,
+                      done=stored["scenes"])
         text = summary(out)
-        if done:
-            out["resumed_after"] = [e["name"] for e in done]
+        if stored["scenes"]:  # what the earlier run recorded of itself, beside this one's
+            out["resumed_after"] = [e["name"] for e in stored["scenes"]]
+            out["earlier"] = {k: v for k, v in stored.items() if k not in ("scenes", "settings")}
     out["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
     out["realizations"] = args.realizations
     out["amplitudes"] = args.amplitudes

@@ -99,6 +99,30 @@ def test_unrolled_hold_steps_are_the_steps_one_by_one():
     assert np.array_equal(np.asarray(computed_once(x)), np.asarray(x))
 
 
+def test_delayed_states_are_the_states_stepped_at_that_delay():
+    """Under a modulated envelope the states of an oscillator whose base is delayed by τ = m·dt
+    (``delayed_state``: the undelayed states τ later, moved by whole saved intervals) are those
+    stepped with the delay from rest (``amplitudes`` with per-base delays), to round-off; the
+    first saved state is rest itself."""
+    scene = pb.preset("kanai_tajimi").replace(envelope=pb.RiseHoldDecay(rise=2.0, hold=4.0, decay=3.0))
+    ts = np.linspace(0.0, 8.0, 65)
+    dt = ts[1] - ts[0]
+    delays = jnp.asarray([0.0, 3 * dt, 0.0, 7 * dt, 0.0])
+
+    @jax.jit  # one compiled program
+    def both(scene):
+        w, _, states, system = _response.undelayed_states(scene, ts)
+        moved = [_response.delayed_state(scene, states, system, c, delays[c]) for c in (1, 3)]
+        _, _, disp, vel = _response.amplitudes(scene, ts, delays)
+        return states[0], [m[..., 0] for m in moved], [m[..., 1] + 1j * w[None, :] * m[..., 0] for m in moved], disp, vel
+
+    rest, disp_moved, vel_moved, disp, vel = both(scene)
+    assert not np.any(np.asarray(rest))
+    for c, d, v in zip((1, 3), disp_moved, vel_moved):
+        assert float(jnp.max(jnp.abs(d - disp[:, :, c]))) <= 1e-12 * float(jnp.max(jnp.abs(disp[:, :, c])))
+        assert float(jnp.max(jnp.abs(v - vel[:, :, c]))) <= 1e-12 * float(jnp.max(jnp.abs(vel[:, :, c])))
+
+
 @pytest.mark.slow  # 5-11 s on 2 cores: the default suite stays within 5 minutes
 def test_envelope_steps_converge_at_second_order(monkeypatch):
     """A modulated scene's moments with the envelope linear over steps of h: halving h divides

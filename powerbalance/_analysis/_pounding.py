@@ -291,8 +291,8 @@ SECANT_STEPS = 4
 # integral root over its Vanmarcke start carried to the next search's (:func:`_separation_integral`).
 # The rules differ alike along a row (El Centro: integral roots 5-12 % above Vanmarcke's on every
 # pair and peak); over the cost table's scenes at p = 0.1 and 0.5, 187 integral evaluations
-# against 207 without the ratio, and 20 Vanmarcke ones at p = 0.5 under a modulated envelope
-# against 48 (from 3σ, the whole range); roots within 1.6e-7.
+# against 207 without the ratio, and 20 Vanmarcke ones at p = 0.5 under each modulated envelope
+# against 48 each (from 3σ, the whole range); roots within 1.6e-7.
 START_SPAN = (0.3, 1.5)
 START_CARRY = (0.8, 1.25)
 
@@ -388,8 +388,9 @@ def _separation(scene, t1, target, rule, start_of=None):
     """Required gaps (each pair's own: its gap sets the level and the wave's delay across it, the
     other gaps held) and each oscillator's peak, by the Illinois method. With ``start_of`` (the
     rule whose searches start from these roots: "integral") on that rule's quadrature, by a
-    Newton step from 3σ and secants (:func:`_search`; roots within about 1e-6 of Illinois'), and
-    with the slopes d(excess)/d(level²) at the roots (else None)."""
+    Newton step from 3σ (a pair's: times the last pair's ratio of root to 3σ, START_SPAN) and
+    secants (:func:`_search`; roots within about 1e-6 of Illinois'), and with the slopes
+    d(excess)/d(level²) at the roots (else None)."""
     quadrature = _quadrature(start_of or rule)
     n = scene.n
     ts_np = _times(t1)
@@ -400,9 +401,10 @@ def _separation(scene, t1, target, rule, start_of=None):
     peak_excess = lambda b: _log_excess(b[None, :], motion.displacement_variance, motion.velocity_variance,
                                         motion.displacement_velocity, motion.moment1, ts, rule, target)
     # The hazard rule's own roots: Illinois over the whole range (14 evaluations). As the integral
-    # rule's starts they need less: a Newton step from 3σ with the Gaussian tail's slope −1/2σ²
-    # of the excess in level², then secants (:func:`_search`): 3-4 evaluations on most pairs and
-    # peaks, 4 failed steps and the 14 of the whole range where the root is far below 3σ.
+    # rule's starts they need less: a Newton step from 3σ (the peaks'; a pair's 3σ times the
+    # last pair's root over 3σ) with the Gaussian tail's slope −1/2σ² of the excess in level²,
+    # then secants (:func:`_search`): 3-4 evaluations on most pairs and peaks, 4 failed steps and
+    # the 14 of the whole range where the root is far from the start.
     def root(excess, hi, sd, ratio=1.0):
         return _search(excess, hi, 3.0 * ratio * sd, -0.5 / sd**2) if start_of else _root(excess, hi)
 
@@ -536,8 +538,9 @@ def separation(scene: Scene, t1: float, probability: float = 0.1, *, rule: str =
     and beside it ABS, SRSS and the double-difference rule from the peak displacements of the
     same probability (:class:`Separation`), all by the first-passage ``rule`` of
     :func:`pounding_probability`. The integral rule's searches start from the Vanmarcke rule's
-    roots and slopes (a Newton step, then secant steps: two or three evaluations of the integral
-    equation each, :func:`_search`)."""
+    roots and slopes, each root times the previous search's ratio of integral root to Vanmarcke
+    root (a Newton step, then secant steps: two or three evaluations of the integral equation
+    each, :func:`_search`)."""
     _check(scene, t1, rule)
     if isinstance(probability, bool) or not isinstance(probability, (int, float, np.floating)) or not 0 < probability < 1:
         raise ValueError(f"probability: must be in (0, 1), got {probability!r}")

@@ -24,6 +24,8 @@ moments λₖ(t) = ∫ ωᵏ G |Y|² df of each displacement; Vanmarcke's bandwi
 
 from __future__ import annotations
 
+import operator
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -243,6 +245,7 @@ def delayed_state(scene, ys, system, column: int, delay):
     exactly the rest of the way (as many sub-steps as a saved interval has). Under the
     stationary envelope, on from t = 0 at every base, the delay is the phase alone."""
     w, a, mu1, mu2, b, dt, k = system
+    k = operator.index(k)  # the sub-steps of a saved interval: static (the system is built in the same trace)
     phase = computed_once(jnp.exp(-1j * w * delay))  # (W,): not once per element of (T, W)
     y = ys[:, :, column]  # (T, W, 2)
     if isinstance(scene.envelope, Stationary):

@@ -117,9 +117,9 @@ def test_the_probability_is_differentiable_from_rest():
     import powerbalance as pb
 
     ts = np.linspace(0.0, 3.0, 25)
-    disp, vel = _pounding._weighted(pb.preset("reference"), ts)
+    disp, vel, weights = _pounding._weighted(pb.preset("reference"), ts)
     z, zv = disp[:, :, 0] - disp[:, :, 1], vel[:, :, 0] - vel[:, :, 1]
-    p = jax.jit(lambda b: _pounding._integral_probability(b, z, zv, 0.125)[-1])
+    p = jax.jit(lambda b: _pounding._integral_probability(b, z, zv, 0.125, weights)[-1])
     for level in (0.05, 0.2, 0.4):
         grad = float(jax.grad(p)(level))
         forward = float(jax.jacfwd(p)(level))
@@ -183,10 +183,11 @@ def test_a_fixed_motion_search_is_the_whole_evaluation():
     w = np.linspace(1.0, 6.0, 24)
     h = 1.0 / (9.0 - w**2 + 0.6j * w)  # an oscillator of ω = 3, ζ = 0.1
     build = 1.0 - np.exp((-0.3 + 3j) * ts)[:, None] * np.ones((1, 24))  # from rest
-    z = jnp.asarray(build * h * np.exp(1j * ts[:, None] * w) * np.sqrt(0.05))
+    z = jnp.asarray(build * h * np.exp(1j * ts[:, None] * w))
     zv = jnp.asarray(1j * w * np.asarray(z))
-    fixed = jax.jit(lambda b: _pounding._fixed_motion_excess(z, zv, 0.125, 0.1)(b))
-    whole = jax.jit(lambda b: _pounding._integral_excess(b, z, zv, 0.125, 0.1))
+    weights = jnp.full(24, 0.05)
+    fixed = jax.jit(lambda b: _pounding._fixed_motion_excess(z, zv, 0.125, 0.1, weights)(b))
+    whole = jax.jit(lambda b: _pounding._integral_excess(b, z, zv, 0.125, 0.1, weights))
     for level in (0.05, 0.1, 0.2):
         b = jnp.asarray([level])
         np.testing.assert_allclose(np.asarray(fixed(b)), np.asarray(whole(b)), rtol=1e-12)
@@ -222,8 +223,9 @@ def test_coarse_times_keep_the_probability_of_a_building_up_motion(t1):
     import powerbalance as pb
 
     ts = np.linspace(0.0, t1, int(round(t1 / 0.125)) + 1)
-    disp, vel = _pounding._weighted(pb.preset("reference"), ts)
-    z, zv = disp[:, :, 2] - disp[:, :, 3], vel[:, :, 2] - vel[:, :, 3]
+    disp, vel, weights = _pounding._weighted(pb.preset("reference"), ts)
+    root = np.sqrt(np.asarray(weights))  # the weights on both factors (NumPy: no derivative taken)
+    z, zv = (disp[:, :, 2] - disp[:, :, 3]) * root, (vel[:, :, 2] - vel[:, :, 3]) * root
     sd = float(np.sqrt(np.max(np.sum(np.abs(np.asarray(z)) ** 2, 1))))
     zr, zi, vr, vi = (np.asarray(f(a)) for f, a in ((np.real, z), (np.imag, z), (np.real, zv), (np.imag, zv)))
     cxx, cxv, cvx, cvv = zr @ zr.T + zi @ zi.T, zr @ vr.T + zi @ vi.T, vr @ zr.T + vi @ zi.T, vr @ vr.T + vi @ vi.T

@@ -321,3 +321,37 @@ def test_separation_under_a_modulated_envelope_puts_the_target_at_the_required_g
         gaps[r] = sep.required_gap[r]
         p = pb.pounding_probability(scene.replace(gap=gaps.tolist()), 20.0, rule=rule).final[r]
         assert abs(p - 0.2) < 1e-5, p
+
+
+def _probability_gradient(scene, rule, t1=8.0):
+    """(reverse-mode d ΣP(t1)/d k₂, its central difference at 1e-5 of k₂) of the probability of
+    every pair by t1 under ``rule``."""
+    from powerbalance._analysis import _pounding
+
+    stiff = jnp.asarray(scene.stiffness)
+    f = jax.jit(lambda k: jnp.sum(_pounding._probability(scene.replace(stiffness=k), t1, rule)[0][-1]))
+    grad = float(jax.grad(f)(stiff)[1])
+    h = 1e-5 * float(stiff[1])
+    e = jnp.zeros_like(stiff).at[1].set(h)
+    return grad, (float(f(stiff + e)) - float(f(stiff - e))) / (2 * h)
+
+
+@pytest.mark.slow  # two rules, each its program and its gradient's
+@pytest.mark.parametrize("rule", ["integral", "vanmarcke"])
+def test_probability_gradient_in_a_stiffness_is_the_central_difference(rule):
+    """Under a modulated envelope the probability's reverse-mode derivative in a stiffness equals
+    its central difference (converged to 1e-8 from 1e-4 to 1e-7 of k). It was NaN: Rice's rate
+    at rest took 0·∞ in its discarded branch, and the integral rule's √weight of a zero-width
+    panel had an infinite derivative. Measured: 4e-7 (integral), 3.4e-5 (Vanmarcke)."""
+    scene = pb.preset("kanai_tajimi").replace(gap=0.15, envelope=pb.RiseHoldDecay(rise=2.0, hold=4.0, decay=3.0))
+    grad, central = _probability_gradient(scene, rule)
+    assert np.isfinite(grad) and abs(grad - central) <= 1e-4 * abs(central), (grad, central)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="stationary envelope: the reverse-mode derivative is 3.1e-4 (integral) and 4.6e-3 "
+                                       "(Vanmarcke) off its converged central difference; Poisson's is within 6e-6; not found")
+@pytest.mark.parametrize("rule", ["integral", "vanmarcke"])
+def test_probability_gradient_under_a_stationary_envelope(rule):
+    grad, central = _probability_gradient(pb.preset("kanai_tajimi").replace(gap=0.15), rule)
+    assert np.isfinite(grad) and abs(grad - central) <= 1e-4 * abs(central), (grad, central)

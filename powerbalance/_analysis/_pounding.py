@@ -129,26 +129,31 @@ def _grid(t1: float, rule: str) -> np.ndarray:
     return _times(t1, INTEGRAL_STEP if rule not in HAZARD_RULES else None)
 
 
-def _two_time(z, zv, rows):
+def _two_time(z, zv, rows, weights):
     """The moments of :func:`coarse_conditioning` of a motion x = Σ Re(zξ), ẋ = Σ Re(zᵥξ) over
-    independent complex Gaussians ξ with E|ξ|² = 2 (the random phases of § 13.1), from its
-    weighted node amplitudes z, zᵥ (T, W): E[x²], E[ẋ²], E[xẋ] (T), and E[x(t_c)x(tⱼ)],
-    E[x(t_c)ẋ(tⱼ)], E[ẋ(t_c)x(tⱼ)], E[ẋ(t_c)ẋ(tⱼ)] (C, T) between the coarse times ``rows`` and
-    the grid (real products: a complex one is slower on the CPU)."""
+    independent complex Gaussians ξ with E|ξ|² = 2·``weights`` (the random phases of § 13.1),
+    from its node amplitudes z, zᵥ (T, W) with the phase e^{iωt} of two-time covariances:
+    E[x²], E[ẋ²], E[xẋ] (T), and E[x(t_c)x(tⱼ)], E[x(t_c)ẋ(tⱼ)], E[ẋ(t_c)x(tⱼ)],
+    E[ẋ(t_c)ẋ(tⱼ)] (C, T) between the coarse times ``rows`` and the grid (real products: a
+    complex one is slower on the CPU). The weights multiply one factor of each product, not √w
+    both: a panel of zero width (two breakpoints at one frequency) has w = 0 and a finite
+    derivative, which √w turned into 0·∞."""
     zr, zi, vr, vi = jnp.real(z), jnp.imag(z), jnp.real(zv), jnp.imag(zv)
-    var, vvar, own = (jnp.sum(a * b + c * d, 1) for a, b, c, d in ((zr, zr, zi, zi), (vr, vr, vi, vi), (zr, vr, zi, vi)))
+    var, vvar, own = ((a * b + c * d) @ weights for a, b, c, d in ((zr, zr, zi, zi), (vr, vr, vi, vi), (zr, vr, zi, vi)))
     x, v = jnp.concatenate([zr, zi], 1), jnp.concatenate([vr, vi], 1)
     k = jnp.asarray(rows)
-    return var, vvar, own, x[k] @ x.T, x[k] @ v.T, v[k] @ x.T, v[k] @ v.T
+    both = jnp.concatenate([weights, weights])
+    xw, vw = x[k] * both, v[k] * both
+    return var, vvar, own, xw @ x.T, xw @ v.T, vw @ x.T, vw @ v.T
 
 
-def _probability_of(z, zv, dt):
+def _probability_of(z, zv, dt, weights):
     """level ↦ P(first up-crossing of level by each time) of the motion of node amplitudes z, zᵥ
-    (:func:`_two_time`) by the integral equation at the coarse times of ``INTEGRAL_STRIDE`` and
+    and ``weights`` (:func:`_two_time`) by the integral equation at the coarse times of ``INTEGRAL_STRIDE`` and
     ``INTEGRAL_DENSE`` (:func:`first_passage_coarse`): its two-time covariances and their level-free conditioning
     computed once, for every level asked."""
     rows = coarse_times(z.shape[0], INTEGRAL_STRIDE, int(np.ceil(INTEGRAL_DENSE / dt)))
-    var, vvar, own, *two = _two_time(z, zv, rows)
+    var, vvar, own, *two = _two_time(z, zv, rows, weights)
     given = coarse_conditioning(var, vvar, own, *two, rows)
 
     def probability(level):
@@ -157,22 +162,22 @@ def _probability_of(z, zv, dt):
     return probability
 
 
-def _integral_probability(level, z, zv, dt):
+def _integral_probability(level, z, zv, dt, weights):
     """:func:`_probability_of` at one level."""
-    return _probability_of(z, zv, dt)(level)
+    return _probability_of(z, zv, dt, weights)(level)
 
 
-def _phase(ts_np, w, weights):
-    """√weight · e^{iωt} (T, W): what turns node amplitudes into those of two-time covariances."""
-    return jnp.exp(1j * jnp.asarray(ts_np)[:, None] * w[None, :]) * jnp.sqrt(weights)
+def _phase(ts_np, w):
+    """e^{iωt} (T, W): what turns node amplitudes into those of two-time covariances."""
+    return jnp.exp(1j * jnp.asarray(ts_np)[:, None] * w[None, :])
 
 
 def _weighted(scene, ts_np):
-    """Every oscillator's weighted node amplitudes (T, W, n) of displacement and velocity, with
-    the phase e^{iωt} of two-time covariances, under the scene's delays."""
+    """Every oscillator's node amplitudes (T, W, n) of displacement and velocity, with the phase
+    e^{iωt} of two-time covariances, under the scene's delays, and the nodes' weights (W,)."""
     w, weights, disp, vel = amplitudes(scene, ts_np, quadrature=INTEGRAL_QUADRATURE)
-    phase = _phase(ts_np, w, weights)[..., None]
-    return disp * phase, vel * phase
+    phase = _phase(ts_np, w)[..., None]
+    return disp * phase, vel * phase, weights
 
 
 @functools.partial(jax.jit, static_argnames=("t1", "rule"))
@@ -189,12 +194,12 @@ def _probability(scene, t1, rule):
         hazard = first_passage_hazard(level, motion.relative_variance, motion.relative_velocity_variance,
                                       motion.relative_displacement_velocity, motion.relative_moment1, rule)
         return -jnp.expm1(-cumulative(hazard)), cumulative(rate), motion
-    disp, vel = _weighted(scene, ts_np)
+    disp, vel, weights = _weighted(scene, ts_np)
 
     def pair(r):
         z = disp[:, :, r] - disp[:, :, r + 1]
         zv = vel[:, :, r] - vel[:, :, r + 1]
-        return _integral_probability(scene.gap[r], z, zv, float(ts_np[1] - ts_np[0]))
+        return _integral_probability(scene.gap[r], z, zv, float(ts_np[1] - ts_np[0]), weights)
 
     probability = jax.lax.map(pair, jnp.arange(scene.n - 1)).T  # one traced pair for all
     return probability, cumulative(rate), motion
@@ -473,16 +478,16 @@ def _excess_of(probability, target):
     return jnp.reshape(jnp.log(-jnp.log1p(-p)) - jnp.log(target), (1,))
 
 
-def _fixed_motion_excess(z, zv, dt, target):
+def _fixed_motion_excess(z, zv, dt, target, weights):
     """level (shape (1,)) ↦ :func:`_excess_of` for one motion (:func:`_probability_of`: a
     building's own peak search, where only the level moves)."""
-    probability = _probability_of(z, zv, dt)
+    probability = _probability_of(z, zv, dt, weights)
     return lambda level: _excess_of(probability(level[0])[-1], target)
 
 
-def _integral_excess(level, z, zv, dt, target):
+def _integral_excess(level, z, zv, dt, target, weights):
     """:func:`_fixed_motion_excess` at one level (a pair's trial gap, which moves the motion)."""
-    return _fixed_motion_excess(z, zv, dt, target)(level)
+    return _fixed_motion_excess(z, zv, dt, target, weights)(level)
 
 
 @functools.partial(jax.jit, static_argnames=("t1",))
@@ -494,9 +499,9 @@ def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak
     dt = float(ts_np[1] - ts_np[0])
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
     w, weights, states, system = undelayed_states(scene, ts_np, INTEGRAL_QUADRATURE)
-    phase = _phase(ts_np, w, weights)
+    phase = _phase(ts_np, w)
 
-    def column(c, delay):  # oscillator c's weighted amplitudes (T, W) at the wave's delay
+    def column(c, delay):  # oscillator c's amplitudes (T, W) at the wave's delay, phased
         y = delayed_state(scene, states, system, c, delay)
         return y[..., 0] * phase, (y[..., 1] + 1j * w * y[..., 0]) * phase
 
@@ -507,14 +512,14 @@ def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak
 
     def peak(c, ratio):  # a building's own motion: only the level moves
         z, zv = column(c, base[c])
-        return search(_fixed_motion_excess(z, zv, dt, target), sigma[c], ratio * start_peak[c], slope_peak[c])
+        return search(_fixed_motion_excess(z, zv, dt, target, weights), sigma[c], ratio * start_peak[c], slope_peak[c])
 
     def pair(r, ratio):
         z0, v0 = column(r, base[r])
 
         def excess(gap):
             z1, v1 = column(r + 1, base[r] + gap[0] / scene.wave_speed)
-            return _integral_excess(gap, z0 - z1, v0 - v1, dt, target)
+            return _integral_excess(gap, z0 - z1, v0 - v1, dt, target, weights)
 
         return search(excess, sigma[r] + sigma[r + 1], ratio * start[r], slope[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
 
@@ -569,9 +574,9 @@ def _against_gap(scene, t1, gaps, rule):
         moved = eqx.tree_at(lambda s: s.gap, scene, scene.gap.at[r].set(g))
         if rule in HAZARD_RULES:
             return _probability(moved, t1, rule)[0][-1, r]
-        disp, vel = _weighted(moved, ts)
+        disp, vel, weights = _weighted(moved, ts)
         z, zv = disp[:, :, r] - disp[:, :, r + 1], vel[:, :, r] - vel[:, :, r + 1]
-        return _integral_probability(g, z, zv, float(ts[1] - ts[0]))[-1]
+        return _integral_probability(g, z, zv, float(ts[1] - ts[0]), weights)[-1]
 
     if rule in HAZARD_RULES:
         return jnp.stack([jax.vmap(lambda g: one(r, g))(gaps) for r in range(scene.n - 1)], -1)

@@ -35,7 +35,9 @@ def upcrossing_rate(
 
     which is (1/2π)(σᵥ/σₓ) exp(−b²/2σₓ²) for stationary motion. Zero where σₓ = 0."""
     var = jnp.asarray(variance, float)
-    safe = jnp.maximum(var, 1e-300)
+    # at rest (σₓ = 0) a stand-in of 1 where the rate is 0 anyway: with a floor of 1e-300 the
+    # discarded branch's derivative was 0·∞ (exp(−b²/2σ²)·b²/2σ⁴), a NaN in a reverse-mode gradient
+    safe = jnp.where(var > 0, jnp.maximum(var, 1e-300), 1.0)
     sx = jnp.sqrt(safe)
     mu = jnp.asarray(covariance, float) / safe * level
     s2 = jnp.maximum(jnp.asarray(velocity_variance, float) - jnp.asarray(covariance, float) ** 2 / safe, 0.0)

@@ -17,7 +17,7 @@ from powerbalance._relations._crossing import upcrossing_rate
 # compiled once each (op by op, the T × T × nodes arrays cost seconds)
 positive_part_product = jax.jit(_first_passage.positive_part_product)
 joint_upcrossing_rate = jax.jit(_first_passage.joint_upcrossing_rate)
-first_passage_integral = jax.jit(_first_passage.first_passage_integral, static_argnames="dt")
+first_passage_integral = jax.jit(_first_passage.first_passage_integral, static_argnames=("dt", "qualified"))
 
 
 def _positive_part_product_quad(m1, s1, m2, s2, rho):
@@ -193,21 +193,25 @@ def test_a_fixed_motion_search_is_the_whole_evaluation():
         np.testing.assert_allclose(np.asarray(fixed(b)), np.asarray(whole(b)), rtol=1e-12)
 
 
-def _coarse(level, cxx, cxv, cvx, cvv, dt, rows):
+def _coarse(level, cxx, cxv, cvx, cvv, dt, rows, qualified=True):
     var, vvar, own = np.diagonal(cxx), np.diagonal(cvv), np.diagonal(cxv)
     rate = upcrossing_rate(level, var, vvar, own)
-    given = _first_passage.coarse_conditioning(*(jnp.asarray(a) for a in (var, vvar, own, cxx[rows], cxv[rows], cvx[rows], cvv[rows])), rows)
-    return np.asarray(_first_passage.first_passage_coarse(level, given, rate, dt, rows)), rate
+    earlier = _first_passage.earlier_of_covariances(*(jnp.asarray(c) for c in (cxx, cxv, cvv)), dt) if qualified else None
+    given, q = _first_passage.coarse_conditioning(*(jnp.asarray(a) for a in (var, vvar, own, cxx[rows], cxv[rows], cvx[rows], cvv[rows])),
+                                                  rows, earlier)
+    return np.asarray(_first_passage.first_passage_coarse(level, given, rate, dt, rows, q)), rate
 
 
-def test_coarse_solution_at_every_time_is_the_whole_grids():
-    """Imposed at every time (stride 1) the coarse-time equation is the whole grid's, to round-off."""
+@pytest.mark.parametrize("qualified", [True, False])
+def test_coarse_solution_at_every_time_is_the_whole_grids(qualified):
+    """Imposed at every time (stride 1) the coarse-time equation is the whole grid's, to round-off,
+    with either kernel (qualified, or Rice's joint rate alone)."""
     ts = np.linspace(0.0, 30.0, 41)
     cxx, cxv, cvv = _oscillator_covariances(ts, omega=3.0, zeta=0.05)
     level, dt = 1.5, float(ts[1] - ts[0])
     rows = _first_passage.coarse_times(ts.size, 1)
-    coarse, rate = _coarse(level, cxx, cxv, cxv.T, cvv, dt, rows)
-    whole = np.asarray(first_passage_integral(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv)), dt, rate))
+    coarse, rate = _coarse(level, cxx, cxv, cxv.T, cvv, dt, rows, qualified)
+    whole = np.asarray(first_passage_integral(level, *(jnp.asarray(c) for c in (cxx, cxv, cvv)), dt, rate, qualified))
     assert np.max(np.abs(coarse - whole)) < 1e-13 and whole[-1] > 0.3
 
 
@@ -237,3 +241,99 @@ def test_coarse_times_keep_the_probability_of_a_building_up_motion(t1):
         assert whole[-1] > 1e-3
         assert abs(coarse[-1] - whole[-1]) < 1e-3, (k, coarse[-1], whole[-1])
         assert np.max(np.abs(coarse - whole)) < 1e-3, (k, np.max(np.abs(coarse - whole)))
+
+
+def test_the_earlier_point_is_a_mean_period_back_by_hermite_interpolation():
+    """The qualification's earlier point of a stationary oscillator (σᵥ/σₓ = ω) lies 2π/ω back;
+    its Hermite weights on (x_k, ẋ_k, x_{k+1}, ẋ_{k+1}) reproduce a cubic and its derivative
+    exactly, and a point before the start is not used."""
+    omega, dt = 3.0, 0.25
+    count = 40
+    k, h, ok = (np.asarray(a) for a in _first_passage.earlier_point(jnp.ones(count), jnp.full(count, omega**2), dt))
+    at = np.arange(count) * dt - 2 * np.pi / omega
+    assert np.array_equal(ok, at >= 0)
+    cubic = np.polynomial.Polynomial([0.3, -1.2, 0.7, 0.25])
+    slope = cubic.deriv()
+    for j in np.flatnonzero(ok):
+        t0 = k[j] * dt
+        basis = [cubic(t0), slope(t0), cubic(t0 + dt), slope(t0 + dt)]
+        assert abs(h[j] @ basis - cubic(at[j])) < 1e-12
+        assert t0 <= at[j] <= t0 + dt
+
+
+def _qualified_explicit(level, cxx, cxv, cvv, i, j, dt, earlier):
+    """The qualified kernel of the pair (tⱼ, tᵢ), written apart: the five-variate covariance of
+    (xⱼ, xᵢ, ẋⱼ, ẋᵢ, Wⱼ) with Wⱼ the Hermite combination of (x_k, ẋ_k, x_{k+1}, ẋ_{k+1}),
+    conditioned on xⱼ = xᵢ = b; p(b, b)·E[X⁺Y⁺ Φ((b − E[W | X, Y])/sd)] by SciPy's double
+    integral, over E[X⁺ P(W < b | X)]/E[X⁺] given xⱼ = b alone (SciPy's quad)."""
+    k, h = int(earlier.index[j]), np.asarray(earlier.weights[j])
+    names = [("x", j), ("x", i), ("v", j), ("v", i), ("x", k), ("v", k), ("x", k + 1), ("v", k + 1)]
+
+    def cov(a, b):
+        (ka, ia), (kb, ib) = a, b
+        if ka == "x" and kb == "x":
+            return cxx[ia, ib]
+        if ka == "x":
+            return cxv[ia, ib]
+        if kb == "x":
+            return cxv[ib, ia]
+        return cvv[ia, ib]
+
+    big = np.array([[cov(a, b) for b in names] for a in names])
+    mix = np.zeros((5, 8))
+    mix[:4, :4] = np.eye(4)
+    mix[4, 4:] = h
+    full = mix @ big @ mix.T  # (xⱼ, xᵢ, ẋⱼ, ẋᵢ, W)
+    sxx, sxr, srr = full[:2, :2], full[:2, 2:], full[2:, 2:]
+    gain = sxr.T @ np.linalg.inv(sxx)
+    mean = gain @ np.array([level, level])
+    cond = srr - gain @ sxr  # (X, Y, W)
+    beta = cond[2, :2] @ np.linalg.inv(cond[:2, :2])
+    rest = np.sqrt(cond[2, 2] - beta @ cond[:2, 2])
+    pdf = scipy.stats.multivariate_normal(mean[:2], cond[:2, :2]).pdf
+    below = lambda x, y: scipy.stats.norm.cdf((level - mean[2] - beta @ (np.array([x, y]) - mean[:2])) / rest)
+    hi = [mean[0] + 12 * np.sqrt(cond[0, 0]), mean[1] + 12 * np.sqrt(cond[1, 1])]
+    qualified, _ = scipy.integrate.dblquad(lambda y, x: x * y * pdf([x, y]) * below(x, y), 0, hi[0], 0, hi[1],
+                                           epsabs=1e-14, epsrel=1e-10)
+    density = scipy.stats.multivariate_normal([0, 0], sxx).pdf([level, level])
+    one = mix[[0, 2, 4]] @ big @ mix[[0, 2, 4]].T  # (xⱼ, ẋⱼ, W)
+    g = one[1:, 0] / one[0, 0]
+    m, c = g * level, one[1:, 1:] - np.outer(g, one[0, 1:])
+    b1 = c[1, 0] / c[0, 0]
+    r1 = np.sqrt(c[1, 1] - b1 * c[0, 1])
+    sv = np.sqrt(c[0, 0])
+    p1 = lambda x: x * scipy.stats.norm.pdf(x, m[0], sv)
+    share = (scipy.integrate.quad(lambda x: p1(x) * scipy.stats.norm.cdf((level - m[1] - b1 * (x - m[0])) / r1), 0, m[0] + 12 * sv,
+                                  epsabs=1e-14, epsrel=1e-11)[0]
+             / scipy.integrate.quad(p1, 0, m[0] + 12 * sv, epsabs=1e-14, epsrel=1e-11)[0])
+    return density * qualified / share
+
+
+def test_the_qualified_kernel_is_the_explicit_conditioning():
+    """The qualified kernel of a building-up motion (random node amplitudes) against its
+    explicit conditioning written apart (:func:`_qualified_explicit`). The code takes the
+    velocity at the later crossing, tilted by its positive part, as Gaussian inside W's
+    probability (``qualified_product``, QUALIFIED_NODES a panel); measured: within 3.2e-5 of the
+    larger of the two kernels on four pairs, 1.04e-2 on adjacent times (28, 27), whose kernel is
+    1e-17 (X and Y nearly one variable, which 8 nodes resolve worst; 3.1e-4 with 12). The qualification
+    itself moves the kernel by −36 % to +2.5 % here (so the comparison can tell them apart)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(30) * 0.25
+    w = np.linspace(1.5, 4.5, 24)
+    build = 1.0 - np.exp((-0.2 + 3j) * t)[:, None]
+    z = build * (rng.normal(size=(1, 24)) + 1j * rng.normal(size=(1, 24))) / (9.0 - w**2 + 0.9j * w) * np.exp(1j * t[:, None] * w)
+    zv = np.gradient(z, 0.25, axis=0)
+    cxx, cxv, cvv = (np.real(a @ np.conj(b).T) for a, b in ((z, z), (z, zv), (zv, zv)))
+    dt, level = 0.25, 1.2 * float(np.sqrt(np.max(np.diagonal(cxx))))
+    args = [jnp.asarray(c) for c in (cxx, cxv, cvv)]
+    earlier = _first_passage.earlier_of_covariances(*args, dt)
+    q = _first_passage.qualification(*args, dt)
+    kernel = np.asarray(_first_passage.joint_rate_at(level, _first_passage.conditioning(*args), t.size, q))
+    plain = np.asarray(joint_upcrossing_rate(level, *args))
+    factors = []
+    for i, j, tolerance in [(20, 12, 1e-4), (25, 14, 1e-4), (29, 20, 1e-4), (18, 11, 1e-4), (28, 27, 2e-2)]:
+        assert bool(earlier.ok[j])
+        explicit = _qualified_explicit(level, cxx, cxv, cvv, i, j, dt, earlier)
+        assert abs(kernel[i, j] - explicit) < tolerance * max(explicit, plain[i, j]), (i, j, kernel[i, j], explicit, plain[i, j])
+        factors.append(explicit / plain[i, j])
+    assert min(factors) < 0.7 and max(factors) > 1.02  # measured 0.64 and 1.025

@@ -91,9 +91,10 @@ def _parser() -> argparse.ArgumentParser:
     sep.add_argument("--preset", help="a built-in scene (default: reference)")
     sep.add_argument("--t1", type=float, default=60.0, help="duration in s (default 60)")
     sep.add_argument("--probability", type=float, default=0.1, help="target probability of at least one contact by t1 (default 0.1)")
-    sep.add_argument("--rule", default="integral", choices=["integral", "vanmarcke", "poisson"],  # pb.FIRST_PASSAGE_RULES, without importing JAX
-                     help="first-passage rule (default integral: the integral equation of the first-passage density; "
-                          "vanmarcke, poisson: hazard rules)")
+    sep.add_argument("--rule", default="integral", choices=["integral", "madsen_krenk", "vanmarcke", "poisson"],  # pb.FIRST_PASSAGE_RULES, without importing JAX
+                     help="first-passage rule (default integral: the integral equation of the first-passage density, its kernel "
+                          "qualified by the motion a mean period before; madsen_krenk: the same with Rice's joint rate alone, "
+                          "about half the cost; vanmarcke, poisson: hazard rules)")
     sep.add_argument("--wrt", nargs="+", metavar="FIELD",
                      choices=["mass", "stiffness", "loss_factor", "gap", "wave_speed", "psd"],  # pb SEPARATION_PARAMETERS, without importing JAX
                      help="also print d(required gap)/d(FIELD) of every pair (implicit function theorem; "

@@ -269,9 +269,9 @@ def test_separation_puts_the_target_probability_at_the_required_gap(rule, tolera
         (lambda: pb.separation(REF, 30.0, 0.0), "probability: must be in (0, 1), got 0.0"),
         (lambda: pb.pounding_probability(REF, 0.0), "t1: must be > 0 and finite, got 0.0"),
         (lambda: pb.pounding_probability(REF, -3), "t1: must be > 0 and finite, got -3"),
-        (lambda: pb.pounding_probability(REF, 10.0, rule="gumbel"), "rule: expected one of integral, vanmarcke, poisson, got 'gumbel'"),
+        (lambda: pb.pounding_probability(REF, 10.0, rule="gumbel"), "rule: expected one of integral, madsen_krenk, vanmarcke, poisson, got 'gumbel'"),
         (lambda: pb.pounding_probability(REF.replace(loss_factor=[0.1, 0, 0.1, 0.1, 0.1]), 10.0), "loss_factor"),
-        (lambda: pb.separation(REF, 10.0, 0.1, rule="gumbel"), "rule: expected one of integral, vanmarcke, poisson, got 'gumbel'"),
+        (lambda: pb.separation(REF, 10.0, 0.1, rule="gumbel"), "rule: expected one of integral, madsen_krenk, vanmarcke, poisson, got 'gumbel'"),
         (lambda: pb.separation(REF, 10.0, 0.1, wrt="contact_stiffness"), "wrt: 'contact_stiffness' is not a field the pounding statistics can be differentiated in"),
         (lambda: pb.separation(REF, 10.0, 0.1, wrt=[]), "wrt: expected a field name or a list of them, got []"),
         (lambda: pb.separation(REF, 10.0, 0.1, wrt=("mass", "mass")), "wrt: a field named twice"),
@@ -457,12 +457,14 @@ def test_a_two_building_required_gap_grows_as_the_square_root_of_the_input_level
     assert sep.derivatives["stiffness"].shape == (1, 2) and np.all(np.isfinite(sep.derivatives["stiffness"]))
 
 
-def test_the_command_line_offers_every_differentiable_field():
+def test_the_command_line_offers_every_differentiable_field_and_rule():
     from powerbalance._cli import _parser
 
     sub = next(a for a in _parser()._actions if a.dest == "command").choices["separation"]
     wrt = next(a for a in sub._actions if a.dest == "wrt")
     assert tuple(wrt.choices) == pb.SEPARATION_PARAMETERS
+    rule = next(a for a in sub._actions if a.dest == "rule")
+    assert tuple(rule.choices) == pb.FIRST_PASSAGE_RULES and rule.default == pb.FIRST_PASSAGE_RULES[0]
 
 
 @pytest.mark.slow  # two programs (the search's, the gradient's): the default run stays within its 5 minutes
@@ -522,3 +524,32 @@ def test_under_a_modulated_envelope_the_first_gap_moves_every_later_required_gap
     assert ad[0, 0] == 0.0 and np.max(np.abs(ad[1:, 0])) > 5e-3
     assert rule != "integral" or np.all(ad[1:, 0] < 0)
     assert np.max(np.abs(ad[:, 0] - central)) <= 2e-4 * np.max(np.abs(central)), (ad[:, 0], central)
+
+
+# The gaps of benchmarks/results/pounding_gaussian_8000.json (8000 Gaussian direct realisations,
+# every 95 % interval within ±0.011) where Rice's joint rate alone (rule "madsen_krenk") misses
+# the direct fraction by more than 0.03: (scene, pair, gap).
+_MADSEN_KRENK_MISSES = [("kanai_tajimi rise-hold-decay", 1, 0.13), ("kanai_tajimi rise-hold-decay", 4, 0.13),
+                        ("row 1001", 2, 0.278), ("row 1002", 3, 0.237), ("row 1003", 1, 0.24), ("row 1003", 1, 0.30),
+                        ("row 1003", 2, 0.26), ("row 1005", 2, 0.071)]
+
+
+@pytest.mark.slow  # eight 60 s isolated pairs under two rules
+def test_the_qualified_kernel_meets_the_direct_fractions_where_rices_joint_rate_misses():
+    """On the eight stored gaps where the unqualified kernel misses the 8000-realisation direct
+    fraction by more than 0.03 (0.031-0.044), the default kernel is within 0.03 (measured: all
+    within 0.022; docs/model.md § 13.2)."""
+    import os
+    from benchmarks.pounding import FAR, _isolated, _scale, scenes
+
+    with open(os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results", "pounding_gaussian_8000.json")) as f:
+        stored = {e["name"]: e for e in json.load(f)["scenes"]}
+    known = {name: (scene, t1) for name, scene, t1 in scenes(6)}
+    for name, pair, gap in _MADSEN_KRENK_MISSES:
+        entry = next(x for x in stored[name]["isolated"] if x["pair"] == pair and abs(x["gap"] - gap) < 2e-3)
+        scene, t1 = known[name]
+        isolated = _isolated(scene, pair - 1, entry["gap"], FAR * float(np.max(_scale(scene, t1))))
+        plain = float(pb.pounding_probability(isolated, t1, rule="madsen_krenk").final[pair - 1])
+        qualified = float(pb.pounding_probability(isolated, t1).final[pair - 1])
+        assert abs(plain - entry["direct"]) > 0.03, (name, pair, plain, entry["direct"])
+        assert abs(qualified - entry["direct"]) <= 0.03, (name, pair, qualified, entry["direct"])

@@ -17,7 +17,7 @@ import numpy as np
 from .._excitation._envelopes import Stationary
 from .._excitation._response import RelativeMotion, amplitudes, delayed_state, panel_count, relative_motion, undelayed_states
 from .._relations._crossing import FIRST_PASSAGE_RULES, HAZARD_RULES, first_passage_hazard, upcrossing_rate
-from .._relations._first_passage import coarse_conditioning, coarse_times, first_passage_coarse
+from .._relations._first_passage import Earlier, coarse_conditioning, coarse_times, earlier_point, first_passage_coarse
 from .._scene import Scene, ValidityWarning, anonymous, check_horizon
 from .._damage._damage import refuse_damage
 from ._exported import served
@@ -178,24 +178,36 @@ def _two_time(z, zv, rows, weights):
     return var, vvar, own, xw @ x.T, xw @ v.T, vw @ x.T, vw @ v.T
 
 
-def _probability_of(z, zv, dt, weights):
+def _earlier(z, zv, weights, var, vvar, dt) -> Earlier:
+    """The earlier points of the qualified kernel (:class:`Earlier`) of the motion of node
+    amplitudes z, zᵥ and ``weights`` (:func:`_two_time`), its moments from W's own amplitudes
+    (the Hermite combination of the rows k and k + 1: gathers, and three sums over the nodes)."""
+    k, h, ok = earlier_point(var, vvar, dt)
+    zw = h[:, :1] * z[k] + h[:, 1:2] * zv[k] + h[:, 2:3] * z[k + 1] + h[:, 3:] * zv[k + 1]
+    real = lambda a, b: (jnp.real(a) * jnp.real(b) + jnp.imag(a) * jnp.imag(b)) @ weights
+    return Earlier(k, h, ok, real(zw, z), real(zw, zv), real(zw, zw))
+
+
+def _probability_of(z, zv, dt, weights, qualified=True):
     """level ↦ P(first up-crossing of level by each time) of the motion of node amplitudes z, zᵥ
     and ``weights`` (:func:`_two_time`) by the integral equation at the coarse times of ``INTEGRAL_STRIDE`` and
-    ``INTEGRAL_DENSE`` (:func:`first_passage_coarse`): its two-time covariances and their level-free conditioning
-    computed once, for every level asked."""
+    ``INTEGRAL_DENSE`` (:func:`first_passage_coarse`), its kernel qualified (rule ``"integral"``) or
+    Rice's joint rate alone (``"madsen_krenk"``): its two-time covariances and their level-free
+    conditioning computed once, for every level asked."""
     rows = coarse_times(z.shape[0], INTEGRAL_STRIDE, int(np.ceil(INTEGRAL_DENSE / dt)))
     var, vvar, own, *two = _two_time(z, zv, rows, weights)
-    given = coarse_conditioning(var, vvar, own, *two, rows)
+    earlier = _earlier(z, zv, weights, var, vvar, dt) if qualified else None
+    given, q = coarse_conditioning(var, vvar, own, *two, rows, earlier)
 
     def probability(level):
-        return first_passage_coarse(level, given, upcrossing_rate(level, var, vvar, own), dt, rows)
+        return first_passage_coarse(level, given, upcrossing_rate(level, var, vvar, own), dt, rows, q)
 
     return probability
 
 
-def _integral_probability(level, z, zv, dt, weights):
+def _integral_probability(level, z, zv, dt, weights, qualified=True):
     """:func:`_probability_of` at one level."""
-    return _probability_of(z, zv, dt, weights)(level)
+    return _probability_of(z, zv, dt, weights, qualified)(level)
 
 
 def _phase(ts_np, w):
@@ -231,7 +243,7 @@ def _probability(scene, t1, rule, panels=None):
     def pair(r):
         z = disp[:, :, r] - disp[:, :, r + 1]
         zv = vel[:, :, r] - vel[:, :, r + 1]
-        return _integral_probability(scene.gap[r], z, zv, float(ts_np[1] - ts_np[0]), weights)
+        return _integral_probability(scene.gap[r], z, zv, float(ts_np[1] - ts_np[0]), weights, rule == "integral")
 
     probability = jax.lax.map(pair, jnp.arange(scene.n - 1)).T  # one traced pair for all
     return probability, cumulative(rate), motion
@@ -242,15 +254,18 @@ def pounding_probability(scene: Scene, t1: float, *, rule: str = "integral",
     """The probability that each pair of ``scene`` touches at least once by ``t1`` (s), from the
     contact-free relative motion δᵣ = uᵣ − uᵣ₊₁ from rest (its variances under the scene's
     spectrum, envelope and travelling wave, exact) and a first-passage ``rule`` over the gap
-    Δᵣ: ``"integral"`` (default: the integral equation of the first-passage density, with the
-    joint rate of up-crossings at two times from the motion's two-time covariances, on a
-    ``INTEGRAL_STEP`` grid, imposed at coarse times, ``INTEGRAL_STRIDE``), or a hazard of the moments at each time alone, ``"vanmarcke"``
-    (crossings of a narrow-band motion come in clumps) or ``"poisson"`` (independent crossings).
-    ``docs/model.md`` § 13.2 gives all three and what the direct simulation supports: on 258
-    isolated pairs' gaps the integral rule is within 0.03 of 8000 Gaussian direct realisations
-    on 250, Vanmarcke's on 182, Poisson's on 125; on 72 gaps of four rows held out from every
-    choice, the integral rule on 62 (largest miss 0.052). A recorded motion enters through its fitted spectrum and envelope
-    (the ensemble it stands for).
+    Δᵣ: ``"integral"`` (default: the integral equation of the first-passage density, its kernel
+    the rate of a later up-crossing given one at s with the motion below the gap a mean period
+    before s, from the motion's two-time covariances, on a ``INTEGRAL_STEP`` grid, imposed at
+    coarse times, ``INTEGRAL_STRIDE``), ``"madsen_krenk"`` (the same equation with Rice's joint
+    rate of up-crossings alone as its kernel: about half the cost), or a hazard of the moments
+    at each time alone, ``"vanmarcke"`` (crossings of a narrow-band motion come in clumps) or
+    ``"poisson"`` (independent crossings). ``docs/model.md`` § 13.2 gives all four and what the
+    direct simulation supports: on 258 isolated pairs' gaps the integral rule is within 0.03 of
+    8000 Gaussian direct realisations on all 258 (largest miss 0.022), ``"madsen_krenk"`` on
+    250, Vanmarcke's on 182, Poisson's on 125; on 72 gaps of four rows held out, the integral
+    rule on all 72 (largest miss 0.027), ``"madsen_krenk"`` on 62. A recorded motion enters
+    through its fitted spectrum and envelope (the ensemble it stands for).
 
     ``wrt``: scene fields of :data:`SEPARATION_PARAMETERS`; then ``Pounding.derivatives[field]``
     holds dPᵣ(t1)/d(field) for every pair (rows) and entry of the field (columns), by reverse
@@ -586,23 +601,24 @@ def _excess_of(probability, target):
     return jnp.reshape(jnp.log(-jnp.log1p(-p)) - jnp.log(target), (1,))
 
 
-def _fixed_motion_excess(z, zv, dt, target, weights):
+def _fixed_motion_excess(z, zv, dt, target, weights, qualified=True):
     """level (shape (1,)) ↦ :func:`_excess_of` for one motion (:func:`_probability_of`: a
     building's own peak search, where only the level moves)."""
-    probability = _probability_of(z, zv, dt, weights)
+    probability = _probability_of(z, zv, dt, weights, qualified)
     return lambda level: _excess_of(probability(level[0])[-1], target)
 
 
-def _integral_excess(level, z, zv, dt, target, weights):
+def _integral_excess(level, z, zv, dt, target, weights, qualified=True):
     """:func:`_fixed_motion_excess` at one level (a pair's trial gap, which moves the motion)."""
-    return _fixed_motion_excess(z, zv, dt, target, weights)(level)
+    return _fixed_motion_excess(z, zv, dt, target, weights, qualified)(level)
 
 
-@functools.partial(jax.jit, static_argnames=("t1", "panels"))
-def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak, panels=None):
-    """Required gaps and peaks by the integral rule, each search started near the hazard rule's
-    root (``start``, ``start_peak``); a trial gap moves the level and the wave's delay across the
-    pair, so each builds its pair's two-time covariances again."""
+@functools.partial(jax.jit, static_argnames=("t1", "panels", "rule"))
+def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak, panels=None, rule="integral"):
+    """Required gaps and peaks by the integral ``rule`` ("integral" or "madsen_krenk"), each
+    search started near the hazard rule's root (``start``, ``start_peak``); a trial gap moves the
+    level and the wave's delay across the pair, so each builds its pair's two-time covariances again."""
+    qualified = rule == "integral"
     ts_np = _grid(t1, "integral")
     dt = float(ts_np[1] - ts_np[0])
     base = jnp.concatenate([jnp.zeros(1), jnp.cumsum(scene.gap)]) / scene.wave_speed
@@ -620,14 +636,14 @@ def _separation_integral(scene, t1, target, start, start_peak, slope, slope_peak
 
     def peak(c, ratio):  # a building's own motion: only the level moves
         z, zv = column(c, base[c])
-        return search(_fixed_motion_excess(z, zv, dt, target, weights), sigma[c], ratio * start_peak[c], slope_peak[c])
+        return search(_fixed_motion_excess(z, zv, dt, target, weights, qualified), sigma[c], ratio * start_peak[c], slope_peak[c])
 
     def pair(r, ratio):
         z0, v0 = column(r, base[r])
 
         def excess(gap):
             z1, v1 = column(r + 1, base[r] + gap[0] / scene.wave_speed)
-            return _integral_excess(gap, z0 - z1, v0 - v1, dt, target, weights)
+            return _integral_excess(gap, z0 - z1, v0 - v1, dt, target, weights, qualified)
 
         return search(excess, sigma[r] + sigma[r + 1], ratio * start[r], slope[r])  # σ_δ ≤ σᵣ + σᵣ₊₁
 
@@ -698,7 +714,8 @@ def _required_gaps(scene: Scene, t1: float, probability: float, rule: str, at_le
                                                      {"t1": float(t1), "rule": hazard_rule, "start_of": start_of, "panels": panels})
     if rule not in HAZARD_RULES:
         found = {"scene": bare, "target": target, "start": required, "start_peak": peak, "slope": slope, "slope_peak": slope_peak}
-        required, peak = served("pounding.separation_integral", _separation_integral, found, {"t1": float(t1), "panels": panels})
+        required, peak = served("pounding.separation_integral", _separation_integral, found,
+                                {"t1": float(t1), "panels": panels, "rule": rule})
     required, peak, rho = (np.asarray(x) for x in (required, peak, rho))
     derivatives = None
     if wrt:
@@ -755,7 +772,8 @@ def _gap_gradients(scene, t1, values, required, rule):
             rd, rv = d0 - d1, v0 - v1
         if integral:
             phase = _phase(ts_np, w)
-            return _integral_excess(jnp.reshape(g, (1,)), rd * phase, rv * phase, float(ts_np[1] - ts_np[0]), 1.0, weights)[0]
+            return _integral_excess(jnp.reshape(g, (1,)), rd * phase, rv * phase, float(ts_np[1] - ts_np[0]), 1.0, weights,
+                                    rule == "integral")[0]
         return _log_excess(jnp.reshape(g, (1, 1)), *_pair_moments(rd, rv, w, weights), jnp.asarray(ts_np), rule, 1.0)[0]
 
     grad = jax.value_and_grad(excess, argnums=(0, 2))
@@ -772,7 +790,7 @@ def _against_gap(scene, t1, gaps, rule, panels=None):
             return _probability(moved, t1, rule, panels)[0][-1, r]
         disp, vel, weights = _weighted(moved, ts, panels)
         z, zv = disp[:, :, r] - disp[:, :, r + 1], vel[:, :, r] - vel[:, :, r + 1]
-        return _integral_probability(g, z, zv, float(ts[1] - ts[0]), weights)[-1]
+        return _integral_probability(g, z, zv, float(ts[1] - ts[0]), weights, rule == "integral")[-1]
 
     if rule in HAZARD_RULES:
         return jnp.stack([jax.vmap(lambda g: one(r, g))(gaps) for r in range(scene.n - 1)], -1)

@@ -9,12 +9,15 @@ import jax.numpy as jnp
 from jax.scipy.special import ndtr
 from jaxtyping import Array, ArrayLike, Float
 
-__all__ = ["FIRST_PASSAGE_RULES", "HAZARD_RULES", "upcrossing_rate", "first_passage_hazard", "der_kiureghian_correlation"]
+__all__ = ["FIRST_PASSAGE_RULES", "HAZARD_RULES", "INTEGRAL_RULES", "upcrossing_rate", "first_passage_hazard", "der_kiureghian_correlation"]
 
 # The hazard rules (a hazard of the first crossing from the moments at each time alone); the
-# integral equation of :mod:`._first_passage`, which carries the motion's memory, is "integral".
+# integral equation of :mod:`._first_passage`, which carries the motion's memory, is "integral"
+# (its kernel qualified by the motion a mean period before the crossing) or "madsen_krenk"
+# (Rice's joint rate alone, the closure of Madsen & Krenk 1984).
 HAZARD_RULES = ("vanmarcke", "poisson")
-FIRST_PASSAGE_RULES = ("integral",) + HAZARD_RULES
+INTEGRAL_RULES = ("integral", "madsen_krenk")
+FIRST_PASSAGE_RULES = INTEGRAL_RULES + HAZARD_RULES
 
 _INV_SQRT_2PI = 0.3989422804014327
 

@@ -293,6 +293,10 @@ def reevaluate(out: dict, rows: int, validation: int = 0, required_only: bool = 
     return out
 
 
+# the rules the cost side times: the default, the integral equation with Rice's joint rate alone, Vanmarcke's
+COST_RULES = ("integral", "madsen_krenk", "vanmarcke")
+
+
 def measure_cost(realizations: int, rows: int) -> dict:
     """The cost side alone: per scene, ``pb.separation`` at p = 0.1 (first call, then the median
     of warm ones) against the direct bisection of every pair (HALVINGS halvings of
@@ -305,14 +309,14 @@ def measure_cost(realizations: int, rows: int) -> dict:
         sigma = _scale(scene, t1)
         far = FAR * float(np.max(sigma))
         base = scene.replace(gap=np.full(scene.n - 1, far).tolist())
-        first, warm, found = {}, {rule: [] for rule in RULES[:2]}, {}
-        for rule in RULES[:2]:  # the default (integral) and Vanmarcke's
+        first, warm, found = {}, {rule: [] for rule in COST_RULES}, {}
+        for rule in COST_RULES:
             start = time.perf_counter()
             found[rule] = pb.separation(base, t1, 0.1, rule=rule)
             first[rule] = time.perf_counter() - start
 
         def between():
-            for rule in RULES[:2]:
+            for rule in COST_RULES:
                 start = time.perf_counter()
                 pb.separation(base, t1, 0.1, rule=rule)
                 warm[rule].append(time.perf_counter() - start)
@@ -327,10 +331,10 @@ def measure_cost(realizations: int, rows: int) -> dict:
         entry = {"name": name, "n": scene.n, "t1": t1, "separation_first_s": first[RULES[0]],
                  "separation_warm_s": median[RULES[0]], "separation_warm_all_s": warm[RULES[0]],
                  "direct_bisection_s": direct_s, "ratio": median[RULES[0]] / direct_s, "gaps_model_direct": gaps,
-                 "vanmarcke_first_s": first["vanmarcke"], "vanmarcke_warm_s": median["vanmarcke"],
-                 "vanmarcke_ratio": median["vanmarcke"] / direct_s}
-        print(entry["name"], f"{entry['separation_warm_s']:.3g} s against {direct_s:.3g} s: {entry['ratio']:.3g} "
-              f"(Vanmarcke {entry['vanmarcke_ratio']:.3g})", flush=True)
+                 **{f"{rule}_{k}": v for rule in COST_RULES[1:] for k, v in
+                    (("first_s", first[rule]), ("warm_s", median[rule]), ("ratio", median[rule] / direct_s))}}
+        print(entry["name"], f"{entry['separation_warm_s']:.3g} s against {direct_s:.3g} s: {entry['ratio']:.3g} ("
+              + ", ".join(f"{rule} {entry[rule + '_ratio']:.3g}" for rule in COST_RULES[1:]) + ")", flush=True)
         out["scenes"].append(entry)
     return out
 
@@ -340,11 +344,20 @@ HOLDOUT_ROWS = (1006, 1008, 1009, 1010)
 HOLDOUT_MULTIPLIERS = (1.5, 2.0, 2.5, 3.0)
 
 
+def _holdout_rules(scene, t1, r) -> dict:
+    """Pair r's probability by both integral-equation closures (the held-out check's columns)."""
+    return {rule: float(pb.pounding_probability(scene, t1, rule=rule).final[r]) for rule in HOLDOUT_RULES}
+
+
+# the held-out check's rule columns: the integral equation with either closure
+HOLDOUT_RULES = ("integral", "madsen_krenk")
+
+
 def measure_holdout(realizations: int = 4000, seed: int = 3, t1: float = 60.0) -> dict:
     """The integral rule against Gaussian direct ensembles (``realizations``, ``seed``) on rows
     the rules were never chosen on (``HOLDOUT_ROWS``): every pair isolated in turn (the other gaps
     far) at ``HOLDOUT_MULTIPLIERS`` times its σ, the fraction with a contact by ``t1``, its Wilson
-    interval and the rule's probability."""
+    interval and the probability by each of ``HOLDOUT_RULES``."""
     DRAW.update(amplitudes="gaussian", seed=seed)
     out = {"settings": {"realizations": realizations, "seed": seed, "amplitudes": "gaussian", "t1": t1,
                         "rows": list(HOLDOUT_ROWS), "multipliers": list(HOLDOUT_MULTIPLIERS)}, "gaps": []}
@@ -358,24 +371,39 @@ def measure_holdout(realizations: int = 4000, seed: int = 3, t1: float = 60.0) -
                 s = _isolated(scene, r, gap, far)
                 k = int(_ensemble(s, t1, realizations)[:, r].sum())
                 entry = {"row": row, "pair": r + 1, "mult": mult, "sigma": float(sigma[r]), "gap": gap, "k": k,
-                         "n": realizations, "direct": k / realizations, "ci": wilson(k, realizations),
-                         "integral": float(pb.pounding_probability(s, t1, rule="integral").final[r])}
+                         "n": realizations, "direct": k / realizations, "ci": wilson(k, realizations), **_holdout_rules(s, t1, r)}
                 print(json.dumps(entry), flush=True)
                 out["gaps"].append(entry)
     return out
 
 
+def reevaluate_holdout(out: dict) -> dict:
+    """The held-out check's rule columns recomputed on its stored direct fractions (``--holdout
+    --rules-only``): the same rows, σ and gaps, no new ensembles."""
+    t1 = out["settings"]["t1"]
+    for row in out["settings"]["rows"]:
+        scene = pb.validation_scene(row)
+        far = FAR * float(np.max(_scale(scene, t1)))
+        for g in (g for g in out["gaps"] if g["row"] == row):
+            g.update(_holdout_rules(_isolated(scene, g["pair"] - 1, g["gap"], far), t1, g["pair"] - 1))
+    return out
+
+
 def _holdout_summary(out: dict) -> str:
-    e = np.array([g["integral"] - g["direct"] for g in out["gaps"]])
-    inside = sum(g["ci"][0] <= g["integral"] <= g["ci"][1] for g in out["gaps"])
     st = out["settings"]
-    lines = [f"Integral rule on held-out rows {', '.join(map(str, st['rows']))} (every pair isolated at "
-             f"{', '.join(map(str, st['multipliers']))} σ; {st['realizations']} Gaussian direct realisations, seed {st['seed']}, "
-             f"{st['t1']:g} s): within 0.03 on {int(np.sum(np.abs(e) <= 0.03))} of {e.size}, largest |error| {np.max(np.abs(e)):.4f}, "
-             f"rms {np.sqrt(np.mean(e ** 2)):.4f}, mean {np.mean(e):+.4f}, inside the direct 95 % interval on {inside}.", "",
-             "| row | pair | gap / σ | gap (m) | direct (95 %) | integral | error |", "| --- | ---: | ---: | ---: | --- | ---: | ---: |"]
+    rules = [k for k in HOLDOUT_RULES if all(k in g for g in out["gaps"])]
+    lines = [f"Held-out rows {', '.join(map(str, st['rows']))} (every pair isolated at {', '.join(map(str, st['multipliers']))} σ; "
+             f"{st['realizations']} Gaussian direct realisations, seed {st['seed']}, {st['t1']:g} s):", ""]
+    for k in rules:
+        e = np.array([g[k] - g["direct"] for g in out["gaps"]])
+        inside = sum(g["ci"][0] <= g[k] <= g["ci"][1] for g in out["gaps"])
+        lines.append(f"- `{k}`: within 0.03 on {int(np.sum(np.abs(e) <= 0.03))} of {e.size}, largest |error| "
+                     f"{np.max(np.abs(e)):.4f}, rms {np.sqrt(np.mean(e ** 2)):.4f}, mean {np.mean(e):+.4f}, "
+                     f"inside the direct 95 % interval on {inside}.")
+    lines += ["", "| row | pair | gap / σ | gap (m) | direct (95 %) | " + " | ".join(f"{k} | error" for k in rules) + " |",
+              "| --- | ---: | ---: | ---: | --- | " + " | ".join("---: | ---:" for _ in rules) + " |"]
     lines += [f"| {g['row']} | {g['pair']} | {g['mult']:g} | {g['gap']:.4f} | {g['direct']:.4f} ({g['ci'][0]:.4f}–{g['ci'][1]:.4f}) | "
-              f"{g['integral']:.4f} | {g['integral'] - g['direct']:+.4f} |" for g in out["gaps"]]
+              + " | ".join(f"{g[k]:.4f} | {g[k] - g['direct']:+.4f}" for k in rules) + " |" for g in out["gaps"]]
     return "\n".join(lines)
 
 
@@ -388,7 +416,7 @@ def measure_derivatives(repeats: int = 7) -> dict:
     the medians of ``repeats`` warm calls, the two alternated in one process."""
     out = {"fields": list(DERIVATIVE_FIELDS), "repeats": repeats, "scenes": []}
     for name, scene, t1 in scenes(0):
-        for rule in RULES[:2]:
+        for rule in ("integral", "vanmarcke"):
             first = {}
             for key, wrt in (("plain", None), ("wrt", DERIVATIVE_FIELDS)):
                 start = time.perf_counter()
@@ -453,8 +481,9 @@ def main() -> None:
     parser.add_argument("--cost-only", action="store_true",
                         help="only separation against the direct bisection (results/pounding_cost.{json,md})")
     parser.add_argument("--holdout", action="store_true",
-                        help="only the integral rule on held-out rows (HOLDOUT_ROWS), 4000 Gaussian realisations a gap, "
-                             "seed 3 (results/pounding_holdout.{json,md})")
+                        help="only the integral rules on held-out rows (HOLDOUT_ROWS), 4000 Gaussian realisations a gap, "
+                             "seed 3 (results/pounding_holdout.{json,md}); with --rules-only, their columns recomputed on "
+                             "the stored fractions")
     parser.add_argument("--derivatives-only", action="store_true",
                         help="only the cost of separation's derivatives (wrt=) against separation alone "
                              "(results/pounding_derivatives.{json,md})")
@@ -466,6 +495,17 @@ def main() -> None:
     levels = () if args.fractions_only or args.isolated_only else (0.1, 0.5)
     warnings.simplefilter("ignore", pb.ValidityWarning)
     start = time.perf_counter()
+    if args.rules_only and args.holdout:
+        with open(os.path.join(RESULTS, "pounding_holdout.json")) as f:
+            out = reevaluate_holdout(json.load(f))
+        out["rules_machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
+        out["rules_wall_s"] = time.perf_counter() - start
+        _write(out, "pounding_holdout.json")
+        text = _holdout_summary(out)
+        with open(os.path.join(RESULTS, "pounding_holdout.md"), "w") as f:
+            f.write(text + "\n")
+        print(text)
+        return
     if args.rules_only:
         stem = args.name or ("pounding_validation" if args.validation else "pounding") + suffix
         with open(os.path.join(RESULTS, f"{stem}.json")) as f:
@@ -502,10 +542,12 @@ def main() -> None:
     elif args.cost_only:
         stem = "pounding_cost"
         out = measure_cost(args.realizations, args.rows)
-        lines = ["| scene | n | separation (integral), warm (s) | first call (s) | Vanmarcke, warm (s) | direct bisection, all pairs (s) | ratio, integral | ratio, Vanmarcke |",
-                 "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
-        lines += [f"| {e['name']} | {e['n']} | {e['separation_warm_s']:.3g} | {e['separation_first_s']:.3g} | {e['vanmarcke_warm_s']:.3g} | "
-                  f"{e['direct_bisection_s']:.3g} | {e['ratio']:.3g} | {e['vanmarcke_ratio']:.3g} |" for e in out["scenes"]]
+        lines = ["| scene | n | separation (integral), warm (s) | first call (s) | madsen_krenk, warm (s) | Vanmarcke, warm (s) | "
+                 "direct bisection, all pairs (s) | ratio, integral | ratio, madsen_krenk | ratio, Vanmarcke |",
+                 "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        lines += [f"| {e['name']} | {e['n']} | {e['separation_warm_s']:.3g} | {e['separation_first_s']:.3g} | {e['madsen_krenk_warm_s']:.3g} | "
+                  f"{e['vanmarcke_warm_s']:.3g} | {e['direct_bisection_s']:.3g} | {e['ratio']:.3g} | {e['madsen_krenk_ratio']:.3g} | "
+                  f"{e['vanmarcke_ratio']:.3g} |" for e in out["scenes"]]
         text = "\n".join(lines)
     else:
         stem = args.name or "pounding" + suffix

@@ -337,3 +337,24 @@ def test_the_qualified_kernel_is_the_explicit_conditioning():
         assert abs(kernel[i, j] - explicit) < tolerance * max(explicit, plain[i, j]), (i, j, kernel[i, j], explicit, plain[i, j])
         factors.append(explicit / plain[i, j])
     assert min(factors) < 0.7 and max(factors) > 1.02  # measured 0.64 and 1.025
+
+
+def test_the_earlier_points_moments_from_node_amplitudes_are_the_covariances():
+    """What the pounding programs compute from the node amplitudes (W's own amplitudes, the
+    Hermite rows gathered) equals :func:`earlier_of_covariances` of the full two-time covariances."""
+    from powerbalance._analysis import _pounding
+
+    rng = np.random.default_rng(5)
+    t = np.arange(36) * 0.125
+    w = np.linspace(1.0, 6.0, 20)
+    z = (1.0 - np.exp((-0.3 + 3j) * t)[:, None]) * (rng.normal(size=(1, 20)) + 1j * rng.normal(size=(1, 20))) * np.exp(1j * t[:, None] * w)
+    zv = 1j * w * z + rng.normal(size=z.shape) * 0.1
+    weights = rng.uniform(0.5, 1.5, 20)
+    cxx, cxv, cvv = (np.real((a * weights) @ np.conj(b).T) for a, b in ((z, z), (z, zv), (zv, zv)))
+    want = _first_passage.earlier_of_covariances(*(jnp.asarray(c) for c in (cxx, cxv, cvv)), 0.125)
+    got = _pounding._earlier(jnp.asarray(z), jnp.asarray(zv), jnp.asarray(weights), jnp.asarray(np.diagonal(cxx)),
+                             jnp.asarray(np.diagonal(cvv)), 0.125)
+    assert np.array_equal(np.asarray(got.index), np.asarray(want.index)) and np.array_equal(np.asarray(got.ok), np.asarray(want.ok))
+    assert np.asarray(want.ok).sum() > 10
+    for name in ("cx", "cv", "var"):
+        np.testing.assert_allclose(np.asarray(getattr(got, name)), np.asarray(getattr(want, name)), rtol=1e-12, atol=1e-14)

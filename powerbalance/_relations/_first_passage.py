@@ -304,12 +304,11 @@ _TILT_FLOOR = 12.0
 QUALIFIED_NODES = 8
 
 
-
 def qualified_product(
     m1: Float[Array, "..."], s1: Float[Array, "..."], m2: Float[Array, "..."], s2: Float[Array, "..."], rho: Float[Array, "..."],
     w0: Float[Array, "..."], w1: Float[Array, "..."], w2: Float[Array, "..."],
 ) -> tuple[Float[Array, "..."], Float[Array, "..."]]:
-    """E[X⁺Y⁺] (as :func:`positive_part_product`, the same nodes) and E[X⁺Y⁺Φ(w₀ + w₁X + w₂Y)]
+    """E[X⁺Y⁺] (as :func:`positive_part_product`, on ``QUALIFIED_NODES`` nodes a panel) and E[X⁺Y⁺Φ(w₀ + w₁X + w₂Y)]
     of the bivariate Gaussian (X, Y): at each node x of X the inner expectation is
     E[Y⁺ | x]·E*[Φ(w₀ + w₁x + w₂Y)], the second over Y tilted by Y⁺ (its density times y⁺,
     normalised) taken Gaussian with the tilted mean μ* and variance v* (closed forms of the

@@ -2,7 +2,8 @@
 
     python -m benchmarks.pounding [--realizations 2000] [--rows 8] [--cost-only] [--validation K]
                                   [--amplitudes gaussian|fixed] [--fractions-only] [--rules-only [--required-only]]
-                                  [--isolated-only] [--seed S] [--name STEM]
+                                  [--isolated-only] [--seed S] [--name STEM] [--holdout [--rules-only]]
+                                  [--derivatives-only]
 
 For each scene (the reference and Kanai–Tajimi presets, a modulated Kanai–Tajimi row, El Centro's
 random-phase ensemble, and rows with unequal neighbours from ``pb.validation_scene`` with seeds

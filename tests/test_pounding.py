@@ -414,12 +414,12 @@ def test_probability_gradient_is_the_central_difference_where_no_buildings_repea
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("rule, kink", [("integral", 6.3e-4), ("vanmarcke", 9.3e-3)])
+@pytest.mark.parametrize("rule, kink", [("integral", 5.35e-4), ("vanmarcke", 9.3e-3)])
 def test_probability_has_a_kink_where_two_buildings_repeat(rule, kink):
     """On the preset (buildings 1, 2, 3, 1, 2) two buildings' quadrature breakpoints coincide,
     and moving one of them opens a panel on one side or the other of the other's: the probability
-    has two one-sided slopes, ``kink`` apart (relative; measured at 1e-6 of k: 6.26e-4 integral,
-    9.26e-3 Vanmarcke), and the reverse-mode derivative is one of them (the left one: within
+    has two one-sided slopes, ``kink`` apart (relative; measured at 1e-6 of k: 5.354e-4 integral,
+    6.26e-4 before its kernel was qualified, 9.26e-3 Vanmarcke), and the reverse-mode derivative is one of them (the left one: within
     1.7e-6 and 1.2e-5, the one-sided differences' own O(h)). The central difference is their mean,
     which the old strict xfail took for an error of the derivative (3.1e-4 and 4.6e-3 off it)."""
     grad, central, right, left = _probability_gradient(KANAI_TAJIMI, rule, rel=1e-6)

@@ -267,7 +267,8 @@ def _isolated_summary(out: dict) -> str:
 
 def reevaluate(out: dict, rows: int, validation: int = 0, required_only: bool = False) -> dict:
     """The model columns of stored results recomputed with every rule (the direct fractions and
-    bisections kept): what a new rule is measured with, without new direct ensembles.
+    bisections kept), and the code rules from the default rule's peaks: what a new rule is
+    measured with, without new direct ensembles.
     ``required_only``: the required gaps alone, by the default rule (a stored ``model`` of an
     entry without rule columns was Vanmarcke's, kept as ``model_vanmarcke``)."""
     known = {name: (scene, t1) for name, scene, t1 in scenes(rows) + validation_scenes(validation)}
@@ -287,10 +288,14 @@ def reevaluate(out: dict, rows: int, validation: int = 0, required_only: bool = 
                 by_rule = {RULES[0]: np.asarray(pb.separation(base, t1, p).required_gap)}
             else:
                 by_rule = _required(base, t1, p)
+            sep = pb.separation(base, t1, p)  # the code rules: from the default rule's peaks
             for x in e["required"]:
                 if x["probability"] == p:
-                    x.update({f"model_{k}": float(v[x["pair"] - 1]) for k, v in by_rule.items()})
+                    r = x["pair"] - 1
+                    x.update({f"model_{k}": float(v[r]) for k, v in by_rule.items()})
                     x["model"] = x[f"model_{RULES[0]}"]
+                    x.update({"abs": float(sep.abs_rule[r]), "srss": float(sep.srss_rule[r]),
+                              "double_difference": float(sep.double_difference_rule[r])})
     return out
 
 

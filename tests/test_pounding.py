@@ -330,7 +330,8 @@ def test_the_integral_rule_holds_where_vanmarcke_clumps_too_much():
     """Row 1000 (neighbours of 3.34 and 2.71 rad/s: a relative motion that beats), pair 1-2
     alone able to touch at 0.282 m: 2000 Gaussian direct realisations of 60 s give 0.514 with a
     contact (benchmarks/results/pounding_gaussian.json); the integral equation within 0.03 of the
-    fraction, Vanmarcke's hazard 0.14 under it (measured: 0.533 and 0.372)."""
+    fraction, Vanmarcke's hazard 0.14 under it (measured: 0.522 and 0.372; 0.530 with Rice's
+    joint rate alone as the integral equation's kernel)."""
     scene = pb.validation_scene(1000).replace(gap=[0.282, 3.6])
     direct = pb.simulate_direct(scene, 60.0, 2000, progress=False, amplitudes="gaussian")
     fraction = float(np.mean(np.asarray(direct.contacts.onsets)[:, 0] >= 1))

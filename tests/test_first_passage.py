@@ -215,14 +215,16 @@ def test_coarse_solution_at_every_time_is_the_whole_grids(qualified):
     assert np.max(np.abs(coarse - whole)) < 1e-13 and whole[-1] > 0.3
 
 
-@pytest.mark.parametrize("t1", [1.0, 6.0, 20.0])
+# 20 s: slow (its whole-grid qualified program's compile; the default run stays within its 5 minutes)
+@pytest.mark.parametrize("t1", [1.0, 6.0, pytest.param(20.0, marks=pytest.mark.slow)])
 def test_coarse_times_keep_the_probability_of_a_building_up_motion(t1):
     """The reference pair 3-4's motion from rest on the 0.125 s grid: the equation imposed at the
     default coarse times (every time for INTEGRAL_DENSE s, then every INTEGRAL_STRIDE-th) against
     every time, at 1.5σ, 2σ and 3σ. Interpolating the density f itself instead of the share
-    g = f/ν⁺ left P(1 s) off by 0.010-0.020 here (f rises with ν⁺ from rest). Measured, over the
-    three levels: P(t1) within 0 (1 s: every time is a coarse one), 6.8e-4 and 1.7e-5, the history
-    within 0, 6.8e-4 and 3.8e-4 at 1, 6 and 20 s."""
+    g = f/ν⁺ left P(1 s) off by 0.010-0.020 here (f rises with ν⁺ from rest). Measured with the
+    qualified kernel, over the three levels: P(t1) within 0 (1 s: every time is a coarse one),
+    5.9e-4 and 7.7e-6, the history within 0, 5.9e-4 and 3.6e-4 at 1, 6 and 20 s (Rice's joint rate
+    alone: 6.8e-4 and 1.7e-5, 6.8e-4 and 3.8e-4)."""
     from powerbalance._analysis import _pounding
     import powerbalance as pb
 

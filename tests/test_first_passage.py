@@ -202,7 +202,8 @@ def _coarse(level, cxx, cxv, cvx, cvv, dt, rows, qualified=True):
     return np.asarray(_first_passage.first_passage_coarse(level, given, rate, dt, rows, q)), rate
 
 
-@pytest.mark.parametrize("qualified", [True, False])
+# the qualified kernel's case slow (its two programs' compiles), the default run within its 5 minutes
+@pytest.mark.parametrize("qualified", [pytest.param(True, marks=pytest.mark.slow), False])
 def test_coarse_solution_at_every_time_is_the_whole_grids(qualified):
     """Imposed at every time (stride 1) the coarse-time equation is the whole grid's, to round-off,
     with either kernel (qualified, or Rice's joint rate alone)."""
@@ -215,8 +216,8 @@ def test_coarse_solution_at_every_time_is_the_whole_grids(qualified):
     assert np.max(np.abs(coarse - whole)) < 1e-13 and whole[-1] > 0.3
 
 
-# 20 s: slow (its whole-grid qualified program's compile; the default run stays within its 5 minutes)
-@pytest.mark.parametrize("t1", [1.0, 6.0, pytest.param(20.0, marks=pytest.mark.slow)])
+# 1 s and 20 s: slow (their whole-grid qualified programs' compiles; the default run stays within its 5 minutes)
+@pytest.mark.parametrize("t1", [pytest.param(1.0, marks=pytest.mark.slow), 6.0, pytest.param(20.0, marks=pytest.mark.slow)])
 def test_coarse_times_keep_the_probability_of_a_building_up_motion(t1):
     """The reference pair 3-4's motion from rest on the 0.125 s grid: the equation imposed at the
     default coarse times (every time for INTEGRAL_DENSE s, then every INTEGRAL_STRIDE-th) against

@@ -554,3 +554,15 @@ def test_the_qualified_kernel_meets_the_direct_fractions_where_rices_joint_rate_
         qualified = float(pb.pounding_probability(isolated, t1).final[pair - 1])
         assert abs(plain - entry["direct"]) > 0.03, (name, pair, plain, entry["direct"])
         assert abs(qualified - entry["direct"]) <= 0.03, (name, pair, qualified, entry["direct"])
+
+
+@pytest.mark.slow  # the separation's and the gradient's programs at 40 s
+def test_required_gap_derivatives_are_finite_where_a_modulated_motion_has_decayed():
+    """The modulated Kanai-Tajimi row of the benchmarks (rise 2 s, hold 8 s, decay 6 s, 40 s): its
+    middle pairs' motion has decayed to 1/29 of the gap by 34 s, where the qualified kernel's
+    share of qualified crossings is 1e-154; the ratio N/share had a derivative that overflowed
+    (d(excess)/d(gap) NaN on pairs 2 and 3) until such times take ν₂ (``_SHARE_FLOOR``)."""
+    scene = pb.preset("kanai_tajimi").replace(envelope=pb.RiseHoldDecay(rise=2.0, hold=8.0, decay=6.0))
+    sep = pb.separation(scene, 40.0, 0.1, wrt=("stiffness",))
+    d = sep.derivatives["stiffness"]
+    assert d.shape == (4, 5) and np.all(np.isfinite(d)) and np.all(np.isfinite(sep.required_gap))

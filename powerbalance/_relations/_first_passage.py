@@ -297,6 +297,11 @@ def _normal_parts(a):
 
 # the standardised mean of Y below which :func:`qualified_product` takes the tilted Y at 0
 _TILT_FLOOR = 12.0
+# The share of qualified crossings at a time below which the qualification is not applied there
+# (the kernel is ν₂'s): so few of its crossings are qualified that almost none is a first one,
+# and what follows them does not count; the ratio N/share of two vanishing numbers had a
+# derivative of 1/share² that overflowed (NaN, a decaying motion 29σ below the gap).
+_SHARE_FLOOR = 1e-30
 # Gauss–Legendre nodes of each of :func:`qualified_product`'s two panels: 8, not E[X⁺Y⁺]'s 12.
 # Measured: twelve probabilities (the reference's pairs 3-4 at 60 s and 1-2 at 20 s, Kanai-Tajimi's
 # 1-2 at 60 s; 1.5-3σ) move by at most 7.1e-5 from 12 nodes (6 nodes: 2.2e-3), and an evaluation
@@ -336,8 +341,9 @@ def qualified_product(
 
     lo = jnp.maximum(-m1 / s1, -_SPAN)
     hi = jnp.maximum(lo, _SPAN)
-    knee = -m2 / jnp.where(slope == 0, 1.0, slope)
-    knee = jnp.where(slope == 0, lo, jnp.clip(knee, lo, hi))
+    flat = jnp.abs(slope) < 1e-100  # as where it is 0 (and m₂/slope², the split's derivative, stays finite)
+    knee = -m2 / jnp.where(flat, 1.0, slope)
+    knee = jnp.where(flat, lo, jnp.clip(knee, lo, hi))
     knee = jnp.where((knee <= lo) | (knee >= hi), 0.5 * (lo + hi), knee)
     both = _INV_SQRT_2PI * c * (_panel(lo, knee, integrand, QUALIFIED_NODES) + _panel(knee, hi, integrand, QUALIFIED_NODES))
     return both[0], both[1]
@@ -353,10 +359,12 @@ def _qualified_share(m, s, w0, w1):
 
     lo = jnp.maximum(-m / s, -_SPAN)
     hi = jnp.maximum(lo, _SPAN)
-    step = (-w0 / jnp.where(w1 == 0, 1.0, w1) - m) / s
-    step = jnp.where((w1 == 0) | (step <= lo) | (step >= hi), 0.5 * (lo + hi), step)
+    flat = jnp.abs(w1) < 1e-100  # no step inside (and w₀/w₁², the split's derivative, stays finite)
+    step = (-w0 / jnp.where(flat, 1.0, w1) - m) / s
+    step = jnp.where(flat | (step <= lo) | (step >= hi), 0.5 * (lo + hi), step)
     both = _panel(lo, step, integrand) + _panel(step, hi, integrand)
-    return both[1] / jnp.maximum(both[0], 1e-300)
+    some = both[0] > 1e-100 * s  # below, X⁺ is nil (no crossing): a share of 1, and a derivative that stays finite
+    return jnp.where(some, both[1] / jnp.where(some, both[0], 1.0), 1.0)
 
 
 def _qualified_density(level, given: Conditioning, q: Qualification, j):
@@ -369,8 +377,9 @@ def _qualified_density(level, given: Conditioning, q: Qualification, j):
     plain, qualified = qualified_product(level * given.mean_j, given.s_j, level * given.mean_i, given.s_i, given.rho,
                                          level * q.level, q.on_j, q.on_i)
     share = _qualified_share(level * q.velocity_mean, q.velocity_sd, level * q.time_level, q.time_on)  # (T,)
-    share = jnp.where(q.time_ok, share, 1.0)
-    kernel = jnp.where(q.ok, qualified / jnp.maximum(share[j], 1e-300), plain)
+    share = jnp.where(q.time_ok, share, 1.0)[j]
+    live = q.ok & (share > _SHARE_FLOOR)  # else ν₂ (_SHARE_FLOOR)
+    kernel = jnp.where(live, qualified / jnp.where(live, share, 1.0), plain)
     return jnp.where(given.ok, density * kernel, 0.0)
 
 

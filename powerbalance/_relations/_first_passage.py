@@ -42,12 +42,8 @@ _INV_SQRT_2 = 0.7071067811865476
 # quadrature on 1000 random (m₁, s₁, m₂, s₂, ρ), the error in units of (|m₁| + s₁)(|m₂| + s₂):
 # median 3e-12, largest 8e-4 with 2 × 12 nodes (3e-5 with 2 × 16, 3e-6 with 2 × 24; one panel of
 # 24 left 9e-3), the largest where |ρ| → 1 and the value itself is small. What it moves: the
-# probabilities of six isolated pairs with 2 × 12 and 2 × 24 nodes agree to 1e-6 (2 × 8: 1.7e-4).
-
-
-def _legendre(count: int):
-    """Gauss–Legendre nodes and weights on [−1, 1] (NumPy: constants of the program)."""
-    return np.polynomial.legendre.leggauss(count)
+# probabilities of six isolated pairs with 2 × 12 and 2 × 24 nodes agree to 1e-6 (2 × 8: 1.7e-4):
+# ``_panel``'s default count.
 # the standard deviations of X the integral spans on either side of its mean
 _SPAN = 8.0
 
@@ -55,7 +51,7 @@ _SPAN = 8.0
 def _panel(lo, hi, f, count: int = 12):
     """Gauss–Legendre on [lo, hi] of f, ``count`` nodes on the leading axis (the sum a dot
     product: a reduction over a short trailing axis is several times slower on the CPU)."""
-    x, w = _legendre(count)
+    x, w = np.polynomial.legendre.leggauss(count)  # NumPy: constants of the program
     half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
     nodes = jnp.reshape(x, (-1,) + (1,) * jnp.ndim(mid))
     return half * jnp.tensordot(w, f(mid[None] + half[None] * nodes), axes=1)
@@ -72,15 +68,13 @@ def _ramp_expectation(a: Float[Array, "..."]) -> Float[Array, "..."]:
 
 
 def positive_part_product(
-    m1: Float[Array, "..."], s1: Float[Array, "..."], m2: Float[Array, "..."], s2: Float[Array, "..."], rho: Float[Array, "..."],
-    nodes: int = 12,
+    m1: Float[Array, "..."], s1: Float[Array, "..."], m2: Float[Array, "..."], s2: Float[Array, "..."], rho: Float[Array, "..."]
 ) -> Float[Array, "..."]:
     """E[X⁺Y⁺] of a bivariate Gaussian (X, Y) with means m₁, m₂, standard deviations s₁, s₂ > 0
     and correlation ρ: ∫ x⁺ E[Y⁺ | X = x] p(x) dx over X = m₁ + s₁u, the inner expectation in
     closed form (c E[(μ/c + Z)⁺], μ = m₂ + ρ s₂ u, c = s₂√(1 − ρ²)), the outer by
     Gauss–Legendre quadrature on u ∈ [max(−m₁/s₁, −8), 8], in two panels split at μ = 0 (where
-    the inner expectation bends sharply as |ρ| → 1), or in halves where μ = 0 lies outside;
-    ``nodes`` a panel."""
+    the inner expectation bends sharply as |ρ| → 1), or in halves where μ = 0 lies outside."""
     c = jnp.maximum(s2 * jnp.sqrt(jnp.maximum(1.0 - rho * rho, 1e-30)), 1e-300)  # a floor: a finite slope at |ρ| = 1
     slope = rho * s2
     inverse = 1.0 / c
@@ -93,7 +87,7 @@ def positive_part_product(
     knee = -m2 / jnp.where(slope == 0, 1.0, slope)
     knee = jnp.where(slope == 0, lo, jnp.clip(knee, lo, hi))
     knee = jnp.where((knee <= lo) | (knee >= hi), 0.5 * (lo + hi), knee)  # no knee inside: two halves
-    return _INV_SQRT_2PI * c * (_panel(lo, knee, integrand, nodes) + _panel(knee, hi, integrand, nodes))
+    return _INV_SQRT_2PI * c * (_panel(lo, knee, integrand) + _panel(knee, hi, integrand))
 
 
 def _lower_pairs(count: int):
